@@ -1,0 +1,23 @@
+"""escp_drake: embedded sequential convex programming (E-SCP) for trajectory optimisation on manifolds, on Drake.
+
+Bonalli, Bylard, Cauligi, Lew, Pavone, "Trajectory Optimization on Manifolds: A
+Theoretically-Guaranteed Embedded Sequential Convex Programming Approach", RSS 2019.
+"""
+
+from .control_set import Ball, ControlSet
+from .cost import Cost
+from .gusto import GustoSolver, solve
+from .parameters import GustoParameters
+from .penalty import FunctionPenalty, StateConstraintPenalty
+from .pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
+from .problem import Problem
+from .result import Duals, IterationRecord, ScpResult, Status
+from .system import EmbeddedSystem
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Ball", "ControlSet", "Cost", "Duals", "EmbeddedSystem", "FunctionPenalty", "GustoParameters",
+    "GustoSolver", "IterationRecord", "PointwiseConstraint", "Problem", "ScpResult", "StateConstraintPenalty",
+    "Status", "euclidean_rows", "linear_constraint", "quaternion_rows", "solve", "torus_rows",
+]

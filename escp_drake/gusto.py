@@ -1,0 +1,198 @@
+"""The SCP engine: GuSTO iterating (LEOCP)_k until one of the outcomes of Corollary 1.
+
+Usage, in the manner of Drake's ``Solve(prog)``::
+
+    solver = GustoSolver(problem, GustoParameters())
+    solver.prog.AddLinearCost(...)        # optional: the program is yours to extend
+    result = solver.solve()
+
+or simply ``result = solve(problem)``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import discretization
+from .leocp import LeocpBuilder, Linearized
+from .parameters import GustoParameters
+from .penalty import hinge_total
+from .problem import Problem
+from .result import Duals, IterationRecord, ScpResult, Status
+from .solvers import make_solver
+from .trust_region import TrustRegionState, acceptance_ratio
+
+
+def _relative_change(new: np.ndarray, ref: np.ndarray) -> float:
+    if new.size == 0:
+        return 0.0
+    return float(np.max(np.abs(new - ref)) / max(1.0, float(np.max(np.abs(ref)))))
+
+
+class GustoSolver:
+    """E-SCP with GuSTO as the inner SCP procedure (Algorithm 1 of the paper).
+
+    The program is built in the constructor, so bad input (problem, parameters, solver
+    name or availability) raises ``ValueError`` before any iteration.
+    """
+
+    def __init__(self, problem: Problem, parameters: Optional[GustoParameters] = None):
+        if not isinstance(problem, Problem):
+            raise ValueError(f"problem must be a Problem, got {type(problem).__name__}")
+        self.problem = problem
+        self.params = parameters if parameters is not None else GustoParameters()
+        if not isinstance(self.params, GustoParameters):
+            raise ValueError(f"parameters must be GustoParameters, got {type(self.params).__name__}")
+        self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
+        self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
+
+    @property
+    def prog(self):
+        """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to."""
+        return self.builder.prog
+
+    # -- nonlinear evaluations --------------------------------------------------------------
+    def _evaluate(self, X: np.ndarray, U: np.ndarray) -> tuple[Linearized, float, float]:
+        p = self.problem
+        t0 = time.perf_counter()
+        dyn = discretization.linearize(p.system, p.discretization, X, U, p.steps)
+        t1 = time.perf_counter()
+        gvals, gjacs = [], []
+        for c, k in zip(p.constraints, p.constraint_knots):
+            g, J = c.evaluate(X[k])
+            gvals.append(g)
+            gjacs.append(J)
+        if p.penalties:
+            parts = [pen.evaluate(X) for pen in p.penalties]
+            pv = np.concatenate([q[0] for q in parts], axis=1)
+            pj = np.concatenate([q[1] for q in parts], axis=1)
+        else:
+            pv, pj = np.zeros((p.num_knots, 0)), np.zeros((p.num_knots, 0, p.system.state_dim))
+        _, ga_grad = p.cost.state_terms(X)
+        f0u, f0u_jac = p.cost.control_linear_terms(X, p.system.control_dim)
+        t2 = time.perf_counter()
+        lin = Linearized(X, U, dyn, gvals, gjacs, pv, pj, ga_grad, f0u, f0u_jac)
+        return lin, t1 - t0, t2 - t1
+
+    def true_cost(self, X: np.ndarray, U: np.ndarray) -> float:
+        """sum_k h_k (u_k' R u_k + u_k . F0u(x_k)) + sum_k w_k G_a(x_k): the cost without G_b."""
+        p = self.problem
+        h = p.steps
+        cost = float(np.einsum("k,ki,ij,kj->", h, U, p.cost_R, U))
+        if p.cost.control_linear is not None:
+            f0u, _ = p.cost.control_linear_terms(X[:-1], p.system.control_dim)
+            cost += float(np.einsum("k,km,km->", h, U, f0u))
+        if p.cost.state_cost is not None:
+            ga, _ = p.cost.state_terms(X)
+            cost += float(p.knot_weights @ ga)
+        return cost
+
+    @staticmethod
+    def _finite(lin: Linearized) -> bool:
+        d = lin.dynamics
+        arrays = [d.residual, d.jac_x0, d.jac_x1, d.jac_u, lin.penalty_values, lin.penalty_jacobians,
+                  lin.state_cost_grad, lin.f0u, lin.f0u_jac, *lin.constraint_values, *lin.constraint_jacobians]
+        return all(np.isfinite(a).all() for a in arrays)
+
+    # -- the loop ---------------------------------------------------------------------------
+    def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
+        p, params, builder = self.problem, self.params, self.builder
+        start = time.perf_counter()
+        X, U = p.default_guess()
+        lin, _, _ = self._evaluate(X, U)
+        if not self._finite(lin):
+            raise ValueError("problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess")
+        state = TrustRegionState(params.delta0, params.omega0, params.omega0)
+        history: list[IterationRecord] = []
+        duals: Optional[Duals] = None
+        status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
+        w = p.knot_weights
+
+        for it in range(1, params.max_iterations + 1):
+            if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
+                status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
+                break
+            t0 = time.perf_counter()
+            builder.update(lin, state.delta, state.omega, state.tr_weight)
+            t1 = time.perf_counter()
+            sol = builder.solve()
+            t2 = time.perf_counter()
+            delta_used, omega_used = state.delta, state.omega
+            if not sol.success:
+                history.append(IterationRecord(it, False, np.nan, np.nan, np.nan, delta_used, omega_used, np.nan, np.nan,
+                                               np.nan, np.nan, 0.0, 0.0, t1 - t0, t2 - t1, f"solver failed: {sol.message}"))
+                status, message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
+                break
+
+            cand, t_lin, t_con = self._evaluate(sol.X, sol.U)
+            finite = self._finite(cand)
+            dX = sol.X - X
+            pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
+            rho = acceptance_ratio(cand.dynamics.residual, sol.X, cand.penalty_values, pen_lin) if finite else np.inf
+            step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
+            tr_excess = float(np.max(np.sum(dX**2, axis=1)) - state.delta)
+            tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(state.delta, 1.0)
+            pen_violated = bool(cand.penalty_values.size) and float(np.max(cand.penalty_values)) > params.constraint_tolerance
+            stationary = finite and step <= params.step_tolerance and not tr_violated
+
+            if stationary:
+                accepted, note = True, "stationary"
+                if pen_violated:
+                    state.omega *= params.gamma_fail
+                    note += ", penalised constraints violated: omega raised"
+            else:
+                accepted, note = state.decide(params, rho, tr_violated, pen_violated)
+
+            dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
+            rec = IterationRecord(
+                it, accepted, self.true_cost(sol.X, sol.U), hinge_total(cand.penalty_values, w) if finite else np.inf,
+                sol.cost, delta_used, omega_used, rho, step, dyn_err, p.system.manifold_error(sol.X),
+                t_lin, t_con, t1 - t0, t2 - t1, note,
+            )
+            history.append(rec)
+            if params.verbose:
+                print(
+                    f"[escp] it {it:3d} {'acc' if accepted else 'rej'} cost {rec.cost:.6g} pen {rec.penalty:.2e} "
+                    f"Delta {delta_used:.2e} omega {omega_used:.1e} rho {rho:.2e} step {step:.2e} "
+                    f"dyn {dyn_err:.1e} man {rec.manifold_error:.1e} solve {rec.time_solve * 1e3:.0f} ms  {note}",
+                    flush=True,
+                )
+            if callback is not None:
+                callback(rec)
+            if accepted:
+                X, U, lin = sol.X, sol.U, cand
+                d, i0, cs = builder.duals(sol.result)
+                duals = Duals(d, i0, cs)
+            if state.omega > params.omega_max:
+                status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
+                break
+            if stationary and not pen_violated:
+                status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
+                break
+
+        return ScpResult(
+            status=status,
+            message=message,
+            times=p.times,
+            states=X,
+            controls=U,
+            iterations=len(history),
+            cost=self.true_cost(X, U),
+            penalty=hinge_total(lin.penalty_values, w),
+            dynamics_error=float(np.max(np.abs(lin.dynamics.residual), initial=0.0)),
+            manifold_error=p.system.manifold_error(X),
+            constraint_errors=[float(np.max(np.abs(g))) for g in lin.constraint_values],
+            history=history,
+            duals=duals,
+            wall_time=time.perf_counter() - start,
+            omega=state.omega,
+            delta=state.delta,
+        )
+
+
+def solve(problem: Problem, parameters: Optional[GustoParameters] = None, callback=None) -> ScpResult:
+    """Solve ``problem`` by E-SCP; see :class:`GustoSolver`."""
+    return GustoSolver(problem, parameters).solve(callback)

@@ -1,0 +1,303 @@
+"""(LEOCP)_k, the linearised embedded optimal control problem, as one Drake MathematicalProgram.
+
+Built once per solve; every SCP iteration writes new coefficients into the same bindings
+(``Binding.evaluator().UpdateCoefficients``) instead of making a new program.
+
+Decision variables: states X (K, N), controls U (K-1, m) held over each interval, slacks S
+(K, P) of the P penalised constraint rows per knot, and (penalty trust region) slacks T
+(K-1,) of the trust-region hinge at knots 1..K-1.
+
+    minimise   sum_k h_k (u_k' R u_k + linearised u_k . F0u(x_k))
+             + sum_k w_k (linearised G_a(x_k) + omega sum_j S_kj)          (ref:Cost_k)
+             + trust-region term
+    subject to x_0 = x0,
+               linearised discrete dynamics of every interval, hard           (ref:AffineDynamics_k)
+               linearised G^i(x(t_i)) = 0, hard
+               S_kj >= 0,  S_kj >= g_j(x_k^-) + dg_j/dx (x_k - x_k^-)
+               u_k in U (box bounds; Lorentz cones for balls)
+
+The trust-region term (parameters.trust_region) is
+- "penalty": omega_tr sum_k w_k T_k with T_k >= 0 and ||x_k - x_k^-||^2 <= Delta + T_k (a rotated
+  Lorentz cone): exactly omega h(||x - x_k^-||^2 - Delta) with h = max(0, .);
+- "hard": ||x_k - x_k^-||^2 <= Delta;
+- "quadratic": sum_k (w_k / Delta) ||x_k - x_k^-||^2 (a QP, so OSQP can solve it).
+Users may add their own Drake costs and constraints to ``builder.prog``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from pydrake.solvers import MathematicalProgram
+
+from .discretization import Linearization
+from .problem import Problem
+from .solvers import ConvexSolver, failure_message
+
+
+@dataclass
+class Linearized:
+    """Everything the LEOCP needs from the nonlinear problem at one reference (X, U)."""
+
+    X: np.ndarray
+    U: np.ndarray
+    dynamics: Linearization
+    constraint_values: list[np.ndarray]  # G^i at their knots
+    constraint_jacobians: list[np.ndarray]
+    penalty_values: np.ndarray  # (K, P)
+    penalty_jacobians: np.ndarray  # (K, P, N)
+    state_cost_grad: np.ndarray  # (K, N)
+    f0u: np.ndarray  # (K, m)
+    f0u_jac: np.ndarray  # (K, m, N)
+
+
+@dataclass
+class LeocpSolution:
+    success: bool
+    message: str
+    X: np.ndarray
+    U: np.ndarray
+    cost: float
+    result: object
+
+
+class _BlockSparse:
+    """A sparse matrix of fixed structure whose values are refreshed from dense blocks.
+
+    The structure is decided once (from the blocks' structural non-zeros), and the CSC
+    permutation of the values is computed once, so an update is one fancy-index gather.
+    """
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]):
+        order = sp.csc_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
+        order.sort_indices()
+        self.perm = order.data.astype(np.int64) - 1
+        self.indices = order.indices.copy()
+        self.indptr = order.indptr.copy()
+        self.shape = shape
+
+    def matrix(self, values: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((values[self.perm], self.indices, self.indptr), shape=self.shape)
+
+
+class LeocpBuilder:
+    """Builds (LEOCP)_k once for ``problem`` and updates it in place around each new reference."""
+
+    def __init__(self, problem: Problem, trust_region: str, solver: ConvexSolver):
+        if not solver.supports_cones:
+            if trust_region != "quadratic":
+                raise ValueError(
+                    f"parameters.trust_region = {trust_region!r} needs a conic solver; "
+                    f"parameters.solver = {solver.name!r} solves QPs only (use trust_region='quadratic' or solver='clarabel')"
+                )
+            if problem.system.control_set.needs_conic_solver:
+                raise ValueError(
+                    f"system.control_set has Euclidean balls, which parameters.solver = {solver.name!r} cannot handle; use 'clarabel'"
+                )
+        self.problem = problem
+        self.trust_region = trust_region
+        self.solver = solver
+        sys = problem.system
+        K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
+        self.K, self.N, self.m = K, N, m
+        self.h = problem.steps
+        self.w = problem.knot_weights
+        self.P = int(sum(int(p.num_rows) for p in problem.penalties))
+
+        prog = MathematicalProgram()
+        self.prog = prog
+        self.X = prog.NewContinuousVariables(K, N, "x")
+        self.U = prog.NewContinuousVariables(K - 1, m, "u")
+        self.S = prog.NewContinuousVariables(K, self.P, "s") if self.P else np.zeros((K, 0), dtype=object)
+        self.T = prog.NewContinuousVariables(K - 1, "t") if trust_region == "penalty" else np.zeros(0, dtype=object)
+        self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1), self.S.reshape(-1), self.T])
+        idx = prog.FindDecisionVariableIndices(self.all_vars)
+        nx, nu = K * N, (K - 1) * m
+        self._ix, self._iu = np.asarray(idx[:nx]), np.asarray(idx[nx : nx + nu])
+
+        self.initial = prog.AddLinearEqualityConstraint(np.eye(N), problem.x0, self.X[0])
+        self._pattern_A: np.ndarray | None = None
+        self._pattern_B: np.ndarray | None = None
+        self.dynamics = None
+        self.constraints = []
+        for c, k in zip(problem.constraints, problem.constraint_knots):
+            g, J = c.evaluate(problem.x0)
+            self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
+        self._add_control_set()
+        self._add_costs()
+        self._add_penalty_rows()
+        self._add_trust_region()
+
+    # -- construction -----------------------------------------------------------------------
+    def _add_control_set(self) -> None:
+        U_set = self.problem.system.control_set
+        lo, hi = np.tile(U_set.lower, self.K - 1), np.tile(U_set.upper, self.K - 1)
+        if np.isfinite(lo).any() or np.isfinite(hi).any():
+            self.prog.AddBoundingBoxConstraint(lo, hi, self.U.reshape(-1))
+        for ball in U_set.balls:
+            n = len(ball.indices)
+            A = np.vstack([np.zeros((1, n)), np.eye(n)])
+            b = np.concatenate([[ball.radius], np.zeros(n)])
+            for k in range(self.K - 1):
+                self.prog.AddLorentzConeConstraint(A, b, self.U[k, list(ball.indices)])
+
+    def _add_costs(self) -> None:
+        R = self.problem.cost_R
+        for k in range(self.K - 1):
+            self.prog.AddQuadraticCost(2.0 * self.h[k] * R, np.zeros(self.m), self.U[k], is_convex=True)
+        self.linear_cost = self.prog.AddLinearCost(np.zeros(self.all_vars.size), 0.0, self.all_vars)
+
+    def _add_penalty_rows(self) -> None:
+        K, N, P = self.K, self.N, self.P
+        if not P:
+            self.penalty_rows = None
+            return
+        self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.S.reshape(-1))
+        r = np.arange(K * P)
+        k_of_row = r // P
+        rows = np.concatenate([np.repeat(r, N), r])
+        cols = np.concatenate([(k_of_row[:, None] * N + np.arange(N)[None, :]).reshape(-1), K * N + r])
+        self._pen_sparse = _BlockSparse(rows, cols, (K * P, K * N + K * P))
+        self._pen_slack_vals = -np.ones(K * P)
+        A0 = self._pen_sparse.matrix(np.concatenate([np.zeros(K * P * N), self._pen_slack_vals]))
+        self.penalty_rows = self.prog.AddLinearConstraint(
+            A0, np.full(K * P, -np.inf), np.zeros(K * P), np.concatenate([self.X.reshape(-1), self.S.reshape(-1)])
+        )
+
+    def _add_trust_region(self) -> None:
+        N = self.N
+        self.tr_bindings = []
+        if self.trust_region == "penalty":
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.T)
+            A = np.zeros((N + 2, N + 1))
+            A[0, 0] = 1.0
+            A[2:, 1:] = np.eye(N)
+            self._tr_A = np.asfortranarray(A)
+            for k in range(1, self.K):
+                b = np.concatenate([[1.0, 1.0], np.zeros(N)])
+                self.tr_bindings.append(
+                    self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b, np.concatenate([[self.T[k - 1]], self.X[k]]))
+                )
+        elif self.trust_region == "hard":
+            A = np.zeros((N + 2, N))
+            A[2:, :] = np.eye(N)
+            self._tr_A = np.asfortranarray(A)
+            for k in range(1, self.K):
+                b = np.concatenate([[1.0, 1.0], np.zeros(N)])
+                self.tr_bindings.append(self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b, self.X[k]))
+        else:
+            for k in range(1, self.K):
+                self.tr_bindings.append(
+                    self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
+                )
+
+    def _dynamics_structure(self, lin: Linearization) -> bool:
+        """Decide (or widen) the structural non-zeros of the dynamics Jacobians; True if it changed."""
+        eye = np.eye(self.N, dtype=bool)
+        patA = eye | (np.abs(lin.jac_x0) > 0).any(axis=0) | (np.abs(lin.jac_x1) > 0).any(axis=0)
+        patB = (np.abs(lin.jac_u) > 0).any(axis=0)
+        if self._pattern_A is not None and not (patA & ~self._pattern_A).any() and not (patB & ~self._pattern_B).any():
+            return False
+        if self._pattern_A is not None:
+            patA |= self._pattern_A
+            patB |= self._pattern_B
+        self._pattern_A, self._pattern_B = patA, patB
+        K, N, m = self.K, self.N, self.m
+        ar, ac = np.nonzero(patA)
+        br, bc = np.nonzero(patB)
+        self._ar, self._ac, self._br, self._bc = ar, ac, br, bc
+        k = np.arange(K - 1)[:, None]
+        rows = np.concatenate(
+            [(k * N + ar).reshape(-1), (k * N + ar).reshape(-1), (k * N + br).reshape(-1)]
+        )
+        cols = np.concatenate(
+            [(k * N + ac).reshape(-1), ((k + 1) * N + ac).reshape(-1), (K * N + k * m + bc).reshape(-1)]
+        )
+        self._dyn_sparse = _BlockSparse(rows, cols, ((K - 1) * N, K * N + (K - 1) * m))
+        if self.dynamics is not None:
+            self.prog.RemoveConstraint(self.dynamics)
+        zero = self._dyn_sparse.matrix(np.zeros(rows.size))
+        self.dynamics = self.prog.AddLinearEqualityConstraint(
+            zero, np.zeros((K - 1) * N), np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
+        )
+        return True
+
+    # -- per-iteration update ---------------------------------------------------------------
+    def update(self, lin: Linearized, delta: float, omega: float, tr_weight: float) -> None:
+        """Write the linearisation at ``lin`` with trust region ``delta``, penalty weight ``omega``
+        and trust-region penalty weight ``tr_weight``."""
+        K, N, m = self.K, self.N, self.m
+        d = lin.dynamics
+        self._dynamics_structure(d)
+        vals = np.concatenate(
+            [
+                d.jac_x0[:, self._ar, self._ac].reshape(-1),
+                d.jac_x1[:, self._ar, self._ac].reshape(-1),
+                d.jac_u[:, self._br, self._bc].reshape(-1),
+            ]
+        )
+        Xr, Ur = lin.X, lin.U
+        rhs = (
+            np.einsum("kij,kj->ki", d.jac_x0, Xr[:-1])
+            + np.einsum("kij,kj->ki", d.jac_x1, Xr[1:])
+            + np.einsum("kij,kj->ki", d.jac_u, Ur)
+            - d.residual
+        )
+        self.dynamics.evaluator().UpdateCoefficients(self._dyn_sparse.matrix(vals), rhs.reshape(-1))
+
+        for binding, k, g, J in zip(self.constraints, self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians):
+            binding.evaluator().UpdateCoefficients(J, J @ Xr[k] - g)
+
+        if self.P:
+            Jp = lin.penalty_jacobians
+            ub = np.einsum("kpn,kn->kp", Jp, Xr) - lin.penalty_values
+            A = self._pen_sparse.matrix(np.concatenate([Jp.reshape(-1), self._pen_slack_vals]))
+            self.penalty_rows.evaluator().UpdateCoefficients(A, np.full(K * self.P, -np.inf), ub.reshape(-1))
+
+        c = np.zeros(self.all_vars.size)
+        cx = self.w[:, None] * lin.state_cost_grad
+        cx[:-1] += self.h[:, None] * np.einsum("kmn,km->kn", lin.f0u_jac[:-1], Ur)
+        c[: K * N] = cx.reshape(-1)
+        c[K * N : K * N + (K - 1) * m] = (self.h[:, None] * lin.f0u[:-1]).reshape(-1)
+        off = K * N + (K - 1) * m
+        if self.P:
+            c[off : off + K * self.P] = omega * np.repeat(self.w, self.P)
+        if self.trust_region == "penalty":
+            c[off + K * self.P :] = tr_weight * self.w[1:]
+        self.linear_cost.evaluator().UpdateCoefficients(c)
+
+        self._update_trust_region(Xr, delta)
+
+    def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
+        N = self.N
+        if self.trust_region in ("penalty", "hard"):
+            b = np.zeros(N + 2)
+            b[0], b[1] = delta, 1.0
+            for k, binding in enumerate(self.tr_bindings, start=1):
+                b[2:] = -Xr[k]
+                binding.evaluator().UpdateCoefficients(self._tr_A, b)
+        else:
+            eye = np.eye(N)
+            for k, binding in enumerate(self.tr_bindings, start=1):
+                c = self.w[k] / delta
+                binding.evaluator().UpdateCoefficients(2.0 * c * eye, -2.0 * c * Xr[k], c * float(Xr[k] @ Xr[k]), True)
+
+    def solve(self) -> LeocpSolution:
+        result = self.solver.solver.Solve(self.prog, None, self.solver.options)
+        K, N, m = self.K, self.N, self.m
+        if not result.is_success():
+            return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
+        z = result.get_x_val()
+        X = z[self._ix].reshape(K, N)
+        U = z[self._iu].reshape(K - 1, m)
+        if not (np.isfinite(X).all() and np.isfinite(U).all()):
+            return LeocpSolution(False, "solver returned non-finite values", X, U, np.nan, result)
+        return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
+
+    def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        dyn = np.asarray(result.GetDualSolution(self.dynamics)).reshape(self.K - 1, self.N)
+        ini = np.asarray(result.GetDualSolution(self.initial)).reshape(-1)
+        cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in self.constraints]
+        return dyn, ini, cons

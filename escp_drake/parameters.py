@@ -1,0 +1,85 @@
+"""All parameters of the SCP procedure (GuSTO) in one object, with the defaults chosen here.
+
+Meaning (Bonalli et al. 2019, GuSTO, as run by the E-SCP paper):
+- trust region: the LEOCP penalises omega_tr * h(||x - x_k||^2 - Delta) per knot
+  (ref:Cost_k; omega_tr starts at omega0 and has its own gamma_fail increases), with h(s) = max(0, s) written exactly with a slack and a rotated Lorentz
+  cone (``trust_region="penalty"``, needs a conic solver); ``"hard"`` imposes
+  ||x - x_k||^2 <= Delta instead; ``"quadratic"`` adds (omega / Delta) ||x - x_k||^2 (a QP,
+  for OSQP).
+- acceptance ratio rho = (sum of |nonlinear - linearised| over the dynamics residuals and
+  penalised constraint rows) / (sum of |linearised|), as in the authors' code. A candidate
+  rejected for its rho that also left the penalty trust region raises omega_tr by
+  gamma_fail; rho > rho1 rejects a candidate and shrinks Delta by beta_fail; rho < rho0
+  accepts it and grows Delta by beta_succ (capped at Delta0); in between, accepts it. An
+  accepted iterate that violates the penalised constraints raises omega by gamma_fail.
+- termination (Corollary 1): omega > omega_max -> only soft constraints hold;
+  a relative step below step_tolerance -> stationary point; iteration or time limit.
+
+Defaults, chosen by measurement on the arm-sized torus and the attitude problems
+(scripts/bench_iteration.py): the authors' Delta0 ranges over 1..1000 by model; here
+Delta is per knot in squared state units and 10 works for unit-scale embeddings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Optional
+
+import numpy as np
+
+TRUST_REGIONS = ("penalty", "hard", "quadratic")
+
+
+@dataclass
+class GustoParameters:
+    delta0: float = 10.0
+    omega0: float = 10.0
+    omega_max: float = 1e10
+    rho0: float = 0.1
+    rho1: float = 0.3
+    beta_succ: float = 2.0
+    beta_fail: float = 0.5
+    gamma_fail: float = 5.0
+    max_iterations: int = 100
+    step_tolerance: float = 1e-6
+    trust_region_tolerance: float = 1e-6
+    constraint_tolerance: float = 1e-6
+    trust_region: str = "quadratic"
+    solver: str = "clarabel"
+    solver_options: dict = field(default_factory=dict)
+    time_limit: Optional[float] = None
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        positive = ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance")
+        for name in positive:
+            v = getattr(self, name)
+            if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
+                raise ValueError(f"parameters.{name} must be finite and > 0, got {v!r}")
+        for name in ("trust_region_tolerance", "constraint_tolerance"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"parameters.{name} must be finite and >= 0, got {v!r}")
+        if not 0.0 <= self.rho0 <= self.rho1:
+            raise ValueError(f"parameters.rho0 = {self.rho0} and rho1 = {self.rho1} must satisfy 0 <= rho0 <= rho1")
+        if not 0.0 < self.beta_fail < 1.0:
+            raise ValueError(f"parameters.beta_fail must be in (0, 1), got {self.beta_fail!r}")
+        if self.beta_succ < 1.0 or self.gamma_fail <= 1.0:
+            raise ValueError(
+                f"parameters.beta_succ must be >= 1 and gamma_fail > 1, got {self.beta_succ!r}, {self.gamma_fail!r}"
+            )
+        if self.omega0 < 1.0 or self.omega0 > self.omega_max:
+            raise ValueError(f"parameters.omega0 must be in [1, omega_max], got {self.omega0!r}")
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 1:
+            raise ValueError(f"parameters.max_iterations must be a positive integer, got {self.max_iterations!r}")
+        if self.trust_region not in TRUST_REGIONS:
+            raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
+        if self.time_limit is not None and (not np.isfinite(self.time_limit) or self.time_limit <= 0):
+            raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
+        if not isinstance(self.solver_options, dict):
+            raise ValueError(f"parameters.solver_options must be a dict, got {type(self.solver_options).__name__}")
+
+    def replace(self, **changes) -> "GustoParameters":
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return GustoParameters(**values)

@@ -1,0 +1,62 @@
+"""Penalised state constraints: the term G_b of the cost, sum_j max(0, g_j(x)).
+
+The paper (ref:Cost) keeps state constraints such as obstacle avoidance out of the hard
+constraints: G = G_a + omega G_b, with G_b a penalty that is zero where the constraints
+hold. In the LEOCP each row is linearised at the previous iterate and its hinge is written
+with a slack, s >= 0, s >= g(x_k) + dg/dx (x - x_k), at cost omega * w * s (w the knot's
+quadrature weight): an exact l1 penalty, so constraints that can be met are met exactly
+once omega is large enough.
+
+Anything with ``num_rows`` and ``evaluate`` is a penalty; obstacles (SceneGraph signed
+distances) implement the same interface with g = margin - signed distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from .autodiff import jacobian_x
+
+
+@runtime_checkable
+class StateConstraintPenalty(Protocol):
+    """g(x) <= 0 at every knot, penalised by omega * sum max(0, g)."""
+
+    name: str
+    num_rows: int
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values g (K, num_rows) and Jacobians dg/dx (K, num_rows, N) at the knots X (K, N).
+
+        Unused rows (e.g. obstacle pairs beyond a cut-off) may be returned as a very negative
+        value with a zero gradient: their hinge stays inactive.
+        """
+        ...
+
+
+@dataclass
+class FunctionPenalty:
+    """A penalty g(x) <= 0 from one function of a single state (float and AutoDiffXd)."""
+
+    function: Callable[[np.ndarray], np.ndarray]
+    num_rows: int
+    name: str = "penalty"
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        K, N = X.shape
+        G = np.empty((K, self.num_rows))
+        J = np.empty((K, self.num_rows, N))
+        for k in range(K):
+            g, dg = jacobian_x(self.function, X[k], f"penalty {self.name!r}")
+            if g.size != self.num_rows:
+                raise ValueError(f"penalty {self.name!r} returned {g.size} rows, declared num_rows = {self.num_rows}")
+            G[k], J[k] = g, dg
+        return G, J
+
+
+def hinge_total(G: np.ndarray, weights: np.ndarray) -> float:
+    """sum_k w_k sum_j max(0, g_kj): the discretised integral of G_b."""
+    return float(weights @ np.maximum(G, 0.0).sum(axis=1))

@@ -1,0 +1,108 @@
+"""The result of a solve: the trajectory, its status (Corollary 1) and the per-iteration history."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+
+class Status(enum.Enum):
+    """Termination of E-SCP. The first three are the outcomes of Corollary 1."""
+
+    CONVERGED = "converged"  # x_{k+1} = x_k to the step tolerance: a PMP stationary point
+    OMEGA_MAX_EXCEEDED = "omega_max_exceeded"  # omega > omega_max: only soft state constraints hold
+    ITERATION_LIMIT = "iteration_limit"  # the sequence was still moving when the budget ran out
+    TIME_LIMIT = "time_limit"
+    SOLVER_FAILURE = "solver_failure"  # a convex subproblem failed; the last good iterate is returned
+
+
+@dataclass
+class IterationRecord:
+    """One SCP iteration. Times are wall-clock seconds of each phase of this iteration."""
+
+    iteration: int
+    accepted: bool
+    cost: float  # true discrete cost of the candidate, without the penalty
+    penalty: float  # integral of G_b (unweighted) at the candidate
+    leocp_cost: float  # optimal value of the convex subproblem
+    delta: float  # trust region used for this subproblem
+    omega: float  # penalty weight used for this subproblem
+    rho: float
+    step: float  # relative step max|x - x_k| / max(1, max|x_k|) (with controls likewise)
+    dynamics_error: float  # max |r_k| of the nonlinear discrete dynamics at the candidate
+    manifold_error: float  # max |E(x)| at the candidate
+    time_linearize: float
+    time_constraints: float  # penalised constraints and pointwise constraints
+    time_update: float  # writing coefficients into the program
+    time_solve: float
+    note: str = ""
+
+    @property
+    def time_total(self) -> float:
+        return self.time_linearize + self.time_constraints + self.time_update + self.time_solve
+
+
+@dataclass
+class Duals:
+    """Lagrange multipliers of the last solved LEOCP, as Drake reports them.
+
+    Convention (Drake's ``GetDualSolution``, checked by finite differences in the tests): the
+    dual of an equality row a'z = b is the sensitivity dJ*/db of the optimal LEOCP cost.
+
+    - ``dynamics[k]`` (K-1, N): rows written as linearised r_k = 0, where a perturbation eps of
+      the right-hand side means x_{k+1} - x_k - h F(...) = eps. In the continuous limit
+      (How these relate to the PMP costates is the shooting method's business.)
+    - ``initial`` (N,): of x_0 = x0, i.e. dJ*/dx0.
+    - ``constraints[i]``: of G^i linearised = 0 (a perturbation of -G^i(x_k)).
+    """
+
+    dynamics: np.ndarray
+    initial: np.ndarray
+    constraints: list[np.ndarray]
+
+
+@dataclass
+class ScpResult:
+    status: Status
+    message: str
+    times: np.ndarray  # (K,)
+    states: np.ndarray  # (K, N)
+    controls: np.ndarray  # (K-1, m); control k is held over [t_k, t_{k+1})
+    iterations: int
+    cost: float
+    penalty: float
+    dynamics_error: float
+    manifold_error: float
+    constraint_errors: list[float]  # max |G^i(x(t_i))| per pointwise constraint
+    history: list[IterationRecord] = field(default_factory=list)
+    duals: Optional[Duals] = None
+    wall_time: float = 0.0
+    omega: float = 0.0
+    delta: float = 0.0
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    def phase_times(self) -> dict[str, float]:
+        """Total seconds per phase over all iterations."""
+        keys = ("time_linearize", "time_constraints", "time_update", "time_solve")
+        return {k[5:]: float(sum(getattr(r, k) for r in self.history)) for k in keys}
+
+    def summary(self) -> str:
+        phases = self.phase_times()
+        lines = [
+            f"status            {self.status.value}  ({self.message})" if self.message else f"status            {self.status.value}",
+            f"iterations        {self.iterations}",
+            f"cost              {self.cost:.6g}",
+            f"penalty (G_b)     {self.penalty:.3e}",
+            f"dynamics error    {self.dynamics_error:.3e}",
+            f"manifold error    {self.manifold_error:.3e}",
+            f"goal error        {max(self.constraint_errors, default=0.0):.3e}",
+            f"wall time         {self.wall_time:.3f} s  "
+            + "  ".join(f"{k} {v * 1e3:.1f} ms" for k, v in phases.items()),
+        ]
+        return "\n".join(lines)

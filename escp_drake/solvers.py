@@ -1,0 +1,72 @@
+"""Convex solvers selectable by name, with the tolerances hard dynamics need (Remark 1).
+
+The converged iterate satisfies the linearised dynamics only to the solver's feasibility
+tolerance, and that error becomes manifold error, so the defaults are tight.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pydrake.solvers import ClarabelSolver, GurobiSolver, MosekSolver, OsqpSolver, SolverInterface, SolverOptions
+
+# name -> (constructor, supports cones, default options)
+_SOLVERS = {
+    "clarabel": (
+        ClarabelSolver,
+        True,
+        {"tol_feas": 1e-11, "tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "max_iter": 200},
+    ),
+    "osqp": (
+        OsqpSolver,
+        False,
+        {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 40000, "polishing": 1},
+    ),
+    # Commercial solvers: selectable where Drake was built with them and a licence is found.
+    "mosek": (MosekSolver, True, {}),
+    "gurobi": (GurobiSolver, True, {}),
+}
+
+SOLVER_NAMES = tuple(_SOLVERS)
+
+
+@dataclass
+class ConvexSolver:
+    name: str
+    solver: SolverInterface
+    options: SolverOptions
+    supports_cones: bool
+
+
+def make_solver(name: str, overrides: dict | None = None) -> ConvexSolver:
+    """The Drake solver called ``name`` with the project's options, updated by ``overrides``."""
+    if not isinstance(name, str) or name.lower() not in _SOLVERS:
+        raise ValueError(f"parameters.solver = {name!r} is not a known solver; choose one of {SOLVER_NAMES}")
+    ctor, cones, defaults = _SOLVERS[name.lower()]
+    solver = ctor()
+    if not solver.available() or not solver.enabled():
+        raise ValueError(
+            f"parameters.solver = {name!r} is not available here (Drake build or licence missing); "
+            f"use 'clarabel' or 'osqp'"
+        )
+    opts = SolverOptions()
+    for key, value in {**defaults, **(overrides or {})}.items():
+        if isinstance(value, bool):
+            value = int(value)
+        opts.SetOption(solver.solver_id(), key, value)
+    return ConvexSolver(name.lower(), solver, opts, cones)
+
+
+def failure_message(result) -> str:
+    """The solver's own words for a failed solve."""
+    msg = str(result.get_solution_result())
+    try:
+        details = result.get_solver_details()
+        status = getattr(details, "status", None)
+        if status is None:
+            status = getattr(details, "status_val", None)
+        if status is not None:
+            msg += f" (solver status: {status})"
+    except Exception:  # details are optional; the SolutionResult alone is still the message
+        pass
+    return msg

@@ -1,0 +1,105 @@
+"""An embedded control-affine system: vector fields on R^N, a manifold residual, a control set.
+
+The paper's embedded dynamics (ref:AffineDynamicsRN)
+
+    x' = F(x, u) = F_0(x) + sum_j u_j F_j(x),    x in R^N,
+
+extend the dynamics of a manifold M inside R^N (M = E^{-1}(0)). E-SCP linearises F in R^N
+and never imposes E(x) = 0: hard dynamics keep the iterates on M (Remark 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from .autodiff import jacobian_xu
+from .control_set import ControlSet
+
+DynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+BatchDynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+BatchJacobianFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+ResidualFn = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class EmbeddedSystem:
+    """A drift control-affine system embedded in R^N.
+
+    Args:
+        name: a label for summaries.
+        state_dim: N, the ambient dimension.
+        control_dim: m.
+        dynamics: F(x, u) = F_0(x) + sum_j u_j F_j(x) for one knot. It must accept float
+            arrays and arrays of Drake ``AutoDiffXd`` (use numpy operations and ``np.empty(...,
+            dtype=x.dtype)`` rather than float literals in place), so that Jacobians come from
+            Drake autodiff.
+        manifold_residual: E(x) for one or many states (..., N) -> (..., r); M = E^{-1}(0).
+            It measures the manifold error and checks inputs; it never enters the program.
+        control_set: the convex set U.
+        batch_dynamics: optional numpy F over all knots, (K, N), (K, m) -> (K, N), for speed.
+        batch_jacobian: optional analytic Jacobians over all knots, (K, N), (K, m) ->
+            (dF/dx (K, N, N), dF/du (K, N, m)); checked against autodiff by
+            :meth:`jacobian_mismatch` (the test suite does it for every built-in system).
+    """
+
+    name: str
+    state_dim: int
+    control_dim: int
+    dynamics: DynamicsFn
+    manifold_residual: ResidualFn
+    control_set: ControlSet
+    batch_dynamics: Optional[BatchDynamicsFn] = None
+    batch_jacobian: Optional[BatchJacobianFn] = None
+
+    def __post_init__(self) -> None:
+        for field_name in ("state_dim", "control_dim"):
+            v = getattr(self, field_name)
+            if not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"system.{field_name} must be a positive integer, got {v!r}")
+        if not callable(self.dynamics):
+            raise ValueError(f"system.dynamics must be callable, got {self.dynamics!r}")
+        if not callable(self.manifold_residual):
+            raise ValueError(f"system.manifold_residual must be callable, got {self.manifold_residual!r}")
+        if not isinstance(self.control_set, ControlSet):
+            raise ValueError(f"system.control_set must be a ControlSet, got {type(self.control_set).__name__}")
+        if self.control_set.dim != self.control_dim:
+            raise ValueError(
+                f"system.control_set.dim = {self.control_set.dim} does not match control_dim = {self.control_dim}"
+            )
+
+    # -- evaluation over knots -------------------------------------------------------------
+    def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """F at each row of (X, U): (K, N), (K, m) -> (K, N)."""
+        if self.batch_dynamics is not None:
+            return np.asarray(self.batch_dynamics(X, U), dtype=float)
+        return np.array([np.asarray(self.dynamics(x, u), dtype=float) for x, u in zip(X, U)])
+
+    def f_and_jacobians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """F, dF/dx and dF/du at each row of (X, U): analytic when given, else Drake autodiff."""
+        if self.batch_jacobian is not None:
+            A, B = self.batch_jacobian(X, U)
+            return self.f(X, U), np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+        return self.autodiff_jacobians(X, U)
+
+    def autodiff_jacobians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        K, N, m = X.shape[0], self.state_dim, self.control_dim
+        F = np.empty((K, N))
+        A = np.empty((K, N, N))
+        B = np.empty((K, N, m))
+        for k in range(K):
+            F[k], A[k], B[k] = jacobian_xu(self.dynamics, X[k], U[k], "system.dynamics")
+        return F, A, B
+
+    def jacobian_mismatch(self, X: np.ndarray, U: np.ndarray) -> float:
+        """Largest |analytic - autodiff| entry of (dF/dx, dF/du, F) over the rows of (X, U)."""
+        F1, A1, B1 = self.f_and_jacobians(X, U)
+        F2, A2, B2 = self.autodiff_jacobians(X, U)
+        return float(max(np.abs(F1 - F2).max(), np.abs(A1 - A2).max(), np.abs(B1 - B2).max()))
+
+    def manifold_error(self, X: np.ndarray) -> float:
+        """max over rows of |E(x)|_inf (0 for a system on all of R^N)."""
+        E = np.asarray(self.manifold_residual(np.atleast_2d(X)), dtype=float)
+        return float(np.max(np.abs(E), initial=0.0))

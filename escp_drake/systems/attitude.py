@@ -1,0 +1,80 @@
+"""A rigid body's attitude on S^3 x R^3 inside R^7 (the rotational half of the paper's (Ex)).
+
+State (q, w): q a quaternion (w, x, y, z) as four plain coordinates, never normalised;
+w the body angular velocity. q' = 0.5 Omega(w) q, w' = J^-1 (u - w x J w), u the torque.
+Omega(w) is skew, so |q| is kept by the flow (and exactly by the midpoint rule).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..control_set import Ball, ControlSet
+from ..manifolds import quat_omega
+from ..system import EmbeddedSystem
+
+
+def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: float = np.inf) -> EmbeddedSystem:
+    J = np.diag(np.broadcast_to(np.asarray(inertia, dtype=float), (3,))) if np.ndim(inertia) <= 1 else np.asarray(inertia, dtype=float)
+    if J.shape != (3, 3) or np.linalg.eigvalsh(0.5 * (J + J.T)).min() <= 0:
+        raise ValueError(f"inertia must be a positive-definite 3x3 matrix (or its diagonal), got {inertia!r}")
+    Jinv = np.linalg.inv(J)
+
+    def dynamics(x, u):
+        q, w = x[:4], x[4:7]
+        qdot = 0.5 * quat_omega(w) @ q
+        wdot = Jinv @ (np.asarray(u) - np.cross(w, J @ w))
+        return np.concatenate([qdot, wdot])
+
+    def batch_dynamics(X, U):
+        q, w = X[:, :4], X[:, 4:7]
+        qdot = 0.5 * np.einsum("kij,kj->ki", _omega_batch(w), q)
+        wdot = (U - np.cross(w, w @ J.T)) @ Jinv.T
+        return np.concatenate([qdot, wdot], axis=1)
+
+    def batch_jacobian(X, U):
+        K = X.shape[0]
+        q, w = X[:, :4], X[:, 4:7]
+        A = np.zeros((K, 7, 7))
+        A[:, :4, :4] = 0.5 * _omega_batch(w)
+        # d(Omega(w) q)/dw: column j is Omega(e_j) q
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = 1.0
+            A[:, :4, 4 + j] = 0.5 * q @ quat_omega(e).T
+        Jw = w @ J.T
+        # d(w x Jw)/dw = [w]x J - [Jw]x
+        A[:, 4:, 4:] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(Jw))
+        B = np.zeros((K, 7, 3))
+        B[:, 4:, :] = Jinv
+        return A, B
+
+    controls = ControlSet(dim=3) if not np.isfinite(torque_limit) else ControlSet(dim=3, balls=[Ball((0, 1, 2), torque_limit)])
+    return EmbeddedSystem(
+        name="rigid-body attitude S^3 x R^3",
+        state_dim=7,
+        control_dim=3,
+        dynamics=dynamics,
+        manifold_residual=lambda X: np.sum(np.asarray(X)[..., :4] ** 2, axis=-1, keepdims=True) - 1.0,
+        control_set=controls,
+        batch_dynamics=batch_dynamics,
+        batch_jacobian=batch_jacobian,
+    )
+
+
+def _skew_batch(v: np.ndarray) -> np.ndarray:
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def _omega_batch(w: np.ndarray) -> np.ndarray:
+    O = np.zeros(w.shape[:-1] + (4, 4))
+    wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]
+    O[..., 0, 1], O[..., 0, 2], O[..., 0, 3] = -wx, -wy, -wz
+    O[..., 1, 0], O[..., 1, 2], O[..., 1, 3] = wx, wz, -wy
+    O[..., 2, 0], O[..., 2, 1], O[..., 2, 3] = wy, -wz, wx
+    O[..., 3, 0], O[..., 3, 1], O[..., 3, 2] = wz, wy, -wx
+    return O

@@ -1,0 +1,84 @@
+"""GuSTO's acceptance ratio and its trust-region and penalty-weight updates.
+
+The ratio of the authors' code: the error of the linearisation at the candidate, relative to
+the size of the linearised quantities,
+
+    rho = (sum_k ||r_k(x, u)|| + sum |g(x) - g_lin(x)|) / (sum_k ||x_{k+1} - x_k|| + sum |g_lin(x)|),
+
+where r_k is the nonlinear discrete dynamics residual (its linearisation is zero at the
+candidate, since the LEOCP holds it hard) and g the penalised constraint rows. A bilinear
+model error is second order in the step, so rho shrinks with Delta: the test of
+"did the model predict the truth" that an actual/predicted cost ratio asks is replaced by
+"is the model still valid here", which does not crawl when the cost barely changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .parameters import GustoParameters
+
+
+def acceptance_ratio(
+    dyn_residual: np.ndarray,
+    X_new: np.ndarray,
+    pen_new: np.ndarray,
+    pen_lin: np.ndarray,
+) -> float:
+    num = float(np.linalg.norm(dyn_residual, axis=1).sum())
+    den = float(np.linalg.norm(np.diff(X_new, axis=0), axis=1).sum())
+    if pen_new.size:
+        # Only rows whose hinge is or would be active matter to the cost.
+        active = (pen_new > 0) | (pen_lin > 0)
+        num += float(np.abs(pen_new - pen_lin)[active].sum())
+        den += float(np.abs(pen_lin)[active].sum())
+    if den <= 0.0:
+        return 0.0 if num <= 0.0 else np.inf
+    return num / den
+
+
+@dataclass
+class TrustRegionState:
+    """Delta, omega and the trust-region penalty weight, and the decision on one candidate.
+
+    The penalty trust region has a weight of its own (``tr_weight``, starting at omega0):
+    with one omega for both hinges, an obstacle that the linearisation says needs a step
+    longer than Delta keeps both violated at every omega, and omega runs to omega_max.
+    """
+
+    delta: float
+    omega: float
+    tr_weight: float
+
+    def decide(
+        self,
+        params: GustoParameters,
+        rho: float,
+        trust_region_violated: bool,
+        constraints_violated: bool,
+    ) -> tuple[bool, str]:
+        """Accept or reject a candidate and update (Delta, omega, omega_tr); returns (accepted, note).
+
+        rho decides acceptance. A rejected candidate that also left the penalty trust region
+        raises its weight: rejecting every such candidate outright (GuSTO's rule) loops
+        forever when the hard goal rows cannot be reached from inside the region.
+        """
+        if rho > params.rho1:
+            self.delta *= params.beta_fail
+            note = f"rho {rho:.3g} > rho1: Delta shrunk"
+            if trust_region_violated:
+                self.tr_weight *= params.gamma_fail
+                note += ", trust-region weight raised"
+            return False, note
+        note = "accepted"
+        if rho < params.rho0 and not trust_region_violated:
+            # The paper bounds Delta by Delta0. The quadratic trust region is a proximal
+            # weight 1/Delta that never binds, so there the cap would only slow the tail.
+            cap = np.inf if params.trust_region == "quadratic" else params.delta0
+            self.delta = min(params.beta_succ * self.delta, cap)
+        if constraints_violated:
+            self.omega *= params.gamma_fail
+            note += ", penalised constraints violated: omega raised"
+        return True, note

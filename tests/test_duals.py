@@ -1,0 +1,71 @@
+"""The sign convention of the returned duals, checked by finite differences of the LEOCP's optimal value."""
+
+import numpy as np
+
+from escp_drake import GustoSolver, Status
+
+from conftest import torus_problem
+
+
+def _converged_leocp():
+    problem, _, _ = torus_problem(n=2, K=20, T=5.0, seed=11)
+    solver = GustoSolver(problem)
+    result = solver.solve()
+    assert result.status is Status.CONVERGED
+    lin, _, _ = solver._evaluate(result.states, result.controls)
+    b = solver.builder
+    b.update(lin, result.delta, result.omega, result.omega)
+    sol = b.solve()
+    assert sol.success
+    return problem, b, sol, b.duals(sol.result)
+
+
+def _value(builder):
+    sol = builder.solve()
+    assert sol.success
+    return sol.cost
+
+
+def test_duals_are_sensitivities_of_the_optimal_cost():
+    problem, b, sol, (dyn, ini, cons) = _converged_leocp()
+    assert np.abs(dyn).max() > 1e-3  # not trivially zero
+    eps = 1e-5
+
+    # initial state: x_0 = x0 + eps e_j
+    ev = b.initial.evaluator()
+    for j in (0, 3):
+        vals = []
+        for s in (+1, -1):
+            rhs = problem.x0.copy()
+            rhs[j] += s * eps
+            ev.UpdateCoefficients(np.eye(problem.system.state_dim), rhs)
+            vals.append(_value(b))
+        ev.UpdateCoefficients(np.eye(problem.system.state_dim), problem.x0)
+        assert abs((vals[0] - vals[1]) / (2 * eps) - ini[j]) < 1e-4 * max(1.0, abs(ini[j]))
+
+    # dynamics rows: linearised r_k = eps
+    ev = b.dynamics.evaluator()
+    A, rhs0 = ev.get_sparse_A(), ev.lower_bound().copy()
+    N = problem.system.state_dim
+    for k, i in ((0, 1), (7, 2), (18, 3)):
+        vals = []
+        for s in (+1, -1):
+            rhs = rhs0.copy()
+            rhs[k * N + i] += s * eps
+            ev.UpdateCoefficients(A.tocsc(), rhs)
+            vals.append(_value(b))
+        fd = (vals[0] - vals[1]) / (2 * eps)
+        assert abs(fd - dyn[k, i]) < 1e-4 * max(1.0, abs(dyn[k, i]))
+    ev.UpdateCoefficients(A.tocsc(), rhs0)
+
+    # goal rows: C x_K = rhs + eps
+    ev = b.constraints[0].evaluator()
+    C, g0 = ev.GetDenseA(), ev.lower_bound().copy()
+    for j in range(C.shape[0]):
+        vals = []
+        for s in (+1, -1):
+            g = g0.copy()
+            g[j] += s * eps
+            ev.UpdateCoefficients(C, g)
+            vals.append(_value(b))
+        assert abs((vals[0] - vals[1]) / (2 * eps) - cons[0][j]) < 1e-4 * max(1.0, abs(cons[0][j]))

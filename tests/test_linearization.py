@@ -1,0 +1,75 @@
+"""The LEOCP's rows against finite differences of the nonlinear problem, and analytic against autodiff Jacobians."""
+
+import numpy as np
+import pytest
+
+from escp_drake import GustoSolver, discretization
+from escp_drake.examples import attitude_slew, point_mass, torus_arm
+from escp_drake.systems import double_integrator, rigid_body_attitude, torus_kinematics
+
+SYSTEMS = {
+    "torus": lambda: torus_kinematics(4, 1.0),
+    "double_integrator": lambda: double_integrator(3, 2.0),
+    "attitude": lambda: rigid_body_attitude(np.array([0.1, 0.2, 0.3])),
+}
+
+
+def _random_point(system, rng, K=6):
+    return rng.standard_normal((K, system.state_dim)), rng.standard_normal((K, system.control_dim))
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_analytic_jacobians_match_autodiff(name):
+    system = SYSTEMS[name]()
+    X, U = _random_point(system, np.random.default_rng(0))
+    assert system.jacobian_mismatch(X, U) < 1e-12
+
+
+@pytest.mark.parametrize("name", sorted(SYSTEMS))
+def test_autodiff_jacobians_match_finite_differences(name):
+    system = SYSTEMS[name]()
+    X, U = _random_point(system, np.random.default_rng(1), K=1)
+    F, A, B = system.autodiff_jacobians(X, U)
+    eps = 1e-6
+    for j in range(system.state_dim):
+        dx = np.zeros_like(X)
+        dx[0, j] = eps
+        fd = (system.f(X + dx, U) - system.f(X - dx, U))[0] / (2 * eps)
+        assert np.allclose(fd, A[0, :, j], atol=1e-8)
+    for j in range(system.control_dim):
+        du = np.zeros_like(U)
+        du[0, j] = eps
+        fd = (system.f(X, U + du) - system.f(X, U - du))[0] / (2 * eps)
+        assert np.allclose(fd, B[0, :, j], atol=1e-8)
+
+
+@pytest.mark.parametrize("scheme", ["midpoint", "trapezoidal"])
+@pytest.mark.parametrize("make", [torus_arm, attitude_slew, point_mass], ids=["torus", "attitude", "point_mass"])
+def test_leocp_dynamics_rows_match_finite_differences(make, scheme):
+    problem = make(seed=4, num_knots=12, discretization=scheme)
+    rng = np.random.default_rng(2)
+    K, N, m = problem.num_knots, problem.system.state_dim, problem.system.control_dim
+    X = problem.default_guess()[0] + 0.1 * rng.standard_normal((K, N))
+    U = 0.1 * rng.standard_normal((K - 1, m))
+    solver = GustoSolver(problem)
+    lin, _, _ = solver._evaluate(X, U)
+    solver.builder.update(lin, 1.0, 10.0, 10.0)
+    evaluator = solver.builder.dynamics.evaluator()
+    A = evaluator.get_sparse_A().toarray()
+    b = evaluator.lower_bound()
+    assert np.array_equal(evaluator.lower_bound(), evaluator.upper_bound())
+    z = np.concatenate([X.reshape(-1), U.reshape(-1)])
+    h = problem.steps
+
+    def r(zz):
+        return discretization.residual(problem.system, scheme, zz[: K * N].reshape(K, N), zz[K * N :].reshape(K - 1, m), h).reshape(-1)
+
+    # the rows are r(z_ref) + J (z - z_ref) = 0, i.e. A = J and A z_ref - b = r(z_ref)
+    assert np.allclose(A @ z - b, r(z), atol=1e-12)
+    eps = 1e-6
+    J = np.empty_like(A)
+    for j in range(z.size):
+        dz = np.zeros_like(z)
+        dz[j] = eps
+        J[:, j] = (r(z + dz) - r(z - dz)) / (2 * eps)
+    assert np.max(np.abs(A - J)) < 1e-7
