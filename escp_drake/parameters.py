@@ -1,23 +1,35 @@
 """All parameters of the SCP procedure (GuSTO) in one object, with the defaults chosen here.
 
-Meaning (Bonalli et al. 2019, GuSTO, as run by the E-SCP paper):
-- trust region: the LEOCP penalises omega_tr * h(||x - x_k||^2 - Delta) per knot
-  (ref:Cost_k; omega_tr starts at omega0 and has its own gamma_fail increases), with h(s) = max(0, s) written exactly with a slack and a rotated Lorentz
-  cone (``trust_region="penalty"``, needs a conic solver); ``"hard"`` imposes
-  ||x - x_k||^2 <= Delta instead; ``"quadratic"`` adds (omega / Delta) ||x - x_k||^2 (a QP,
-  for OSQP).
-- acceptance ratio rho = (sum of |nonlinear - linearised| over the dynamics residuals and
-  penalised constraint rows) / (sum of |linearised|), as in the authors' code. A candidate
-  rejected for its rho that also left the penalty trust region raises omega_tr by
-  gamma_fail; rho > rho1 rejects a candidate and shrinks Delta by beta_fail; rho < rho0
-  accepts it and grows Delta by beta_succ (capped at Delta0); in between, accepts it. An
-  accepted iterate that violates the penalised constraints raises omega by gamma_fail.
-- termination (Corollary 1): omega > omega_max -> only soft constraints hold;
-  a relative step below step_tolerance -> stationary point; iteration or time limit.
+Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
 
-Defaults, chosen by measurement on the arm-sized torus and the attitude problems
-(scripts/bench_iteration.py): the authors' Delta0 ranges over 1..1000 by model; here
-Delta is per knot in squared state units and 10 works for unit-scale embeddings.
+- trust region, per knot, in squared state units (``trust_region``):
+  ``"penalty"`` (default, the paper's ref:Cost_k): omega_tr * h(||x - x_k||^2 - Delta) with
+  h(s) = max(0, s), written exactly with a slack and a rotated Lorentz cone (conic solver);
+  ``"hard"``: ||x - x_k||^2 <= Delta; ``"quadratic"``: (w_k / Delta) ||x - x_k||^2, a
+  proximal term, so the LEOCP is a QP that OSQP can solve; there Delta is a weight, not a
+  radius, and delta0 = 10 suits unit-scale costs (0.5 makes it crawl). 0 < Delta <= delta0.
+- acceptance ratio rho = (sum of |nonlinear - linearised| over the dynamics residuals and
+  active penalised rows) / (sum of |linearised|), as in the authors' code (trust_region.py).
+  rho > rho1 rejects the candidate and shrinks Delta by beta_fail (and raises omega_tr by
+  gamma_fail if the candidate also left the penalty trust region); rho < rho0 accepts it
+  and grows Delta by beta_succ up to delta0; in between, accepts it. An accepted iterate
+  that violates the penalised constraints raises omega by gamma_fail.
+- termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
+  step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
+  stationary point; max_iterations or time_limit.
+
+Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
+T^7 rest-to-rest, attitude slews, a point on S^2):
+- delta0 = 0.5: median 10 iterations on T^7 against 14 for 10 (the authors' range 1..1000
+  is for their scalings); rho1 = 0.3: 0.5 accepted a step that left the torus far enough
+  (|x| ~ 0.1) to lose controllability, then the LEOCP went unbounded.
+- "penalty" trust region: the ball-shaped regions took 4-5 iterations on the attitude slews
+  where the quadratic one took 70-100 (its weight is relative to the cost's scale, which
+  there is small); "quadratic" solves about 2x faster per iteration on T^7 (a QP) and is the
+  one that converged on a unicycle (R^2 x S^1), where the ball-shaped regions cycled.
+- step_tolerance = 1e-6: the dynamics residual after a step of size s is O(s^2), so this
+  leaves dynamics errors near 1e-14 and manifold errors near 1e-13 on T^7.
+- Clarabel: 9-20 ms per arm-sized LEOCP against 16-165 ms for Drake's OSQP (solvers.py).
 """
 
 from __future__ import annotations
@@ -32,7 +44,7 @@ TRUST_REGIONS = ("penalty", "hard", "quadratic")
 
 @dataclass
 class GustoParameters:
-    delta0: float = 10.0
+    delta0: float = 0.5
     omega0: float = 10.0
     omega_max: float = 1e10
     rho0: float = 0.1
@@ -44,7 +56,7 @@ class GustoParameters:
     step_tolerance: float = 1e-6
     trust_region_tolerance: float = 1e-6
     constraint_tolerance: float = 1e-6
-    trust_region: str = "quadratic"
+    trust_region: str = "penalty"
     solver: str = "clarabel"
     solver_options: dict = field(default_factory=dict)
     time_limit: Optional[float] = None

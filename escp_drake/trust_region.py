@@ -74,10 +74,8 @@ class TrustRegionState:
             return False, note
         note = "accepted"
         if rho < params.rho0 and not trust_region_violated:
-            # The paper bounds Delta by Delta0. The quadratic trust region is a proximal
-            # weight 1/Delta that never binds, so there the cap would only slow the tail.
-            cap = np.inf if params.trust_region == "quadratic" else params.delta0
-            self.delta = min(params.beta_succ * self.delta, cap)
+            self.delta = min(params.beta_succ * self.delta, params.delta0)
+
         if constraints_violated:
             self.omega *= params.gamma_fail
             note += ", penalised constraints violated: omega raised"

@@ -24,14 +24,17 @@ def test_midpoint_keeps_the_unit_quaternion_exactly():
     assert result.manifold_error <= 1e-10
     assert quat_angle_between(result.states[-1, :4], _goal_attitude(problem)) < 1e-7
     assert np.max(np.abs(w[-1])) < 1e-9
-    # nothing in the program constrains |q|: every nonlinear (conic) binding is on controls only
+    # nothing in the program constrains |q|: besides the trust region (on the step x - x_k),
+    # every conic binding is on controls only
     from escp_drake import GustoSolver
 
     solver = GustoSolver(problem)
     prog = solver.prog
     q_vars = {v.get_id() for v in solver.builder.X[:, :4].reshape(-1)}
-    cones = list(prog.lorentz_cone_constraints()) + list(prog.rotated_lorentz_cone_constraints())
-    assert cones  # the torque ball
+    # the rotated cones are the trust region's, one per knot after the first
+    assert len(prog.rotated_lorentz_cone_constraints()) == len(solver.builder.tr_bindings) == problem.num_knots - 1
+    cones = prog.lorentz_cone_constraints()
+    assert len(cones) == problem.num_knots - 1  # the torque ball
     for binding in cones:
         assert not q_vars & {v.get_id() for v in binding.variables()}
     assert not prog.generic_constraints() and not prog.quadratic_constraints()

@@ -98,7 +98,7 @@ def test_ball_control_set_with_a_qp_solver_is_refused():
 
     problem = attitude_slew(seed=0, num_knots=10)
     with pytest.raises(ValueError, match=r"system\.control_set has Euclidean balls.*'osqp'"):
-        GustoSolver(problem, GustoParameters(solver="osqp"))
+        GustoSolver(problem, GustoParameters(solver="osqp", trust_region="quadratic"))
 
 
 def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
@@ -114,7 +114,7 @@ def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
 
 def test_iteration_limit_returns_the_last_accepted_iterate():
     problem, _, _ = torus_problem(seed=3)
-    ok = solve(problem, GustoParameters(max_iterations=3))
+    ok = solve(problem, GustoParameters(max_iterations=7))
     assert ok.status is Status.ITERATION_LIMIT
     accepted = [r for r in ok.history if r.accepted]
     assert accepted

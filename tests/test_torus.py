@@ -48,16 +48,17 @@ def test_history_is_recorded(torus):
 @pytest.mark.parametrize("trust_region", ["penalty", "hard", "quadratic"])
 def test_trust_region_modes_agree(trust_region):
     problem, _, _ = torus_problem(seed=5)
-    ref = solve(problem, GustoParameters(trust_region="quadratic"))
-    res = solve(problem, GustoParameters(trust_region=trust_region))
+    ref = solve(problem)
+    # the quadratic region's Delta is a proximal weight 1/Delta, not a radius: it wants a larger delta0
+    res = solve(problem, GustoParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5))
     assert res.status is Status.CONVERGED
     assert np.allclose(res.controls, ref.controls, atol=1e-6)
 
 
 def test_osqp_and_clarabel_give_the_same_solution():
     problem, _, _ = torus_problem(seed=7)
-    a = solve(problem, GustoParameters(solver="clarabel", trust_region="quadratic"))
-    b = solve(problem, GustoParameters(solver="osqp", trust_region="quadratic"))
+    a = solve(problem, GustoParameters(solver="clarabel", trust_region="quadratic", delta0=10.0))
+    b = solve(problem, GustoParameters(solver="osqp", trust_region="quadratic", delta0=10.0))
     assert a.status is b.status is Status.CONVERGED
     assert np.allclose(a.states, b.states, atol=1e-6)
     assert np.allclose(a.controls, b.controls, atol=1e-6)

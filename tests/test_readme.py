@@ -1,0 +1,29 @@
+"""The README's worked example runs as written and does what it says."""
+
+import pathlib
+import re
+
+import numpy as np
+
+from escp_drake import Status
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_example_runs_and_converges():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    assert blocks, "no python block in the README"
+    scope: dict = {}
+    exec(compile(blocks[0], "README.md", "exec"), scope)
+    result, pf, arc, T = scope["result"], scope["pf"], scope["arc"], scope["T"]
+    assert result.status is Status.CONVERGED
+    assert result.manifold_error < 1e-10
+    assert np.allclose(result.states[-1], pf, atol=1e-7)
+    assert abs(result.cost / (arc**2 / T) - 1.0) < 1e-3
+    assert np.max(np.linalg.norm(result.controls, axis=1)) <= 0.5 + 1e-7
+
+
+def test_readme_test_command_is_the_ci_command():
+    ci = (README.parent / ".ci" / "run").read_text()
+    cmd = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q"
+    assert cmd in README.read_text() and cmd in ci
