@@ -25,8 +25,9 @@ T^7 rest-to-rest, attitude slews, a point on S^2):
   (|x| ~ 0.1) to lose controllability, then the LEOCP went unbounded.
 - "penalty" trust region: the ball-shaped regions took 4-5 iterations on the attitude slews
   where the quadratic one took 70-100 (its weight is relative to the cost's scale, which
-  there is small); "quadratic" solves about 2x faster per iteration on T^7 (a QP) and is the
-  one that converged on a unicycle (R^2 x S^1), where the ball-shaped regions cycled.
+  there is small); on T^7 "quadratic" solves 2.5x faster per iteration (8 ms, a QP) but
+  took a median 81 iterations to the ball's 9. It is the one that converged on a unicycle
+  (R^2 x S^1), where the ball-shaped regions cycled between two iterates.
 - step_tolerance = 1e-6: the dynamics residual after a step of size s is O(s^2), so this
   leaves dynamics errors near 1e-14 and manifold errors near 1e-13 on T^7.
 - Clarabel: 9-20 ms per arm-sized LEOCP against 16-165 ms for Drake's OSQP (solvers.py).
