@@ -4,33 +4,71 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
+
+SCENE_DEMOS = ("manipulator", "spacecraft")
+
+
+def _build(example: str, seed: int, scene: str | None):
+    """(problem, penalty for the minimum signed distance or None) of a demo."""
+    if example == "manipulator":
+        from .systems.arm import arm_problem
+
+        problem, _ = arm_problem(scene=scene or "table_shelves", seed=seed)
+        return problem, problem.penalties[0]
+    if example == "spacecraft":
+        from .systems.spacecraft import spacecraft_problem
+
+        problem, _ = spacecraft_problem(scene=scene or "iss_module", seed=seed)
+        return problem, problem.penalties[0]
+    from .examples import EXAMPLES
+
+    return EXAMPLES[example](seed=seed), None
 
 
 def _demo(args: argparse.Namespace) -> int:
     from . import GustoParameters, solve
     from .examples import EXAMPLES
 
-    if args.example not in EXAMPLES:
-        print(f"unknown example {args.example!r}; choose one of {sorted(EXAMPLES)}", file=sys.stderr)
+    names = list(SCENE_DEMOS) + sorted(EXAMPLES)
+    if args.example not in names:
+        print(f"unknown example {args.example!r}; choose one of {names}", file=sys.stderr)
         return 2
-    problem = EXAMPLES[args.example](seed=args.seed)
-    params = GustoParameters(verbose=args.verbose, solver=args.solver)
+    if args.scene is not None and args.example not in SCENE_DEMOS:
+        print(f"--scene applies to {SCENE_DEMOS} only", file=sys.stderr)
+        return 2
+    try:
+        t0 = time.perf_counter()
+        problem, collisions = _build(args.example, args.seed, args.scene)
+        t_build = time.perf_counter() - t0
+        params = GustoParameters(verbose=args.verbose, solver=args.solver)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     result = solve(problem, params)
+    default_scene = "table_shelves" if args.example == "manipulator" else "iss_module"
+    scene = f", scene {args.scene or default_scene}" if collisions else ""
     print(f"example           {args.example} ({problem.system.name}, N = {problem.system.state_dim}, "
           f"m = {problem.system.control_dim}, {problem.num_knots} knots, T = {problem.horizon:g} s, "
-          f"{problem.discretization} rule)")
+          f"{problem.discretization} rule{scene}, seed {args.seed})")
     print(result.summary())
+    if collisions is not None:
+        print(f"min signed dist   {collisions.min_distance(result.states):.4f} m at the knots "
+              f"(straight-line guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)")
+    print(f"solve time        {result.wall_time:.3f} s (building the problem: {t_build:.3f} s)")
     return 0 if result.converged else 1
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="escp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="solve a built-in example and print a summary")
-    demo.add_argument("example", nargs="?", default="torus", help="torus (default), attitude or double-integrator")
-    demo.add_argument("--seed", type=int, default=0)
+    demo = sub.add_parser("demo", help="solve a built-in problem and print a summary")
+    demo.add_argument("example", nargs="?", default="manipulator",
+                      help="manipulator (default), spacecraft, torus, attitude or double-integrator")
+    demo.add_argument("--seed", type=int, default=1, help="instance seed (default 1)")
+    demo.add_argument("--scene", default=None, help="scene name in models/scenes or path to a scene JSON file")
     demo.add_argument("--solver", default="clarabel")
     demo.add_argument("--verbose", "-v", action="store_true", help="one line per SCP iteration")
     args = parser.parse_args(argv)

@@ -108,6 +108,7 @@ class GustoSolver:
         state = TrustRegionState(params.delta0, params.omega0, params.omega0)
         history: list[IterationRecord] = []
         duals: Optional[Duals] = None
+        X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
         w = p.knot_weights
 
@@ -135,8 +136,18 @@ class GustoSolver:
             step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
             tr_excess = float(np.max(np.sum(dX**2, axis=1)) - state.delta)
             tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(state.delta, 1.0)
+            tr_binding = tr_excess > -0.01 * state.delta
+            # omega rises only when the subproblem itself chose to violate the linearised rows
+            # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
+            # with zero slacks is linearisation error, which the next iterations remove.
+            lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > params.constraint_tolerance
             pen_violated = bool(cand.penalty_values.size) and float(np.max(cand.penalty_values)) > params.constraint_tolerance
             stationary = finite and step <= params.step_tolerance and not tr_violated
+            # GuSTO's rho alone accepted steps that went back and forth between two iterates
+            # for ever (seen on the arm among obstacles and on a unicycle): a candidate that
+            # returns next to the iterate before the current one is a cycle, and is rejected.
+            cycling = X_prev is not None and (
+                np.max(np.abs(sol.X - X_prev)) < 0.1 * max(np.max(np.abs(dX)), 1e-300))
 
             if stationary:
                 accepted, note = True, "stationary"
@@ -144,7 +155,8 @@ class GustoSolver:
                     state.omega *= params.gamma_fail
                     note += ", penalised constraints violated: omega raised"
             else:
-                accepted, note = state.decide(params, rho, tr_violated, pen_violated)
+                # with the step held back by the trust region, omega is not what keeps the rows violated
+                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling)
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(
@@ -163,9 +175,9 @@ class GustoSolver:
             if callback is not None:
                 callback(rec)
             if accepted:
+                X_prev = X
                 X, U, lin = sol.X, sol.U, cand
-                d, i0, cs = builder.duals(sol.result)
-                duals = Duals(d, i0, cs)
+                duals = Duals(*builder.duals(sol.result))
             if state.omega > params.omega_max:
                 status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
                 break

@@ -12,8 +12,9 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   active penalised rows) / (sum of |linearised|), as in the authors' code (trust_region.py).
   rho > rho1 rejects the candidate and shrinks Delta by beta_fail (and raises omega_tr by
   gamma_fail if the candidate also left the penalty trust region); rho < rho0 accepts it
-  and grows Delta by beta_succ up to delta0; in between, accepts it. An accepted iterate
-  that violates the penalised constraints raises omega by gamma_fail.
+  and grows Delta by beta_succ up to delta0; in between, accepts it. An accepted candidate
+  whose LEOCP slacks are non-zero (the linearised penalised rows violated: omega too weak)
+  raises omega by gamma_fail, and so does a stationary point that violates the rows.
 - termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
   step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
   stationary point; max_iterations or time_limit.

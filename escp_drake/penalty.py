@@ -60,3 +60,25 @@ class FunctionPenalty:
 def hinge_total(G: np.ndarray, weights: np.ndarray) -> float:
     """sum_k w_k sum_j max(0, g_kj): the discretised integral of G_b."""
     return float(weights @ np.maximum(G, 0.0).sum(axis=1))
+
+
+@dataclass
+class LinearPenalty:
+    """Rows g(x) = A x - b <= 0, the same at every knot (e.g. joint limits on a circle)."""
+
+    A: np.ndarray
+    b: np.ndarray
+    name: str = "linear penalty"
+
+    def __post_init__(self) -> None:
+        self.A = np.atleast_2d(np.asarray(self.A, dtype=float))
+        self.b = np.asarray(self.b, dtype=float).reshape(-1)
+        if self.b.shape != (self.A.shape[0],) or not (np.isfinite(self.A).all() and np.isfinite(self.b).all()):
+            raise ValueError(f"penalty {self.name!r}: A {self.A.shape} and b {self.b.shape} must be finite and agree")
+
+    @property
+    def num_rows(self) -> int:
+        return self.A.shape[0]
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return X @ self.A.T - self.b, np.broadcast_to(self.A, (X.shape[0],) + self.A.shape)

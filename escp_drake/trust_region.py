@@ -3,10 +3,11 @@
 The ratio of the authors' code: the error of the linearisation at the candidate, relative to
 the size of the linearised quantities,
 
-    rho = (sum_k ||r_k(x, u)|| + sum |g(x) - g_lin(x)|) / (sum_k ||x_{k+1} - x_k|| + sum |g_lin(x)|),
+    rho = (sum_k ||r_k(x, u)|| + sum_k |G_b(x_k) - G_b,lin(x_k)|) / (sum_k ||x_{k+1} - x_k|| + sum_k G_b,lin(x_k)),
 
 where r_k is the nonlinear discrete dynamics residual (its linearisation is zero at the
-candidate, since the LEOCP holds it hard) and g the penalised constraint rows. A bilinear
+candidate, since the LEOCP holds it hard) and G_b(x_k) = sum_j max(0, g_j(x_k)) the hinge sum
+of the penalised rows at knot k. A bilinear
 model error is second order in the step, so rho shrinks with Delta: the test of
 "did the model predict the truth" that an actual/predicted cost ratio asks is replaced by
 "is the model still valid here", which does not crawl when the cost barely changes.
@@ -30,10 +31,12 @@ def acceptance_ratio(
     num = float(np.linalg.norm(dyn_residual, axis=1).sum())
     den = float(np.linalg.norm(np.diff(X_new, axis=0), axis=1).sum())
     if pen_new.size:
-        # Only rows whose hinge is or would be active matter to the cost.
-        active = (pen_new > 0) | (pen_lin > 0)
-        num += float(np.abs(pen_new - pen_lin)[active].sum())
-        den += float(np.abs(pen_lin)[active].sum())
+        # Compared knot by knot through the hinge sums G_b(x_k): only active rows matter to the
+        # cost, and a row may stand for another pair (say, another obstacle) at the candidate.
+        gb_new = np.maximum(pen_new, 0.0).sum(axis=1)
+        gb_lin = np.maximum(pen_lin, 0.0).sum(axis=1)
+        num += float(np.abs(gb_new - gb_lin).sum())
+        den += float(gb_lin.sum())
     if den <= 0.0:
         return 0.0 if num <= 0.0 else np.inf
     return num / den
@@ -58,6 +61,7 @@ class TrustRegionState:
         rho: float,
         trust_region_violated: bool,
         constraints_violated: bool,
+        cycling: bool = False,
     ) -> tuple[bool, str]:
         """Accept or reject a candidate and update (Delta, omega, omega_tr); returns (accepted, note).
 
@@ -65,11 +69,12 @@ class TrustRegionState:
         raises its weight: rejecting every such candidate outright (GuSTO's rule) loops
         forever when the hard goal rows cannot be reached from inside the region.
         """
-        if rho > params.rho1:
+        if rho > params.rho1 or cycling:
             self.delta *= params.beta_fail
-            note = f"rho {rho:.3g} > rho1: Delta shrunk"
+            note = f"rho {rho:.3g} > rho1: Delta shrunk" if rho > params.rho1 else "back to the previous iterate: Delta shrunk"
             if trust_region_violated:
-                self.tr_weight *= params.gamma_fail
+                # capped: past omega_max the subproblem only gets ill-conditioned
+                self.tr_weight = min(self.tr_weight * params.gamma_fail, params.omega_max)
                 note += ", trust-region weight raised"
             return False, note
         note = "accepted"
@@ -78,5 +83,5 @@ class TrustRegionState:
 
         if constraints_violated:
             self.omega *= params.gamma_fail
-            note += ", penalised constraints violated: omega raised"
+            note += ", linearised penalised rows violated: omega raised"
         return True, note

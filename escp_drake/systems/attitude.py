@@ -14,10 +14,15 @@ from ..manifolds import quat_omega
 from ..system import EmbeddedSystem
 
 
-def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: float = np.inf) -> EmbeddedSystem:
+def inertia_matrix(inertia: np.ndarray | float) -> np.ndarray:
     J = np.diag(np.broadcast_to(np.asarray(inertia, dtype=float), (3,))) if np.ndim(inertia) <= 1 else np.asarray(inertia, dtype=float)
     if J.shape != (3, 3) or np.linalg.eigvalsh(0.5 * (J + J.T)).min() <= 0:
         raise ValueError(f"inertia must be a positive-definite 3x3 matrix (or its diagonal), got {inertia!r}")
+    return J
+
+
+def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: float = np.inf) -> EmbeddedSystem:
+    J = inertia_matrix(inertia)
     Jinv = np.linalg.inv(J)
 
     def dynamics(x, u):
@@ -27,25 +32,11 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         return np.concatenate([qdot, wdot])
 
     def batch_dynamics(X, U):
-        q, w = X[:, :4], X[:, 4:7]
-        qdot = 0.5 * np.einsum("kij,kj->ki", _omega_batch(w), q)
-        wdot = (U - np.cross(w, w @ J.T)) @ Jinv.T
-        return np.concatenate([qdot, wdot], axis=1)
+        return attitude_rates(X[:, :4], X[:, 4:7], U, J, Jinv)
 
     def batch_jacobian(X, U):
-        K = X.shape[0]
-        q, w = X[:, :4], X[:, 4:7]
-        A = np.zeros((K, 7, 7))
-        A[:, :4, :4] = 0.5 * _omega_batch(w)
-        # d(Omega(w) q)/dw: column j is Omega(e_j) q
-        for j in range(3):
-            e = np.zeros(3)
-            e[j] = 1.0
-            A[:, :4, 4 + j] = 0.5 * q @ quat_omega(e).T
-        Jw = w @ J.T
-        # d(w x Jw)/dw = [w]x J - [Jw]x
-        A[:, 4:, 4:] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(Jw))
-        B = np.zeros((K, 7, 3))
+        A = attitude_jacobian(X[:, :4], X[:, 4:7], J, Jinv)
+        B = np.zeros((X.shape[0], 7, 3))
         B[:, 4:, :] = Jinv
         return A, B
 
@@ -60,6 +51,28 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
     )
+
+
+def attitude_rates(q: np.ndarray, w: np.ndarray, tau: np.ndarray, J: np.ndarray, Jinv: np.ndarray) -> np.ndarray:
+    """(q', w') over knots: q' = 0.5 Omega(w) q, w' = J^-1 (tau - w x J w); (K, 7)."""
+    qdot = 0.5 * np.einsum("kij,kj->ki", _omega_batch(w), q)
+    wdot = (tau - np.cross(w, w @ J.T)) @ Jinv.T
+    return np.concatenate([qdot, wdot], axis=1)
+
+
+def attitude_jacobian(q: np.ndarray, w: np.ndarray, J: np.ndarray, Jinv: np.ndarray) -> np.ndarray:
+    """d(q', w')/d(q, w) over knots, (K, 7, 7)."""
+    K = q.shape[0]
+    A = np.zeros((K, 7, 7))
+    A[:, :4, :4] = 0.5 * _omega_batch(w)
+    # d(Omega(w) q)/dw: column j is Omega(e_j) q
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = 1.0
+        A[:, :4, 4 + j] = 0.5 * q @ quat_omega(e).T
+    # d(w x Jw)/dw = [w]x J - [Jw]x
+    A[:, 4:, 4:] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(w @ J.T))
+    return A
 
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:

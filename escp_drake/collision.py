@@ -1,0 +1,139 @@
+"""Obstacle and self-collision avoidance as penalised signed distances from Drake's SceneGraph.
+
+For each knot the plant's positions are set from the embedded state, and
+``QueryObject.ComputeSignedDistancePairwiseClosestPoints(cutoff)`` returns every geometry
+pair closer than the cut-off with its witness points C_a, C_b and the unit normal n_BA
+(from B to A). Each such pair is one penalised row g = margin - phi <= 0.
+
+The signed-distance chain rule (exact for sphere-sphere and sphere-box pairs):
+
+    d phi / d q  = n_BA_W . (J_v^{C_a}(q) - J_v^{C_b}(q))          (witness points fixed on their bodies)
+    d phi / d x  = (d phi / d q) (d q / d x)
+
+where J_v^{C} = d p_WC / d qdot is the translational velocity Jacobian of the witness point
+(``CalcJacobianTranslationalVelocity``; anchored geometry has none) and dq/dx is the model's
+map from the embedded state to the plant's positions: for a joint on a circle,
+q_i = atan2(y_i, x_i), so dq_i/dx_i = -y_i / (x_i^2 + y_i^2) and dq_i/dy_i = x_i / (x_i^2 + y_i^2).
+Off the circle this is the gradient of the angle the plant sees, which is what keeps the
+penalty consistent with the embedding (the manifold is never imposed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+
+PositionsFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> Q (K, nq)
+PositionsJacobianFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> dQ/dX (K, nq, N)
+
+
+class CollisionModel:
+    """A MultibodyPlant + SceneGraph diagram kept alive with its contexts, for distance queries.
+
+    ``plant`` must be finalised and connected to ``scene_graph`` inside ``diagram``.
+    """
+
+    def __init__(self, diagram, plant, scene_graph):
+        self.diagram, self.plant, self.scene_graph = diagram, plant, scene_graph
+        self.context = diagram.CreateDefaultContext()
+        self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
+        self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
+        self._query_port = scene_graph.get_query_output_port()
+        self._frames: dict = {}  # geometry id -> (body frame or None, X_BG)
+
+    def query(self):
+        return self._query_port.Eval(self.sg_context)
+
+    def _frame_of(self, geometry_id, inspector):
+        cached = self._frames.get(geometry_id)
+        if cached is None:
+            body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
+            anchored = body is None or body.index() == self.plant.world_body().index()
+            X_BG = inspector.GetPoseInFrame(geometry_id)
+            cached = (None if anchored else body.body_frame(), X_BG)
+            self._frames[geometry_id] = cached
+        return cached
+
+    def signed_distances(self, q: np.ndarray, cutoff: float, with_gradient: bool = True):
+        """Pairs within ``cutoff`` at positions q: (distances (n,), gradients d phi/dq (n, nq), names)."""
+        plant, ctx = self.plant, self.plant_context
+        plant.SetPositions(ctx, q)
+        qo = self.query()
+        pairs = qo.ComputeSignedDistancePairwiseClosestPoints(cutoff)
+        nq = plant.num_positions()
+        dist = np.empty(len(pairs))
+        grad = np.zeros((len(pairs), nq))
+        names = []
+        inspector = qo.inspector()
+        world = plant.world_frame()
+        for i, p in enumerate(pairs):
+            dist[i] = p.distance
+            names.append((p.id_A, p.id_B))
+            if not with_gradient:
+                continue
+            n = p.nhat_BA_W
+            for gid, p_G, sign in ((p.id_A, p.p_ACa, 1.0), (p.id_B, p.p_BCb, -1.0)):
+                frame, X_BG = self._frame_of(gid, inspector)
+                if frame is None:
+                    continue
+                J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, frame, X_BG @ p_G, world, world)
+                grad[i] += sign * (n @ J)
+        return dist, grad, names
+
+    def geometry_name(self, geometry_id) -> str:
+        return self.query().inspector().GetName(geometry_id)
+
+    def min_distance(self, q: np.ndarray, cutoff: float = 10.0) -> float:
+        dist, _, _ = self.signed_distances(q, cutoff, with_gradient=False)
+        return float(dist.min()) if dist.size else cutoff
+
+
+@dataclass
+class SignedDistancePenalty:
+    """Rows g = margin - phi for the ``num_rows`` closest pairs within ``cutoff`` at each knot.
+
+    Implements :class:`escp_drake.penalty.StateConstraintPenalty`. Rows beyond the pairs found
+    are inactive (g = margin - cutoff < 0, zero gradient). The acceptance ratio compares the
+    penalty knot by knot, so the pairs behind the rows may differ between evaluations.
+    """
+
+    model: CollisionModel
+    positions: PositionsFn
+    positions_jacobian: PositionsJacobianFn
+    margin: float = 0.02
+    cutoff: float = 0.15
+    num_rows: int = 12
+    name: str = "signed distance"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f"penalty {self.name!r}: margin must be finite and >= 0, got {self.margin!r}")
+        if not (np.isfinite(self.cutoff) and self.cutoff > self.margin):
+            raise ValueError(f"penalty {self.name!r}: cutoff must exceed margin = {self.margin}, got {self.cutoff!r}")
+        if int(self.num_rows) < 1:
+            raise ValueError(f"penalty {self.name!r}: num_rows must be >= 1, got {self.num_rows!r}")
+
+    def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        K, N = X.shape
+        P = self.num_rows
+        Q = self.positions(X)
+        dQ = self.positions_jacobian(X)
+        G = np.full((K, P), self.margin - self.cutoff)
+        J = np.zeros((K, P, N))
+        for k in range(K):
+            dist, grad, _ = self.model.signed_distances(Q[k], self.cutoff)
+            if dist.size == 0:
+                continue
+            order = np.argsort(dist)[:P]
+            n = order.size
+            G[k, :n] = self.margin - dist[order]
+            J[k, :n] = -grad[order] @ dQ[k]
+        return G, J
+
+    def min_distance(self, X: np.ndarray, cutoff: float = 10.0) -> float:
+        """The smallest signed distance over the knots of X (any pair, up to ``cutoff``)."""
+        Q = self.positions(X)
+        return float(min(self.model.min_distance(q, cutoff) for q in Q))

@@ -1,0 +1,145 @@
+"""Obstacle scenes: axis-aligned keep-out boxes and spheres, and keep-in boxes for sampling.
+
+A scene is read from a JSON file with the keys (all optional)
+
+    "obstacle_boxes", "keepout_zones": [{"corner1": [x, y, z], "corner2": [x, y, z]}, ...]
+    "obstacle_spheres":                [{"center": [x, y, z], "radius": r}, ...]
+    "keepin_zones":                    [{"corner1": ..., "corner2": ...}, ...]
+
+which is the format of the E-SCP authors' ISS corner as converted in ../shared/scenes/.
+Keep-out boxes and spheres become anchored SceneGraph collision geometry (and signed-distance
+penalties); keep-in boxes only say where starts and goals may be sampled.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+
+MODELS_DIR = Path(os.environ.get("ESCP_DRAKE_MODELS", Path(__file__).resolve().parents[1] / "models"))
+SCENES_DIR = MODELS_DIR / "scenes"
+
+
+@dataclass
+class Scene:
+    name: str
+    boxes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (lower corner, upper corner)
+    spheres: list[tuple[np.ndarray, float]] = field(default_factory=list)
+    keepin: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+
+    @classmethod
+    def from_dict(cls, data: dict, name: str = "scene") -> "Scene":
+        def boxes(key):
+            out = []
+            for i, b in enumerate(data.get(key, [])):
+                try:
+                    c1, c2 = np.asarray(b["corner1"], dtype=float), np.asarray(b["corner2"], dtype=float)
+                except (KeyError, TypeError, ValueError):
+                    raise ValueError(f"scene {name!r}: {key}[{i}] needs corner1 and corner2, got {b!r}") from None
+                if c1.shape != (3,) or c2.shape != (3,) or not (np.isfinite(c1).all() and np.isfinite(c2).all()):
+                    raise ValueError(f"scene {name!r}: {key}[{i}] corners must be 3 finite numbers, got {b!r}")
+                lo, hi = np.minimum(c1, c2), np.maximum(c1, c2)
+                if np.any(hi - lo <= 0):
+                    raise ValueError(f"scene {name!r}: {key}[{i}] is flat: corners {c1}, {c2}")
+                out.append((lo, hi))
+            return out
+
+        spheres = []
+        for i, s in enumerate(data.get("obstacle_spheres", [])):
+            try:
+                c, r = np.asarray(s["center"], dtype=float), float(s["radius"])
+            except (KeyError, TypeError, ValueError):
+                raise ValueError(f"scene {name!r}: obstacle_spheres[{i}] needs center and radius, got {s!r}") from None
+            if c.shape != (3,) or not np.isfinite(c).all() or not np.isfinite(r) or r <= 0:
+                raise ValueError(f"scene {name!r}: obstacle_spheres[{i}] must have a 3-vector center and radius > 0, got {s!r}")
+            spheres.append((c, r))
+        unknown = set(data) - {"obstacle_boxes", "keepout_zones", "obstacle_spheres", "keepin_zones", "name", "description"}
+        if unknown:
+            raise ValueError(f"scene {name!r}: unknown keys {sorted(unknown)}")
+        return cls(name=str(data.get("name", name)), boxes=boxes("keepout_zones") + boxes("obstacle_boxes"),
+                   spheres=spheres, keepin=boxes("keepin_zones"))
+
+    def to_dict(self) -> dict:
+        box = lambda b: {"corner1": b[0].tolist(), "corner2": b[1].tolist()}
+        return {"name": self.name, "obstacle_boxes": [box(b) for b in self.boxes],
+                "obstacle_spheres": [{"center": c.tolist(), "radius": r} for c, r in self.spheres],
+                "keepin_zones": [box(b) for b in self.keepin]}
+
+
+def scene_names() -> list[str]:
+    return sorted(p.stem for p in SCENES_DIR.glob("*.json"))
+
+
+def load_scene(name_or_path: Union[str, os.PathLike]) -> Scene:
+    """A scene by name (a file in models/scenes/) or by path to a JSON file."""
+    path = Path(name_or_path)
+    if path.suffix != ".json":
+        path = SCENES_DIR / f"{name_or_path}.json"
+        if not path.exists():
+            raise ValueError(f"scene {str(name_or_path)!r} is not a known scene name {scene_names()} nor a .json file")
+    if not path.exists():
+        raise ValueError(f"scene file {str(path)!r} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"scene file {str(path)!r} is not valid JSON: {exc}") from None
+    return Scene.from_dict(data, name=path.stem)
+
+
+def add_scene_geometry(plant, scene: Scene, color=(0.55, 0.6, 0.7, 1.0)) -> None:
+    """Register the scene's keep-out boxes and spheres as anchored collision and visual geometry."""
+    from pydrake.geometry import Box, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+
+    friction = CoulombFriction(0.5, 0.5)
+    world = plant.world_body()
+    rgba = np.asarray(color, dtype=float)
+    for i, (lo, hi) in enumerate(scene.boxes):
+        X = RigidTransform(0.5 * (lo + hi))
+        shape = Box(*(hi - lo))
+        plant.RegisterCollisionGeometry(world, X, shape, f"{scene.name}_box{i}", friction)
+        plant.RegisterVisualGeometry(world, X, shape, f"{scene.name}_box{i}_visual", rgba)
+    for i, (c, r) in enumerate(scene.spheres):
+        X = RigidTransform(c)
+        plant.RegisterCollisionGeometry(world, X, Sphere(r), f"{scene.name}_sphere{i}", friction)
+        plant.RegisterVisualGeometry(world, X, Sphere(r), f"{scene.name}_sphere{i}_visual", rgba)
+
+
+def add_random_clutter(
+    scene: Scene,
+    seed: int,
+    region: tuple[np.ndarray, np.ndarray],
+    num_boxes: int = 3,
+    num_spheres: int = 2,
+    size: tuple[float, float] = (0.05, 0.2),
+    keep_clear: tuple[np.ndarray, float] | None = None,
+) -> Scene:
+    """A copy of ``scene`` with random axis-aligned boxes and spheres inside ``region`` (seeded).
+
+    Box half-sizes and sphere radii are uniform in ``size``; an obstacle that would come within
+    the ball ``keep_clear = (center, radius)`` (e.g. the arm's base) is drawn again.
+    """
+    rng = np.random.default_rng(seed)
+    lo, hi = (np.asarray(v, dtype=float) for v in region)
+    boxes, spheres = list(scene.boxes), list(scene.spheres)
+
+    def clear(center, extent):
+        return keep_clear is None or np.linalg.norm(center - keep_clear[0]) > keep_clear[1] + extent
+
+    while len(boxes) < len(scene.boxes) + num_boxes:
+        half = rng.uniform(*size, 3)
+        c = rng.uniform(lo, hi)
+        if clear(c, np.linalg.norm(half)):
+            boxes.append((c - half, c + half))
+    while len(spheres) < len(scene.spheres) + num_spheres:
+        r = float(rng.uniform(*size))
+        c = rng.uniform(lo, hi)
+        if clear(c, r):
+            spheres.append((c, r))
+    return Scene(f"{scene.name}+clutter{seed}", boxes, spheres, list(scene.keepin))

@@ -1,0 +1,152 @@
+"""The paper's 7-DoF arm (Section V): kinematic joints on T^7 inside R^14, among obstacles.
+
+The robot is models/panda_spheres.sdf (Panda kinematics, joint and velocity limits, collision
+spheres), loaded by Drake's Parser into a MultibodyPlant with a SceneGraph together with a
+scene's boxes and spheres. Obstacle and self-collision avoidance (links three or more apart
+in the chain) are signed-distance penalties; joint limits are linear penalties on the circles:
+q in [lo, hi] <=> cos(q - c) >= cos(L) with c = (lo + hi) / 2, L = (hi - lo) / 2, which in
+the embedding is the linear row cos(L) - (cos c, sin c) . (x_i, y_i) <= 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import numpy as np
+
+from ..collision import CollisionModel, SignedDistancePenalty
+from ..manifolds import torus_angles, torus_embed
+from ..penalty import LinearPenalty
+from ..pointwise import linear_constraint, torus_rows
+from ..problem import Problem
+from ..scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
+from .torus import torus_kinematics
+
+PANDA_SDF = MODELS_DIR / "panda_spheres.sdf"
+NUM_JOINTS = 7
+SELF_COLLISION_MIN_GAP = 3  # links i, j with |i - j| < 3 are not checked against each other
+
+
+@dataclass
+class ArmModel:
+    """The arm and its scene in one Drake diagram, with limits read from the model file."""
+
+    collision: CollisionModel
+    scene: Scene
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+
+
+def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    scene = load_scene(scene) if not isinstance(scene, Scene) else scene
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    Parser(plant).AddModels(str(PANDA_SDF))
+    add_scene_geometry(plant, scene)
+    plant.Finalize()
+    links = [plant.GetBodyByName(f"panda_link{i}") for i in range(NUM_JOINTS + 1)]
+    manager = scene_graph.collision_filter_manager()
+    for i in range(len(links)):
+        for j in range(i + 1, min(i + SELF_COLLISION_MIN_GAP, len(links))):
+            manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
+                GeometrySet(plant.GetCollisionGeometriesForBody(links[i])),
+                GeometrySet(plant.GetCollisionGeometriesForBody(links[j]))))
+    diagram = builder.Build()
+    return ArmModel(CollisionModel(diagram, plant, scene_graph), scene, plant.GetPositionLowerLimits().copy(),
+                    plant.GetPositionUpperLimits().copy(), plant.GetVelocityUpperLimits().copy())
+
+
+def angles_jacobian(X: np.ndarray) -> np.ndarray:
+    """dq/dx of q_i = atan2(y_i, x_i) at each row of X, (K, 7, 14)."""
+    K = X.shape[0]
+    x, y = X[:, 0::2], X[:, 1::2]
+    r2 = x**2 + y**2
+    J = np.zeros((K, NUM_JOINTS, 2 * NUM_JOINTS))
+    i = np.arange(NUM_JOINTS)
+    J[:, i, 2 * i] = -y / r2
+    J[:, i, 2 * i + 1] = x / r2
+    return J
+
+
+def joint_limit_penalty(lower: np.ndarray, upper: np.ndarray) -> LinearPenalty:
+    c, L = 0.5 * (lower + upper), 0.5 * (upper - lower)
+    A = np.zeros((NUM_JOINTS, 2 * NUM_JOINTS))
+    i = np.arange(NUM_JOINTS)
+    A[i, 2 * i], A[i, 2 * i + 1] = -np.cos(c), -np.sin(c)
+    return LinearPenalty(A, -np.cos(L), name="joint limits")
+
+
+def collision_penalty(arm: ArmModel, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4) -> SignedDistancePenalty:
+    return SignedDistancePenalty(arm.collision, torus_angles, angles_jacobian, margin, cutoff, num_rows, "arm collisions")
+
+
+def sample_configuration(arm: ArmModel, rng: np.random.Generator, clearance: float, max_tries: int = 2000) -> np.ndarray:
+    """Joint angles uniform within 95 % of the limits with every pair at least ``clearance`` apart."""
+    mid, half = 0.5 * (arm.lower + arm.upper), 0.475 * (arm.upper - arm.lower)
+    for _ in range(max_tries):
+        q = mid + half * rng.uniform(-1.0, 1.0, NUM_JOINTS)
+        if arm.collision.min_distance(q, cutoff=clearance + 1e-3) >= clearance:
+            return q
+    raise RuntimeError(f"no collision-free configuration in {max_tries} samples of scene {arm.scene.name!r}")
+
+
+def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    return any(arm.collision.min_distance(q, cutoff=0.05) < 0.0 for q in q0 + s * (qf - q0))
+
+
+def arm_problem(
+    scene: Union[str, Scene] = "table_shelves",
+    seed: int = 0,
+    q0: Optional[np.ndarray] = None,
+    qf: Optional[np.ndarray] = None,
+    num_knots: int = 120,
+    horizon: float = 30.0,
+    margin: float = 0.02,
+    arm: Optional[ArmModel] = None,
+    require_collision: bool = True,
+    **problem_kwargs,
+) -> tuple[Problem, ArmModel]:
+    """The paper's arm instance: rest-to-rest between two collision-free configurations.
+
+    Without q0 and qf, both are sampled from ``seed`` (and, with ``require_collision``,
+    re-sampled until the straight line between them collides, as in the paper's benchmark).
+    Given q0 or qf in collision (closer than ``margin``) raises ValueError before any solve.
+    """
+    arm = arm if arm is not None else build_arm(scene)
+    rng = np.random.default_rng(seed)
+    clearance = margin + 0.01
+    given = q0 is not None or qf is not None
+    for name, q in (("q0", q0), ("qf", qf)):
+        if q is not None:
+            q = np.asarray(q, dtype=float)
+            if q.shape != (NUM_JOINTS,) or not np.isfinite(q).all():
+                raise ValueError(f"{name} must be {NUM_JOINTS} finite joint angles, got {q!r}")
+            if np.any(q < arm.lower) or np.any(q > arm.upper):
+                bad = int(np.nonzero((q < arm.lower) | (q > arm.upper))[0][0])
+                raise ValueError(f"{name}[{bad}] = {q[bad]:.4f} rad is outside the joint limits "
+                                 f"[{arm.lower[bad]:.4f}, {arm.upper[bad]:.4f}]")
+            d = arm.collision.min_distance(q)
+            if d < margin:
+                raise ValueError(f"{name} = {np.round(q, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+    for _ in range(200):
+        a = np.asarray(q0, dtype=float) if q0 is not None else sample_configuration(arm, rng, clearance)
+        b = np.asarray(qf, dtype=float) if qf is not None else sample_configuration(arm, rng, clearance)
+        if given or not require_collision or straight_line_collides(arm, a, b):
+            break
+    system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
+    s = np.linspace(0.0, 1.0, num_knots)[:, None]
+    guess = (torus_embed(a + s * (b - a)), np.zeros((num_knots - 1, NUM_JOINTS)))
+    penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
+    goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
+    problem = Problem(system, horizon, num_knots, torus_embed(a), [goal], penalties=penalties,
+                      initial_guess=guess, **problem_kwargs)
+    problem.start_angles, problem.goal_angles = a, b
+    return problem, arm

@@ -1,0 +1,172 @@
+"""The paper's free-flying spacecraft (Ex): (r, v, q, w) in R^6 x S^3 x R^3 inside R^13.
+
+r' = v, v' = u1 / m, q' = 0.5 Omega(w) q, w' = J^-1 (u2 - w x J w). The quaternion is four
+plain coordinates, never normalised and never constrained. Figures of NASA's Astrobee as the
+E-SCP authors' code has them: m = 7.0 kg, J = 0.1083 I, |u1 / m| <= 0.1 m/s^2,
+|J^-1 u2| <= 50 deg/s^2 (balls in U), collision sphere of radius 0.264 m.
+
+The scene's keep-out boxes (walls) and obstacles are SceneGraph geometry; the body is a
+free MultibodyPlant body carrying the collision sphere, whose positions are
+(1, 0, 0, 0, r): the sphere's distances do not depend on the attitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Union
+
+import numpy as np
+
+from ..collision import CollisionModel, SignedDistancePenalty
+from ..control_set import Ball, ControlSet
+from ..manifolds import quat_omega, quat_slerp
+from ..pointwise import euclidean_rows, linear_constraint, quaternion_rows
+from ..problem import Problem
+from ..scene import Scene, add_scene_geometry, load_scene
+from ..system import EmbeddedSystem
+from .attitude import attitude_jacobian, attitude_rates, inertia_matrix
+
+MASS = 7.0
+INERTIA = 0.1083
+RADIUS = 0.264
+ACCEL_MAX = 0.1  # m/s^2
+ANG_ACCEL_MAX = np.deg2rad(50.0)  # rad/s^2
+
+
+def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
+               ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
+    J = inertia_matrix(inertia)
+    Jinv = np.linalg.inv(J)
+    force_max = mass * accel_max
+    # |J^-1 u2| <= a for J = j I is |u2| <= j a; for a general J this ball is the inner one
+    torque_max = float(np.linalg.eigvalsh(J).min()) * ang_accel_max
+
+    def dynamics(x, u):
+        v, q, w = x[3:6], x[6:10], x[10:13]
+        return np.concatenate([v, np.asarray(u[:3]) / mass, 0.5 * quat_omega(w) @ q,
+                               Jinv @ (np.asarray(u[3:6]) - np.cross(w, J @ w))])
+
+    def batch_dynamics(X, U):
+        return np.concatenate([X[:, 3:6], U[:, :3] / mass, attitude_rates(X[:, 6:10], X[:, 10:13], U[:, 3:6], J, Jinv)], axis=1)
+
+    def batch_jacobian(X, U):
+        K = X.shape[0]
+        A = np.zeros((K, 13, 13))
+        A[:, 0:3, 3:6] = np.eye(3)
+        A[:, 6:13, 6:13] = attitude_jacobian(X[:, 6:10], X[:, 10:13], J, Jinv)
+        B = np.zeros((K, 13, 6))
+        B[:, 3:6, 0:3] = np.eye(3) / mass
+        B[:, 10:13, 3:6] = Jinv
+        return A, B
+
+    return EmbeddedSystem(
+        name="free flyer R^6 x S^3 x R^3",
+        state_dim=13,
+        control_dim=6,
+        dynamics=dynamics,
+        manifold_residual=lambda X: np.sum(np.asarray(X)[..., 6:10] ** 2, axis=-1, keepdims=True) - 1.0,
+        control_set=ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)]),
+        batch_dynamics=batch_dynamics,
+        batch_jacobian=batch_jacobian,
+    )
+
+
+@dataclass
+class FlyerModel:
+    collision: CollisionModel
+    scene: Scene
+    radius: float
+
+
+def build_flyer(scene: Union[str, Scene] = "iss_module", radius: float = RADIUS) -> FlyerModel:
+    from pydrake.geometry import Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.systems.framework import DiagramBuilder
+
+    scene = load_scene(scene) if not isinstance(scene, Scene) else scene
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    body = plant.AddRigidBody("astrobee", SpatialInertia.SolidSphereWithMass(MASS, radius))
+    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), "astrobee_sphere", CoulombFriction(0.5, 0.5))
+    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "astrobee_visual", np.array([0.9, 0.6, 0.2, 1.0]))
+    add_scene_geometry(plant, scene)
+    plant.Finalize()
+    return FlyerModel(CollisionModel(builder.Build(), plant, scene_graph), scene, radius)
+
+
+def flyer_positions(X: np.ndarray) -> np.ndarray:
+    """The free body's positions (qw, qx, qy, qz, x, y, z) for each state: identity attitude, position r."""
+    Q = np.zeros((X.shape[0], 7))
+    Q[:, 0] = 1.0
+    Q[:, 4:7] = X[:, 0:3]
+    return Q
+
+
+def flyer_positions_jacobian(X: np.ndarray) -> np.ndarray:
+    J = np.zeros((X.shape[0], 7, 13))
+    J[:, 4:7, 0:3] = np.eye(3)
+    return J
+
+
+def collision_penalty(flyer: FlyerModel, margin: float = 0.05, cutoff: float = 0.3, num_rows: int = 4) -> SignedDistancePenalty:
+    return SignedDistancePenalty(flyer.collision, flyer_positions, flyer_positions_jacobian, margin, cutoff, num_rows,
+                                 "free-flyer collisions")
+
+
+def sample_position(flyer: FlyerModel, rng: np.random.Generator, clearance: float, max_tries: int = 5000) -> np.ndarray:
+    """A point uniform in a keep-in box (boxes weighted by volume) at least ``clearance`` from all geometry."""
+    boxes = flyer.scene.keepin
+    if not boxes:
+        raise ValueError(f"scene {flyer.scene.name!r} has no keepin_zones to sample starts and goals from")
+    vol = np.array([np.prod(hi - lo) for lo, hi in boxes])
+    for _ in range(max_tries):
+        lo, hi = boxes[rng.choice(len(boxes), p=vol / vol.sum())]
+        r = rng.uniform(lo, hi)
+        if flyer.collision.min_distance(flyer_positions(r[None, :])[0], cutoff=clearance + 1e-3) >= clearance:
+            return r
+    raise RuntimeError(f"no free position in {max_tries} samples of scene {flyer.scene.name!r}")
+
+
+def random_quaternion(rng: np.random.Generator) -> np.ndarray:
+    q = rng.standard_normal(4)
+    return q / np.linalg.norm(q)
+
+
+def spacecraft_problem(
+    scene: Union[str, Scene] = "iss_module",
+    seed: int = 0,
+    r0: Optional[np.ndarray] = None,
+    rf: Optional[np.ndarray] = None,
+    num_knots: int = 100,
+    horizon: float = 50.0,
+    margin: float = 0.05,
+    flyer: Optional[FlyerModel] = None,
+    **problem_kwargs,
+) -> tuple[Problem, FlyerModel]:
+    """Rest-to-rest between two free positions with random attitudes (seeded)."""
+    flyer = flyer if flyer is not None else build_flyer(scene)
+    rng = np.random.default_rng(seed)
+    for name, r in (("r0", r0), ("rf", rf)):
+        if r is not None:
+            r = np.asarray(r, dtype=float)
+            if r.shape != (3,) or not np.isfinite(r).all():
+                raise ValueError(f"{name} must be 3 finite coordinates, got {r!r}")
+            d = flyer.collision.min_distance(flyer_positions(r[None, :])[0])
+            if d < margin:
+                raise ValueError(f"{name} = {np.round(r, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+    a = np.asarray(r0, dtype=float) if r0 is not None else sample_position(flyer, rng, margin + 0.05)
+    b = np.asarray(rf, dtype=float) if rf is not None else sample_position(flyer, rng, margin + 0.05)
+    q0, qf = random_quaternion(rng), random_quaternion(rng)
+    x0 = np.concatenate([a, np.zeros(3), q0, np.zeros(3)])
+    s = np.linspace(0.0, 1.0, num_knots)[:, None]
+    X = np.zeros((num_knots, 13))
+    X[:, 0:3] = a + s * (b - a)
+    X[:, 6:10] = quat_slerp(q0, qf, s[:, 0])
+    goal = linear_constraint(horizon, euclidean_rows(np.concatenate([b, np.zeros(3)]), 13, 0),
+                             quaternion_rows(qf, 13, 6), euclidean_rows(np.zeros(3), 13, 10), name="goal state")
+    problem = Problem(free_flyer(), horizon, num_knots, x0, [goal], penalties=[collision_penalty(flyer, margin)],
+                      initial_guess=(X, np.zeros((num_knots - 1, 6))), **problem_kwargs)
+    problem.goal_state = np.concatenate([b, np.zeros(3), qf, np.zeros(3)])
+    return problem, flyer

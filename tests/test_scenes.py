@@ -1,0 +1,160 @@
+"""The paper's two systems in their scenes: signed-distance gradients, generators, converged collision-free solves."""
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from escp_drake import GustoParameters, Status, solve
+from escp_drake.manifolds import quat_angle_between, torus_angles, torus_embed, wrap_angle
+from escp_drake.scene import Scene, add_random_clutter, load_scene
+from escp_drake.systems.arm import (angles_jacobian, arm_problem, build_arm, collision_penalty, sample_configuration,
+                                    straight_line_collides)
+from escp_drake.systems.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
+
+SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
+ARM_SEED = 1  # a default-scene instance whose straight line collides
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return build_arm("table_shelves")
+
+
+@pytest.fixture(scope="module")
+def flyer():
+    return build_flyer("iss_module")
+
+
+def _fd_check(model, q, cutoff, step=1e-6):
+    """Each pair's d phi/dq against central differences of the same pair's distance."""
+    dist, grad, names = model.signed_distances(q, cutoff)
+    assert len(names) > 0
+    checked = 0
+    for i, pair in enumerate(names):
+        fd = np.zeros(q.size)
+        for j in range(q.size):
+            vals = []
+            for s in (1.0, -1.0):
+                dq = np.zeros(q.size)
+                dq[j] = s * step
+                d2, _, n2 = model.signed_distances(q + dq, cutoff + 0.05, with_gradient=False)
+                vals.append(d2[n2.index(pair)])
+            fd[j] = (vals[0] - vals[1]) / (2 * step)
+        assert np.allclose(grad[i], fd, atol=1e-6), (model.geometry_name(pair[0]), model.geometry_name(pair[1]))
+        checked += 1
+    return checked, names
+
+
+def test_arm_signed_distance_gradients_match_finite_differences(arm):
+    rng = np.random.default_rng(3)
+    kinds = set()
+    for _ in range(6):
+        q = sample_configuration(arm, rng, clearance=-1.0)  # any configuration, penetrating ones included
+        _, names = _fd_check(arm.collision, q, cutoff=0.25)
+        for a, b in names:
+            na, nb = arm.collision.geometry_name(a), arm.collision.geometry_name(b)
+            kinds.add("self" if "panda" in na and "panda" in nb else "obstacle")
+    assert kinds == {"self", "obstacle"}  # sphere-sphere (self and posts' sphere) and sphere-box pairs
+
+
+def test_arm_penalty_chain_rule_in_the_embedding(arm):
+    """d g / d x through q = atan2(y, x), against finite differences in R^14 (off the torus too)."""
+    pen = collision_penalty(arm, num_rows=4)
+    rng = np.random.default_rng(5)
+    q = sample_configuration(arm, rng, clearance=-1.0)
+    x = torus_embed(q) * rng.uniform(0.8, 1.2, 14)  # off the manifold: the chain rule must still hold
+    G, J = pen.evaluate(x[None, :])
+    eps = 1e-6
+    for j in range(14):
+        dx = np.zeros(14)
+        dx[j] = eps
+        Gp, _ = pen.evaluate((x + dx)[None, :])
+        Gm, _ = pen.evaluate((x - dx)[None, :])
+        active = G[0] > pen.margin - pen.cutoff
+        assert np.allclose(((Gp - Gm) / (2 * eps))[0][active], J[0][active, j], atol=1e-6)
+    # and dq/dx itself
+    assert np.allclose(angles_jacobian(x[None, :])[0] @ (np.eye(14)[:, 0] * 1e-7) * 1e7,
+                       (torus_angles(x + np.eye(14)[0] * 1e-7) - torus_angles(x)) / 1e-7, atol=1e-5)
+
+
+def test_flyer_signed_distance_gradients_match_finite_differences(flyer):
+    rng = np.random.default_rng(0)
+    seen = set()
+    for r in ([2.6, 0.4, 0.0], [1.9, -0.5, 0.5], [5.0, 3.0, -0.5], [5.5, 0.0, 0.8]):
+        q = flyer_positions(np.array([r]))[0]
+        _fd_check(flyer.collision, q, cutoff=0.5)
+        _, _, names = flyer.collision.signed_distances(q, 0.5)
+        seen |= {"sphere" if "sphere" in flyer.collision.geometry_name(b) else "box" for _, b in names}
+    assert seen == {"sphere", "box"}
+
+
+def test_generators_are_deterministic_and_collision_free(arm, flyer):
+    p1, _ = arm_problem(seed=7, arm=arm)
+    p2, _ = arm_problem(seed=7, arm=arm)
+    assert np.array_equal(p1.start_angles, p2.start_angles) and np.array_equal(p1.goal_angles, p2.goal_angles)
+    for q in (p1.start_angles, p1.goal_angles):
+        assert arm.collision.min_distance(q) >= 0.02
+        assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
+    assert straight_line_collides(arm, p1.start_angles, p1.goal_angles)
+    s1, _ = spacecraft_problem(seed=3, flyer=flyer)
+    s2, _ = spacecraft_problem(seed=3, flyer=flyer)
+    assert np.array_equal(s1.x0, s2.x0) and np.array_equal(s1.goal_state, s2.goal_state)
+    for r in (s1.x0[:3], s1.goal_state[:3]):
+        assert flyer.collision.min_distance(flyer_positions(r[None, :])[0]) >= 0.05
+    c1 = add_random_clutter(arm.scene, 4, ([0.2, -0.6, 0.0], [0.8, 0.6, 0.9]), keep_clear=(np.zeros(3), 0.3))
+    c2 = add_random_clutter(arm.scene, 4, ([0.2, -0.6, 0.0], [0.8, 0.6, 0.9]), keep_clear=(np.zeros(3), 0.3))
+    assert c1.to_dict() == c2.to_dict() and len(c1.boxes) == len(arm.scene.boxes) + 3
+    cluttered = build_arm(c1)
+    q = sample_configuration(cluttered, np.random.default_rng(0), clearance=0.03)
+    assert cluttered.collision.min_distance(q) >= 0.03
+
+
+def test_clear_errors_before_any_solve(arm, flyer):
+    with pytest.raises(ValueError, match=r"scene 'no_such_room' is not a known scene name"):
+        load_scene("no_such_room")
+    with pytest.raises(ValueError, match=r"q0 = .* is in collision: signed distance"):
+        arm_problem(q0=np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]), arm=arm)
+    with pytest.raises(ValueError, match=r"qf\[3\] = 0\.0000 rad is outside the joint limits"):
+        arm_problem(qf=np.zeros(7), arm=arm)
+    with pytest.raises(ValueError, match=r"rf = .* is in collision"):
+        spacecraft_problem(r0=[0.5, 0.0, 0.0], rf=[2.6, 0.4, 0.5], flyer=flyer)
+    with pytest.raises(ValueError, match=r"obstacle_spheres\[0\] must have a 3-vector center and radius > 0"):
+        Scene.from_dict({"obstacle_spheres": [{"center": [0, 0, 0], "radius": -1}]})
+
+
+def test_arm_instance_converges_collision_free(arm):
+    problem, _ = arm_problem(seed=ARM_SEED, arm=arm)
+    pen = problem.penalties[0]
+    assert pen.min_distance(problem.initial_guess[0]) < 0  # the straight line collides
+    result = solve(problem)
+    assert result.status is Status.CONVERGED, result.message
+    assert pen.min_distance(result.states) >= 0.0
+    # and on a grid 10x finer than the knots, in angles interpolated between knots
+    Q = torus_angles(result.states)
+    fine = np.concatenate([Q[k] + np.linspace(0, 1, 10, endpoint=False)[:, None] * wrap_angle(Q[k + 1] - Q[k])
+                           for k in range(len(Q) - 1)])
+    assert min(arm.collision.min_distance(q, cutoff=0.1) for q in fine) >= 0.0
+    assert result.manifold_error <= 1e-8
+    assert result.dynamics_error <= 1e-10
+    assert np.max(np.abs(wrap_angle(Q[-1] - problem.goal_angles))) < 1e-8
+    assert np.all(Q >= arm.lower - 1e-6) and np.all(Q <= arm.upper + 1e-6)
+
+
+@pytest.mark.parametrize("scene, seed", [("iss_module", 1), (str(SHARED_ISS), 2)], ids=["iss_module", "iss_corner"])
+def test_spacecraft_instance_converges_collision_free(scene, seed):
+    if scene.endswith(".json") and not SHARED_ISS.exists():
+        pytest.fail(f"the shared ISS corner scene is missing at {SHARED_ISS}")
+    problem, flyer = spacecraft_problem(scene=scene, seed=seed)
+    pen = problem.penalties[0]
+    assert pen.min_distance(problem.initial_guess[0]) < 0
+    result = solve(problem)
+    assert result.status is Status.CONVERGED, result.message
+    assert pen.min_distance(result.states) >= 0.0
+    assert result.manifold_error <= 1e-8
+    xf = result.states[-1]
+    assert np.allclose(xf[:6], problem.goal_state[:6], atol=1e-8)
+    assert quat_angle_between(xf[6:10], problem.goal_state[6:10]) < 1e-7
+    assert np.max(np.abs(xf[10:13])) < 1e-8
+    # thrust and torque within their balls
+    assert np.max(np.linalg.norm(result.controls[:, :3], axis=1)) <= 0.7 + 1e-7
