@@ -12,9 +12,9 @@ README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 def test_readme_example_runs_and_converges():
     blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert blocks, "no python block in the README"
+    block = next(b for b in blocks if "def pointing" in b)
     scope: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), scope)
+    exec(compile(block, "README.md", "exec"), scope)
     result, pf, arc, T = scope["result"], scope["pf"], scope["arc"], scope["T"]
     assert result.status is Status.CONVERGED
     assert result.manifold_error < 1e-10
@@ -27,3 +27,12 @@ def test_readme_test_command_is_the_ci_command():
     ci = (README.parent / ".ci" / "run").read_text()
     cmd = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[test]' && .venv/bin/python -m pytest -q"
     assert cmd in README.read_text() and cmd in ci
+
+
+def test_readme_scene_example_runs():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    scene_block = next(b for b in blocks if "arm_problem" in b)
+    scope: dict = {}
+    exec(compile(scene_block, "README.md", "exec"), scope)
+    assert scope["result"].status is Status.CONVERGED
+    assert scope["problem2"].penalties and scope["craft"].system.state_dim == 13

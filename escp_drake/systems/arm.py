@@ -2,8 +2,9 @@
 
 The robot is models/panda_spheres.sdf (Panda kinematics, joint and velocity limits, collision
 spheres), loaded by Drake's Parser into a MultibodyPlant with a SceneGraph together with a
-scene's boxes and spheres. Obstacle and self-collision avoidance (links three or more apart
-in the chain) are signed-distance penalties; joint limits are linear penalties on the circles:
+scene's boxes and spheres. Obstacle and self-collision avoidance (between non-adjacent links:
+links two apart do collide, e.g. the wrist folding back on the forearm) are signed-distance
+penalties; joint limits are linear penalties on the circles:
 q in [lo, hi] <=> cos(q - c) >= cos(L) with c = (lo + hi) / 2, L = (hi - lo) / 2, which in
 the embedding is the linear row cos(L) - (cos c, sin c) . (x_i, y_i) <= 0.
 """
@@ -25,7 +26,7 @@ from .torus import torus_kinematics
 
 PANDA_SDF = MODELS_DIR / "panda_spheres.sdf"
 NUM_JOINTS = 7
-SELF_COLLISION_MIN_GAP = 3  # links i, j with |i - j| < 3 are not checked against each other
+SELF_COLLISION_MIN_GAP = 2  # adjacent links (|i - j| = 1) are not checked against each other
 
 
 @dataclass
