@@ -146,8 +146,11 @@ class GustoSolver:
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
             # for ever (seen on the arm among obstacles and on a unicycle): a candidate that
             # returns next to the iterate before the current one is a cycle, and is rejected.
+            # An oscillation that contracts is left alone: only a step as long as the last one counts.
+            step_abs = float(np.max(np.abs(dX)))
             cycling = X_prev is not None and (
-                np.max(np.abs(sol.X - X_prev)) < 0.1 * max(np.max(np.abs(dX)), 1e-300))
+                float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
+                and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev))))
 
             if stationary:
                 accepted, note = True, "stationary"
@@ -156,7 +159,8 @@ class GustoSolver:
                     note += ", penalised constraints violated: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
-                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling)
+                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling,
+                                              float(np.max(np.sum(dX**2, axis=1))))
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(

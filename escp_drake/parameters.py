@@ -9,12 +9,17 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   proximal term, so the LEOCP is a QP that OSQP can solve; there Delta is a weight, not a
   radius, and delta0 = 10 suits unit-scale costs (0.5 makes it crawl). 0 < Delta <= delta0.
 - acceptance ratio rho = (sum of |nonlinear - linearised| over the dynamics residuals and
-  active penalised rows) / (sum of |linearised|), as in the authors' code (trust_region.py).
-  rho > rho1 rejects the candidate and shrinks Delta by beta_fail (and raises omega_tr by
-  gamma_fail if the candidate also left the penalty trust region); rho < rho0 accepts it
-  and grows Delta by beta_succ up to delta0; in between, accepts it. An accepted candidate
-  whose LEOCP slacks are non-zero (the linearised penalised rows violated: omega too weak)
-  raises omega by gamma_fail, and so does a stationary point that violates the rows.
+  the knots' hinge sums G_b) / (sum of |linearised|), as in the authors' code (trust_region.py).
+  rho > rho1 rejects the candidate and sets Delta = beta_fail * min(Delta, max_k ||x_k - x_k^-||^2)
+  (from the step taken: shrinking a Delta that did not bind gives the same candidate back),
+  and raises omega_tr by gamma_fail if the candidate also left the penalty trust region.
+  rho < rho0 accepts it and grows Delta by beta_succ up to delta0, if the region held the
+  step back (max_k ||x_k - x_k^-||^2 >= Delta / 4); in between, accepts it. A candidate that
+  lands next to the iterate before the current one with a step as long as the last is a
+  cycle, and is rejected like rho > rho1 (GuSTO's rule alone let the arm cycle). An accepted
+  candidate whose LEOCP slacks are non-zero while the trust region did not bind (omega too
+  weak, not the region) raises omega by gamma_fail, and so does a stationary point that
+  violates the rows.
 - termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
   step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
   stationary point; max_iterations or time_limit.

@@ -62,6 +62,7 @@ class TrustRegionState:
         trust_region_violated: bool,
         constraints_violated: bool,
         cycling: bool = False,
+        step_sq: float = np.inf,
     ) -> tuple[bool, str]:
         """Accept or reject a candidate and update (Delta, omega, omega_tr); returns (accepted, note).
 
@@ -70,7 +71,10 @@ class TrustRegionState:
         forever when the hard goal rows cannot be reached from inside the region.
         """
         if rho > params.rho1 or cycling:
-            self.delta *= params.beta_fail
+            # shrink from the step actually taken (max_k ||x_k - x_k^-||^2): shrinking a Delta
+            # that did not bind returns the same candidate, and the rejection is repeated
+            ball = params.trust_region != "quadratic"  # there Delta is a weight, not a radius
+            self.delta = params.beta_fail * (min(self.delta, step_sq) if ball else self.delta)
             note = f"rho {rho:.3g} > rho1: Delta shrunk" if rho > params.rho1 else "back to the previous iterate: Delta shrunk"
             if trust_region_violated:
                 # capped: past omega_max the subproblem only gets ill-conditioned
@@ -78,7 +82,9 @@ class TrustRegionState:
                 note += ", trust-region weight raised"
             return False, note
         note = "accepted"
-        if rho < params.rho0 and not trust_region_violated:
+        # grow only a region that held the step back: a step inside it says nothing of a larger one
+        held_back = params.trust_region == "quadratic" or step_sq >= 0.25 * self.delta
+        if rho < params.rho0 and not trust_region_violated and held_back:
             self.delta = min(params.beta_succ * self.delta, params.delta0)
 
         if constraints_violated:

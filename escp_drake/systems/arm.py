@@ -98,6 +98,18 @@ def sample_configuration(arm: ArmModel, rng: np.random.Generator, clearance: flo
     raise RuntimeError(f"no collision-free configuration in {max_tries} samples of scene {arm.scene.name!r}")
 
 
+def straight_line_speeds(q0: np.ndarray, qf: np.ndarray, num_knots: int, horizon: float) -> np.ndarray:
+    """Joint speeds that make the straight line in angles an exact solution of the discrete dynamics.
+
+    With the control held over an interval, both rules turn a circle by 2 atan(h u / 2) per step,
+    so u = (2 / h) tan(dq / 2) with dq the step of the straight line. A guess whose controls
+    agree with its states starts E-SCP with zero dynamics residual.
+    """
+    h = horizon / (num_knots - 1)
+    dq = (np.asarray(qf, dtype=float) - np.asarray(q0, dtype=float)) / (num_knots - 1)
+    return np.tile(2.0 / h * np.tan(0.5 * dq), (num_knots - 1, 1))
+
+
 def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:
     s = np.linspace(0.0, 1.0, samples)[:, None]
     return any(arm.collision.min_distance(q, cutoff=0.05) < 0.0 for q in q0 + s * (qf - q0))
@@ -144,7 +156,7 @@ def arm_problem(
             break
     system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
     s = np.linspace(0.0, 1.0, num_knots)[:, None]
-    guess = (torus_embed(a + s * (b - a)), np.zeros((num_knots - 1, NUM_JOINTS)))
+    guess = (torus_embed(a + s * (b - a)), straight_line_speeds(a, b, num_knots, horizon))
     penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
     goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
     problem = Problem(system, horizon, num_knots, torus_embed(a), [goal], penalties=penalties,
