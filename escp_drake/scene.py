@@ -91,8 +91,9 @@ def load_scene(name_or_path: Union[str, os.PathLike]) -> Scene:
     return Scene.from_dict(data, name=path.stem)
 
 
-def add_scene_geometry(plant, scene: Scene, color=(0.55, 0.6, 0.7, 1.0)) -> None:
-    """Register the scene's keep-out boxes and spheres as anchored collision and visual geometry."""
+def add_scene_geometry(plant, scene: Scene, color=(0.55, 0.6, 0.7, 0.45)) -> None:
+    """Register the scene's keep-out boxes and spheres as anchored collision and visual geometry
+    (translucent by default, so that a robot inside a closed module stays visible)."""
     from pydrake.geometry import Box, Sphere
     from pydrake.math import RigidTransform
     from pydrake.multibody.plant import CoulombFriction

@@ -39,19 +39,26 @@ class ArmModel:
     upper: np.ndarray
     velocity: np.ndarray
 
+    def add_to_plant(self, plant, scene_graph) -> None:
+        """Load the arm and the scene into another (unfinalised) plant, e.g. a display diagram's."""
+        add_arm_and_scene(plant, self.scene)
 
-def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
-    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+    def after_finalize(self, plant, scene_graph) -> None:
+        filter_adjacent_links(plant, scene_graph)
+
+    positions = staticmethod(torus_angles)
+
+
+def add_arm_and_scene(plant, scene: Scene) -> None:
     from pydrake.multibody.parsing import Parser
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.framework import DiagramBuilder
 
-    scene = load_scene(scene) if not isinstance(scene, Scene) else scene
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     Parser(plant).AddModels(str(PANDA_SDF))
     add_scene_geometry(plant, scene)
-    plant.Finalize()
+
+
+def filter_adjacent_links(plant, scene_graph) -> None:
+    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
+
     links = [plant.GetBodyByName(f"panda_link{i}") for i in range(NUM_JOINTS + 1)]
     manager = scene_graph.collision_filter_manager()
     for i in range(len(links)):
@@ -59,6 +66,18 @@ def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
             manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
                 GeometrySet(plant.GetCollisionGeometriesForBody(links[i])),
                 GeometrySet(plant.GetCollisionGeometriesForBody(links[j]))))
+
+
+def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    scene = load_scene(scene) if not isinstance(scene, Scene) else scene
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    add_arm_and_scene(plant, scene)
+    plant.Finalize()
+    filter_adjacent_links(plant, scene_graph)
     diagram = builder.Build()
     return ArmModel(CollisionModel(diagram, plant, scene_graph), scene, plant.GetPositionLowerLimits().copy(),
                     plant.GetPositionUpperLimits().copy(), plant.GetVelocityUpperLimits().copy())

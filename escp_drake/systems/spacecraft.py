@@ -77,21 +77,44 @@ class FlyerModel:
     scene: Scene
     radius: float
 
+    def add_to_plant(self, plant, scene_graph) -> None:
+        """Load the body and the scene into another (unfinalised) plant, e.g. a display diagram's."""
+        add_flyer_and_scene(plant, self.scene, self.radius)
+
+    def after_finalize(self, plant, scene_graph) -> None:
+        pass
+
+    @staticmethod
+    def positions(X: np.ndarray) -> np.ndarray:
+        """Display positions: the state's attitude (normalised only for drawing) and position."""
+        Q = np.zeros((X.shape[0], 7))
+        Q[:, 0:4] = X[:, 6:10] / np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
+        Q[:, 4:7] = X[:, 0:3]
+        return Q
+
+
+def add_flyer_and_scene(plant, scene: Scene, radius: float = RADIUS) -> None:
+    from pydrake.geometry import Box, Sphere
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.plant import CoulombFriction
+    from pydrake.multibody.tree import SpatialInertia
+
+    body = plant.AddRigidBody("astrobee", SpatialInertia.SolidSphereWithMass(MASS, radius))
+    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), "astrobee_sphere", CoulombFriction(0.5, 0.5))
+    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "astrobee_visual", np.array([0.9, 0.6, 0.2, 0.6]))
+    # a box inside the sphere shows the attitude
+    plant.RegisterVisualGeometry(body, RigidTransform(), Box(0.3, 0.2, 0.12), "astrobee_body", np.array([0.2, 0.3, 0.8, 1.0]))
+    add_scene_geometry(plant, scene)
+
 
 def build_flyer(scene: Union[str, Scene] = "iss_module", radius: float = RADIUS) -> FlyerModel:
-    from pydrake.geometry import Sphere
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
-    from pydrake.multibody.tree import SpatialInertia
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder
 
     scene = load_scene(scene) if not isinstance(scene, Scene) else scene
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    body = plant.AddRigidBody("astrobee", SpatialInertia.SolidSphereWithMass(MASS, radius))
-    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), "astrobee_sphere", CoulombFriction(0.5, 0.5))
-    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "astrobee_visual", np.array([0.9, 0.6, 0.2, 1.0]))
-    add_scene_geometry(plant, scene)
+    add_flyer_and_scene(plant, scene, radius)
     plant.Finalize()
     return FlyerModel(CollisionModel(builder.Build(), plant, scene_graph), scene, radius)
 

@@ -1,0 +1,124 @@
+"""Simulation-in-the-loop validation of a solution, with tolerances tied to the discretisation.
+
+Figures (all from the Drake Simulator run of simulation.py, the optimised controls held):
+
+- knot deviation: max_k |x_sim(t_k) - x_k|_inf, and at the end;
+- goal error: max |G^i(x_sim(t_i))| over the pointwise constraints;
+- simulated manifold error: max |E(x_sim(t))| on the fine grid;
+- minimum signed distance along the fine grid (robot models only), from the diagram's SceneGraph;
+- simulated cost: the cost recomputed on the simulated trajectory (G_a by the trapezoidal rule
+  on the fine grid; the control terms use the same held controls).
+
+Tolerances. Both schemes are second order, so the gap between the discrete solution and the
+flow is O(h^2) globally: with local errors about h^3 |x_ddd| / 12 per step, it is at most
+about T h^2 max|x_ddd| / 12, with the third derivative x_ddd ~ A^2 F for the held control
+(A = dF/dx); the knot tolerance is ten times that bound (plus 1e-9).
+The goal tolerance is the knot tolerance times the rows' largest gain |dG/dx|; the manifold
+tolerance is 1e-8 (the integrator runs at 1e-11); the signed distance must be >= 0 (the
+optimisation's margin is the safety buffer); the simulated cost must agree to 1e-3 relative.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .problem import Problem
+from .result import ScpResult
+from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
+
+
+@dataclass
+class ValidationReport:
+    knot_deviation: float
+    final_deviation: float
+    goal_error: float
+    sim_manifold_error: float
+    min_signed_distance: Optional[float]
+    cost: float
+    sim_cost: float
+    knot_tolerance: float
+    goal_tolerance: float
+    manifold_tolerance: float
+    cost_tolerance: float
+    wall_time: float
+    trajectory: SimulatedTrajectory = field(repr=False)
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    def summary(self) -> str:
+        sd = "n/a" if self.min_signed_distance is None else f"{self.min_signed_distance:.4f} m (>= 0)"
+        lines = [
+            f"validation        {'passed' if self.passed else 'FAILED: ' + '; '.join(self.failures)}",
+            f"  knot deviation  {self.knot_deviation:.3e} (tolerance {self.knot_tolerance:.1e}), at the end {self.final_deviation:.3e}",
+            f"  goal error      {self.goal_error:.3e} (tolerance {self.goal_tolerance:.1e})",
+            f"  manifold error  {self.sim_manifold_error:.3e} (tolerance {self.manifold_tolerance:.0e}), simulated",
+            f"  min signed dist {sd}, simulated, {len(self.trajectory.times)} samples",
+            f"  cost            {self.sim_cost:.6g} simulated vs {self.cost:.6g} optimised",
+            f"  time            {self.wall_time:.3f} s",
+        ]
+        return "\n".join(lines)
+
+
+def knot_tolerance(problem: Problem, states: np.ndarray, controls: np.ndarray) -> float:
+    """Ten times the estimated global error T h^2 max|x_ddd| / 12 of a second-order scheme.
+
+    With u_k held, the third derivative x_ddd = d/dt (A F) ~ A^2 F (A = dF/dx; exact when F
+    is linear in x for fixed u, as on the torus), evaluated at the interval midpoints.
+    """
+    h = float(np.max(problem.steps))
+    mid = 0.5 * (states[:-1] + states[1:])
+    F, A, _ = problem.system.f_and_jacobians(mid, controls)
+    third = np.einsum("kij,kjl,kl->ki", A, A, F)
+    return 10.0 * problem.horizon * h**2 * float(np.max(np.abs(third))) / 12.0 + 1e-9
+
+
+def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.ndarray, substeps: int) -> float:
+    h = problem.steps
+    cost = float(np.einsum("k,ki,ij,kj->", h, controls, problem.cost_R, controls))
+    if problem.cost.control_linear is not None:
+        f0u, _ = problem.cost.control_linear_terms(traj.knot_states[:-1], problem.system.control_dim)
+        cost += float(np.einsum("k,km,km->", h, controls, f0u))
+    if problem.cost.state_cost is not None:
+        ga, _ = problem.cost.state_terms(traj.states)
+        cost += float(np.trapezoid(ga, traj.times))
+    return cost
+
+
+def validate(problem: Problem, result: ScpResult, robot=None, substeps: int = 4, meshcat=None,
+             record: bool = False) -> ValidationReport:
+    """Replay ``result.controls`` from x0 in the Simulator diagram and check the figures above."""
+    start = time.perf_counter()
+    sim = build_simulation_diagram(problem.system, robot, meshcat)
+    traj = simulate(sim, result.times, result.controls, problem.x0, substeps=substeps, record=record)
+    dev = np.max(np.abs(traj.knot_states - result.states), axis=1)
+    goal_err, goal_gain = 0.0, 1.0
+    for c, k in zip(problem.constraints, problem.constraint_knots):
+        g, J = c.evaluate(traj.knot_states[k])
+        goal_err = max(goal_err, float(np.max(np.abs(g))))
+        goal_gain = max(goal_gain, float(np.max(np.sum(np.abs(J), axis=1))))
+    tol = knot_tolerance(problem, result.states, result.controls)
+    sim_cost = simulated_cost(problem, traj, result.controls, substeps)
+    report = ValidationReport(
+        knot_deviation=float(dev.max()), final_deviation=float(dev[-1]), goal_error=goal_err,
+        sim_manifold_error=problem.system.manifold_error(traj.states), min_signed_distance=traj.min_signed_distance,
+        cost=result.cost, sim_cost=sim_cost, knot_tolerance=tol, goal_tolerance=tol * goal_gain,
+        manifold_tolerance=1e-8, cost_tolerance=1e-3, wall_time=0.0, trajectory=traj)
+    if report.knot_deviation > report.knot_tolerance:
+        report.failures.append(f"knot deviation {report.knot_deviation:.2e} > {report.knot_tolerance:.1e}")
+    if report.goal_error > report.goal_tolerance:
+        report.failures.append(f"goal error {report.goal_error:.2e} > {report.goal_tolerance:.1e}")
+    if not report.sim_manifold_error <= report.manifold_tolerance:
+        report.failures.append(f"simulated manifold error {report.sim_manifold_error:.2e} > {report.manifold_tolerance:.0e}")
+    if report.min_signed_distance is not None and report.min_signed_distance < 0.0:
+        report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0")
+    if abs(sim_cost - result.cost) > report.cost_tolerance * max(1.0, abs(result.cost)):
+        report.failures.append(f"simulated cost {sim_cost:.6g} differs from {result.cost:.6g}")
+    report.wall_time = time.perf_counter() - start
+    return report

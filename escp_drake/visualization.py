@@ -1,0 +1,116 @@
+"""Showing a solution: Meshcat animation (live or as one offline HTML page) and PNG plots."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .result import ScpResult
+
+
+def scene_camera(scene, robot_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A camera pose (position, target) that frames the scene's geometry and the robot's path."""
+    pts = [np.asarray(robot_points, dtype=float).reshape(-1, 3)]
+    for lo, hi in scene.boxes:
+        pts.append(np.vstack([lo, hi]))
+    for c, r in scene.spheres:
+        pts.append(np.vstack([c - r, c + r]))
+    allp = np.vstack(pts)
+    # frame the robot's path with its surroundings, not the whole (possibly huge) station
+    lo = np.percentile(allp, 5, axis=0)
+    hi = np.percentile(allp, 95, axis=0)
+    path = pts[0]
+    lo, hi = np.minimum(lo, path.min(axis=0)), np.maximum(hi, path.max(axis=0))
+    target = 0.5 * (lo + hi)
+    size = float(np.linalg.norm(hi - lo))
+    direction = np.array([1.0, -1.3, 0.9])
+    return target + 0.95 * size * direction / np.linalg.norm(direction), target
+
+
+def robot_points(robot, states: np.ndarray) -> np.ndarray:
+    """Points the camera must see: for the arm, its base and reach; for the flyer, its path."""
+    if states.shape[1] == 13:
+        return states[:, 0:3]
+    return np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.1], [0.8, 0.0, 0.6], [-0.4, 0.0, 0.6]])
+
+
+def animate_in_meshcat(problem, result: ScpResult, robot, meshcat=None, substeps: int = 4):
+    """Replay the solution in the validation diagram with a MeshcatVisualizer recording it.
+
+    Returns (meshcat, validation report); the recording is published, so the page animates.
+    """
+    from pydrake.geometry import Meshcat
+
+    from .validation import validate
+
+    meshcat = meshcat if meshcat is not None else Meshcat()
+    camera, target = scene_camera(robot.scene, robot_points(robot, result.states))
+    meshcat.SetCameraPose(camera, target)
+    report = validate(problem, result, robot, substeps=substeps, meshcat=meshcat, record=True)
+    return meshcat, report
+
+
+def write_static_html(meshcat, path: os.PathLike) -> Path:
+    """One self-contained page (Meshcat.StaticHtml) that plays the recording offline."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(meshcat.StaticHtml())
+    return path
+
+
+def write_plots(result: ScpResult, directory: os.PathLike, name: str = "solution") -> list[Path]:
+    """convergence.png (cost, Delta, omega, manifold error per iteration) and trajectory.png
+    (controls and states over time)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    hist = result.history
+    it = [r.iteration for r in hist]
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7))
+    series = [("cost (true, without penalty)", [r.cost for r in hist], False),
+              ("trust region Delta", [r.delta for r in hist], True),
+              ("penalty weight omega", [r.omega for r in hist], True),
+              ("manifold error max|E(x)|", [max(r.manifold_error, 1e-17) for r in hist], True)]
+    for ax, (title, ys, log) in zip(axes.flat, series):
+        acc = [r.accepted for r in hist]
+        ax.plot(it, ys, "-", color="0.6", lw=1)
+        ax.plot([i for i, a in zip(it, acc) if a], [y for y, a in zip(ys, acc) if a], "o", ms=3, label="accepted")
+        ax.plot([i for i, a in zip(it, acc) if not a], [y for y, a in zip(ys, acc) if not a], "x", ms=4, label="rejected")
+        if log:
+            ax.set_yscale("log")
+        ax.set_title(title)
+        ax.set_xlabel("SCP iteration")
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend()
+    fig.suptitle(f"{name}: {result.status.value} after {result.iterations} iterations")
+    fig.tight_layout()
+    conv = out / "convergence.png"
+    fig.savefig(conv, dpi=110)
+    plt.close(fig)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    t = result.times
+    U = result.controls
+    for j in range(U.shape[1]):
+        a1.step(t[:-1], U[:, j], where="post", lw=1.2, label=f"u{j}")
+    a1.set_ylabel("controls (held over each interval)")
+    a1.legend(ncol=min(U.shape[1], 7), fontsize=8)
+    a1.grid(alpha=0.3)
+    X = result.states
+    for j in range(X.shape[1]):
+        a2.plot(t, X[:, j], lw=1, label=f"x{j}")
+    a2.set_ylabel("embedded state")
+    a2.set_xlabel("time (s)")
+    a2.legend(ncol=7, fontsize=7)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    traj = out / "trajectory.png"
+    fig.savefig(traj, dpi=110)
+    plt.close(fig)
+    return [conv, traj]
