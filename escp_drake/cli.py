@@ -89,6 +89,30 @@ def _demo(args: argparse.Namespace) -> int:
     return 0 if result.converged and report.passed else 1
 
 
+def _bench(args: argparse.Namespace) -> int:
+    import resource
+
+    from .benchmark import METHODS, run_benchmark, summarize
+    from .benchmark.harness import summary_markdown, write_outputs
+
+    methods = list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
+    command = "escp-drake " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("escp-drake") else "escp-drake bench ..."
+    try:
+        records = run_benchmark(args.robot, args.trials, args.seed, methods, jobs=args.jobs, scene=args.scene,
+                                time_limit=args.time_limit, max_iterations=args.max_iterations)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    summary = summarize(records, methods)
+    peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    summary["peak_memory_mib"] = peak / 1024.0
+    for path in write_outputs(records, summary, args.out, args.robot, command):
+        print(f"wrote {path}")
+    print(summary_markdown(summary, args.robot, command))
+    print(f"peak memory (largest process): {peak / 1024.0:.0f} MiB")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="escp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -102,10 +126,22 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--meshcat", action="store_true", help="show the animation in Meshcat and serve until Ctrl-C")
     demo.add_argument("--html", metavar="PATH", help="write the animation as one self-contained HTML page")
     demo.add_argument("--plots", metavar="DIR", help="write convergence.png and trajectory.png")
+    bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
+    bench.add_argument("robot", choices=["manipulator", "spacecraft"])
+    bench.add_argument("--trials", type=int, default=50)
+    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--methods", default="all", help="comma-separated, or 'all'")
+    bench.add_argument("--jobs", type=int, default=1, help="worker processes (results do not depend on it)")
+    bench.add_argument("--scene", default=None, help="scene name or JSON path")
+    bench.add_argument("--time-limit", type=float, default=60.0, help="per-trial wall-time limit (s)")
+    bench.add_argument("--max-iterations", type=int, default=100)
+    bench.add_argument("--out", default="bench_out")
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4)
     if args.command == "demo":
         return _demo(args)
+    if args.command == "bench":
+        return _bench(args)
     return 2
 
 

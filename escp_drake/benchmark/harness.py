@@ -1,0 +1,243 @@
+"""Run methods on seeded instances in a process pool, validate every answer, and summarise.
+
+Metric definitions (the same for every method):
+- dynamics_error: max over knots of the residual of the method's own discrete dynamics;
+- manifold_error: max over knots of |E(x)| of the returned (embedded) trajectory;
+- cost: the discrete cost sum_k h_k u_k' R u_k of the returned controls;
+- sim_cost, sim_manifold_error, knot_deviation, min_signed_distance, goal_error: from the Drake
+  Simulator validation (escp_drake/validation.py) of the returned controls from x0;
+- success: the method reports convergence, the validation passes (which includes a minimum
+  signed distance >= 0 along the simulated trajectory and the goal within tolerance).
+A method that raises or exceeds the per-trial time limit is a failure with its status recorded.
+Trial i of a run with seed S uses instance seed S * 1000 + i, whatever --jobs is.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..parameters import GustoParameters
+
+RECORD_FIELDS = ("method", "trial", "seed", "status", "success", "iterations", "cost", "sim_cost", "dynamics_error",
+                 "manifold_error", "sim_manifold_error", "knot_deviation", "min_signed_distance", "goal_error",
+                 "solve_time_s", "message")
+
+
+@dataclass
+class Instance:
+    robot_kind: str
+    seed: int
+    problem: object
+    robot: object
+    start_angles: Optional[np.ndarray] = None
+    goal_angles: Optional[np.ndarray] = None
+
+
+_ROBOTS: dict = {}  # robot models are built once per process and scene
+
+
+def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None) -> Instance:
+    if robot_kind == "manipulator":
+        from ..systems.arm import arm_problem, build_arm
+
+        key = (robot_kind, scene or "table_shelves")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = build_arm(key[1])
+        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key])
+        return Instance(robot_kind, seed, problem, arm, problem.start_angles, problem.goal_angles)
+    if robot_kind == "spacecraft":
+        from ..systems.spacecraft import build_flyer, spacecraft_problem
+
+        key = (robot_kind, scene or "iss_module")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = build_flyer(key[1])
+        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key])
+        return Instance(robot_kind, seed, problem, flyer)
+    raise ValueError(f"robot {robot_kind!r} is not one of ('manipulator', 'spacecraft')")
+
+
+def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
+              max_iterations: int) -> dict:
+    """One (method, instance) record; never raises."""
+    from ..validation import validate
+    from .methods import METHODS
+
+    record = {k: None for k in RECORD_FIELDS}
+    record.update(method=method, trial=trial, seed=seed, success=False)
+    try:
+        instance = make_instance(robot_kind, seed, scene)
+        params = GustoParameters(time_limit=time_limit, max_iterations=max_iterations)
+        out = METHODS[method](instance, params)
+        p = instance.problem
+        record.update(status=out.status, iterations=out.iterations, solve_time_s=out.solve_time,
+                      dynamics_error=out.dynamics_error, manifold_error=p.system.manifold_error(out.states),
+                      cost=float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls)),
+                      message=out.message)
+        from ..result import ScpResult, Status
+
+        as_result = ScpResult(Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,
+                              out.message, out.times, out.states, out.controls, out.iterations, record["cost"], 0.0,
+                              out.dynamics_error, record["manifold_error"], [])
+        report = validate(p, as_result, instance.robot)
+        record.update(sim_cost=report.sim_cost, sim_manifold_error=report.sim_manifold_error,
+                      knot_deviation=report.knot_deviation, min_signed_distance=report.min_signed_distance,
+                      goal_error=report.goal_error, success=bool(out.converged and report.passed))
+        if report.failures:
+            record["message"] = (record["message"] or "") + " | validation: " + "; ".join(report.failures)
+    except Exception as exc:  # a failing method is a recorded failure, never the end of the benchmark
+        record.update(status="error", message=f"{type(exc).__name__}: {exc}",
+                      traceback=traceback.format_exc(limit=3))
+    return record
+
+
+def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str], jobs: int = 1,
+                  scene: Optional[str] = None, time_limit: float = 60.0, max_iterations: int = 100,
+                  progress: bool = True) -> list[dict]:
+    from .methods import METHODS
+
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"--methods: unknown {unknown}; known: {sorted(METHODS)}")
+    if trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {trials}")
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {jobs}")
+    if robot_kind not in ("manipulator", "spacecraft"):
+        raise ValueError(f"robot {robot_kind!r} is not one of ('manipulator', 'spacecraft')")
+    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations) for i in range(trials) for m in methods]
+    records: list[dict] = []
+    start = time.perf_counter()
+
+    def tick():
+        if progress:
+            n = len(records)
+            bar = "#" * int(30 * n / len(tasks))
+            print(f"\r[{bar:<30s}] {n}/{len(tasks)} trials  {time.perf_counter() - start:.0f} s", end="", file=sys.stderr, flush=True)
+
+    tick()
+    if jobs == 1:
+        for t in tasks:
+            records.append(run_trial(*t))
+            tick()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for fut in as_completed([pool.submit(run_trial, *t) for t in tasks]):
+                records.append(fut.result())
+                tick()
+    if progress:
+        print(file=sys.stderr)
+    records.sort(key=lambda r: (r["trial"], list(methods).index(r["method"])))
+    return records
+
+
+def _stats(values):
+    v = np.array([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"mean": None, "median": None, "p90": None}
+    return {"mean": float(v.mean()), "median": float(np.median(v)), "p90": float(np.percentile(v, 90))}
+
+
+def summarize(records: list[dict], methods: Sequence[str]) -> dict:
+    """Per method: success rate, error statistics, cost normalised to the worst method (Table I),
+    wall times (median, 90th percentile, normalised), mean iterations, and pairwise cost wins."""
+    per = {}
+    for m in methods:
+        rs = [r for r in records if r["method"] == m]
+        ok = [r for r in rs if r["success"]]
+        per[m] = {
+            "trials": len(rs), "successes": len(ok), "success_rate": len(ok) / max(1, len(rs)),
+            "dynamics_error": _stats([r["dynamics_error"] for r in rs]),
+            "manifold_error": _stats([r["manifold_error"] for r in rs]),
+            "sim_manifold_error": _stats([r["sim_manifold_error"] for r in rs]),
+            "cost": _stats([r["cost"] for r in ok]),
+            "solve_time_s": _stats([r["solve_time_s"] for r in rs]),
+            "iterations": _stats([r["iterations"] for r in rs]),
+        }
+    worst_cost = max((v["cost"]["mean"] for v in per.values() if v["cost"]["mean"] is not None), default=None)
+    worst_time = max((v["solve_time_s"]["median"] for v in per.values() if v["solve_time_s"]["median"] is not None), default=None)
+    for v in per.values():
+        v["cost_normalized"] = None if worst_cost in (None, 0) or v["cost"]["mean"] is None else v["cost"]["mean"] / worst_cost
+        v["time_normalized"] = None if not worst_time or v["solve_time_s"]["median"] is None else v["solve_time_s"]["median"] / worst_time
+    # cost of escp against each other method on the instances both solve
+    wins = {}
+    if "escp" in methods:
+        by = {(r["method"], r["trial"]): r for r in records}
+        trials = sorted({r["trial"] for r in records})
+        for m in methods:
+            if m == "escp":
+                continue
+            both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get((m, t), {}).get("success")]
+            le = sum(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6) for t in both)
+            wins[m] = {"both_solved": len(both), "escp_cost_not_higher": le}
+    return {"methods": per, "escp_cost_vs": wins}
+
+
+def _fmt(x, spec):
+    return "n/a" if x is None else format(x, spec)
+
+
+def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
+    lines = [f"# Benchmark: {robot_kind}", "", f"Command: `{command}`", "",
+             "| method | success | dynamics error (median) | manifold error (median) | sim. manifold error (median) | "
+             "cost (mean, normalised) | wall time median / p90 (s) | time (normalised) | iterations (mean) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for m, v in summary["methods"].items():
+        lines.append(
+            f"| {m} | {v['successes']}/{v['trials']} | {_fmt(v['dynamics_error']['median'], '.1e')} | "
+            f"{_fmt(v['manifold_error']['median'], '.1e')} | {_fmt(v['sim_manifold_error']['median'], '.1e')} | "
+            f"{_fmt(v['cost']['mean'], '.4g')} ({_fmt(v['cost_normalized'], '.3f')}) | "
+            f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
+            f"{_fmt(v['time_normalized'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} |")
+    if summary["escp_cost_vs"]:
+        lines += ["", "escp's cost against each method, on the instances both solve:", ""]
+        for m, w in summary["escp_cost_vs"].items():
+            lines.append(f"- {m}: not higher on {w['escp_cost_not_higher']} of {w['both_solved']}")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(records: list[dict], summary: dict, out: os.PathLike, robot_kind: str, command: str) -> list[Path]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "results.json", out / "summary.json", out / "summary.md", out / "summary.png"]
+    paths[0].write_text(json.dumps(records, indent=1, default=float))
+    paths[1].write_text(json.dumps(summary, indent=1, default=float))
+    paths[2].write_text(summary_markdown(summary, robot_kind, command))
+    _plot(records, summary, paths[3], robot_kind)
+    return paths
+
+
+def _plot(records, summary, path: Path, robot_kind: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(summary["methods"])
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
+    costs = [[r["cost"] for r in records if r["method"] == m and r["success"]] for m in methods]
+    times = [[r["solve_time_s"] for r in records if r["method"] == m and r["solve_time_s"] is not None] for m in methods]
+    for ax, data, title in ((axes[0], costs, "cost (successful trials)"), (axes[1], times, "wall time (s)")):
+        ax.boxplot([d if d else [np.nan] for d in data])
+        ax.set_xticks(range(1, len(methods) + 1), methods, rotation=30, ha="right")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    for m in methods:
+        e = [max(r["manifold_error"], 1e-17) for r in records if r["method"] == m and r["manifold_error"] is not None]
+        if e:
+            axes[2].hist(np.log10(e), bins=20, alpha=0.5, label=m)
+    axes[2].set_title("log10 manifold error")
+    axes[2].legend(fontsize=8)
+    fig.suptitle(f"{robot_kind}: {len({r['trial'] for r in records})} trials")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

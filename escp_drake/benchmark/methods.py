@@ -1,0 +1,144 @@
+"""The compared methods, each a function (instance) -> MethodOutput, all on the same LEOCP machinery.
+
+- ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained).
+- ``escp-trapezoidal``: the same with the paper's trapezoidal rule.
+- ``scp-penalty``: the paper's "SCP": the same engine with the manifold constraint E(x) = 0
+  linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
+- ``scp-chart``: the same engine in local coordinates, the usual Euclidean route: joint angles
+  in R^7 for the arm (a global chart of the joints' range, which never crosses +-pi here).
+
+TrajOpt, TrajOpt-P and Drake's NLP route are not implemented yet (see the issue).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..control_set import ControlSet
+from ..gusto import solve
+from ..manifolds import torus_angles, torus_embed
+from ..parameters import GustoParameters
+from ..penalty import LinearPenalty
+from ..pointwise import euclidean_rows, linear_constraint
+from ..problem import Problem
+from ..result import ScpResult
+from ..system import EmbeddedSystem
+
+
+@dataclass
+class MethodOutput:
+    """What every method returns, in the embedded coordinates of the instance."""
+
+    status: str
+    converged: bool
+    iterations: int
+    times: np.ndarray
+    states: np.ndarray  # (K, N), embedded
+    controls: np.ndarray  # (K-1, m)
+    solve_time: float
+    dynamics_error: float  # residual of the method's own discrete dynamics
+    message: str = ""
+
+
+def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> MethodOutput:
+    return MethodOutput(result.status.value, result.converged, result.iterations, result.times,
+                        result.states if states is None else states, result.controls, result.wall_time,
+                        result.dynamics_error, result.message)
+
+
+def run_escp(instance, params: GustoParameters) -> MethodOutput:
+    return _from_result(solve(instance.problem, params))
+
+
+def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
+    p = instance.problem
+    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost, penalties=p.penalties,
+                discretization="trapezoidal", initial_guess=p.initial_guess)
+    return _from_result(solve(q, params))
+
+
+@dataclass
+class ManifoldPenalty:
+    """Rows +E(x) <= 0 and -E(x) <= 0 of a quadratic residual E(x) = sum_j S_j-weighted x'x - 1
+    per group: |E| penalised in l1 (the paper's penalised SCP)."""
+
+    groups: list  # list of index arrays; E_g(x) = |x[g]|^2 - 1
+    state_dim: int
+    name: str = "manifold penalty"
+
+    @property
+    def num_rows(self) -> int:
+        return 2 * len(self.groups)
+
+    def evaluate(self, X: np.ndarray):
+        K = X.shape[0]
+        G = np.empty((K, self.num_rows))
+        J = np.zeros((K, self.num_rows, self.state_dim))
+        for i, g in enumerate(self.groups):
+            e = np.sum(X[:, g] ** 2, axis=1) - 1.0
+            G[:, 2 * i], G[:, 2 * i + 1] = e, -e
+            J[:, 2 * i, g] = 2.0 * X[:, g]
+            J[:, 2 * i + 1, g] = -2.0 * X[:, g]
+        return G, J
+
+
+def manifold_groups(system: EmbeddedSystem) -> list:
+    """The unit-norm groups of the built-in systems: circles of a torus, the quaternion of a flyer."""
+    N = system.state_dim
+    if system.name.startswith("free flyer"):
+        return [np.arange(6, 10)]
+    return [np.array([2 * i, 2 * i + 1]) for i in range(N // 2)]
+
+
+def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
+    p = instance.problem
+    pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
+    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost,
+                penalties=list(p.penalties) + [pen], initial_guess=p.initial_guess)
+    return _from_result(solve(q, params))
+
+
+def _joint_chart_problem(instance) -> Problem:
+    """The arm in joint angles: q' = u in R^7, the same collision penalty through the identity map."""
+    from ..collision import SignedDistancePenalty
+    from ..systems.arm import joint_limit_penalty
+
+    p, arm = instance.problem, instance.robot
+    n = p.system.control_dim
+    eye = np.eye(n)
+
+    def batch_jacobian(X, U):
+        K = X.shape[0]
+        return np.zeros((K, n, n)), np.broadcast_to(eye, (K, n, n)).copy()
+
+    system = EmbeddedSystem("joint angles R^7", n, n, lambda x, u: np.asarray(u) + 0.0 * x,
+                            lambda X: np.zeros(np.shape(X)[:-1] + (0,)), p.system.control_set,
+                            batch_dynamics=lambda X, U: U.copy(), batch_jacobian=batch_jacobian)
+    sd = p.penalties[0]
+    collisions = SignedDistancePenalty(sd.model, lambda X: X, lambda X: np.broadcast_to(eye, (X.shape[0], n, n)),
+                                       sd.margin, sd.cutoff, sd.num_rows, "arm collisions (chart)")
+    lo, hi = arm.lower, arm.upper
+    limits = LinearPenalty(np.vstack([eye, -eye]), np.concatenate([hi, -lo]), name="joint limits (chart)")
+    goal = linear_constraint(p.horizon, euclidean_rows(instance.goal_angles, n), name="goal configuration")
+    guess = (torus_angles(p.initial_guess[0]), p.initial_guess[1])
+    return Problem(system, p.horizon, p.num_knots, instance.start_angles, [goal], cost=p.cost,
+                   penalties=[collisions, limits], initial_guess=guess)
+
+
+def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:
+    if instance.robot_kind != "manipulator":
+        raise NotImplementedError("scp-chart is implemented for the manipulator (joint angles) only")
+    result = solve(_joint_chart_problem(instance), params)
+    return _from_result(result, states=torus_embed(result.states))
+
+
+METHODS: dict[str, Callable] = {
+    "escp": run_escp,
+    "escp-trapezoidal": run_escp_trapezoidal,
+    "scp-penalty": run_scp_penalty,
+    "scp-chart": run_scp_chart,
+}
