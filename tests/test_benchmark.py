@@ -1,0 +1,73 @@
+"""The benchmark harness: well-formed outputs, failures recorded, the same seed giving the same instances."""
+
+import json
+
+import numpy as np
+import pytest
+
+from escp_drake.benchmark import METHODS, run_benchmark, summarize
+from escp_drake.benchmark.harness import RECORD_FIELDS, make_instance, run_trial, write_outputs
+
+
+def test_small_run_writes_well_formed_outputs(tmp_path):
+    methods = ["escp", "scp-chart"]
+    records = run_benchmark("manipulator", trials=2, seed=3, methods=methods, jobs=2, progress=False, max_iterations=40)
+    assert len(records) == 4
+    for r in records:
+        assert set(RECORD_FIELDS) <= set(r)
+        assert isinstance(r["success"], bool)
+    summary = summarize(records, methods)
+    paths = write_outputs(records, summary, tmp_path, "manipulator", "test")
+    assert [p.name for p in paths] == ["results.json", "summary.json", "summary.md", "summary.png"]
+    loaded = json.loads(paths[0].read_text())
+    assert [(r["method"], r["trial"]) for r in loaded] == [("escp", 0), ("scp-chart", 0), ("escp", 1), ("scp-chart", 1)]
+    assert json.loads(paths[1].read_text())["methods"]["escp"]["trials"] == 2
+    assert "| escp |" in paths[2].read_text()
+    assert paths[3].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and paths[3].stat().st_size > 10_000
+
+
+def test_results_do_not_depend_on_jobs():
+    a = run_benchmark("spacecraft", trials=2, seed=1, methods=["escp"], jobs=1, progress=False)
+    b = run_benchmark("spacecraft", trials=2, seed=1, methods=["escp"], jobs=2, progress=False)
+    for ra, rb in zip(a, b):
+        assert ra["seed"] == rb["seed"] and ra["status"] == rb["status"] and ra["iterations"] == rb["iterations"]
+        assert ra["cost"] == pytest.approx(rb["cost"], rel=1e-9)
+
+
+def test_same_seed_same_instances():
+    i1, i2 = make_instance("manipulator", 1005), make_instance("manipulator", 1005)
+    assert np.array_equal(i1.problem.x0, i2.problem.x0) and np.array_equal(i1.goal_angles, i2.goal_angles)
+    assert not np.array_equal(i1.problem.x0, make_instance("manipulator", 1006).problem.x0)
+
+
+def test_a_method_that_raises_is_a_recorded_failure(monkeypatch):
+    def broken(instance, params):
+        raise RuntimeError("this method is broken")
+
+    monkeypatch.setitem(METHODS, "broken", broken)
+    records = run_benchmark("spacecraft", trials=1, seed=0, methods=["broken", "escp"], progress=False)
+    bad, good = records
+    assert bad["status"] == "error" and bad["success"] is False and "this method is broken" in bad["message"]
+    assert good["method"] == "escp" and good["status"] is not None
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_each_method_solves_an_easy_instance(method):
+    # an instance whose straight line is collision-free: every method should converge and validate
+    from escp_drake.benchmark.harness import Instance
+    from escp_drake.systems.arm import arm_problem, build_arm
+
+    arm = build_arm("table_shelves")
+    problem, _ = arm_problem(seed=5, arm=arm, require_collision=False)
+    assert problem.penalties[0].min_distance(problem.initial_guess[0]) > 0
+    instance = Instance("manipulator", 5, problem, arm, problem.start_angles, problem.goal_angles)
+    out = METHODS[method](instance, __import__("escp_drake").GustoParameters())
+    assert out.converged, out.message
+    assert problem.system.manifold_error(out.states) < 1e-6
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match=r"--methods: unknown \['nope'\]"):
+        run_benchmark("manipulator", 1, 0, ["nope"], progress=False)
+    with pytest.raises(ValueError, match=r"--trials must be >= 1"):
+        run_benchmark("manipulator", 0, 0, ["escp"], progress=False)
