@@ -134,7 +134,8 @@ class GustoSolver:
             pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
             rho = acceptance_ratio(cand.dynamics.residual, sol.X, cand.penalty_values, pen_lin) if finite else np.inf
             step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
-            tr_excess = float(np.max(np.sum(dX**2, axis=1)) - state.delta)
+            step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
+            tr_excess = step_sq - state.delta
             tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(state.delta, 1.0)
             tr_binding = tr_excess > -0.01 * state.delta
             # omega rises only when the subproblem itself chose to violate the linearised rows
@@ -144,9 +145,9 @@ class GustoSolver:
             pen_violated = bool(cand.penalty_values.size) and float(np.max(cand.penalty_values)) > params.constraint_tolerance
             stationary = finite and step <= params.step_tolerance and not tr_violated
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
-            # for ever (seen on the arm among obstacles and on a unicycle): a candidate that
-            # returns next to the iterate before the current one is a cycle, and is rejected.
-            # An oscillation that contracts is left alone: only a step as long as the last one counts.
+            # for ever (seen on the arm among obstacles): a candidate that returns next to the
+            # iterate before the current one, with a step as long as the last, is a cycle and is
+            # rejected; an oscillation that contracts is left alone.
             step_abs = float(np.max(np.abs(dX)))
             cycling = X_prev is not None and (
                 float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
@@ -159,8 +160,7 @@ class GustoSolver:
                     note += ", penalised constraints violated: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
-                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling,
-                                              float(np.max(np.sum(dX**2, axis=1))))
+                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq)
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(

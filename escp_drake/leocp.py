@@ -82,6 +82,61 @@ class _BlockSparse:
         return sp.csc_matrix((values[self.perm], self.indices, self.indptr), shape=self.shape)
 
 
+class DynamicsRows:
+    """The linearised dynamics of all intervals as one sparse matrix over [vec(X), vec(U)].
+
+    ``rows(lin, X, U)`` gives (A, b) with A z = b the rows r_k + J (z - z_ref) = 0. The
+    structural non-zeros of the Jacobian blocks are decided at the first call and widened
+    (``changed`` becomes True) if a later linearisation has a non-zero outside them.
+    """
+
+    def __init__(self, K: int, N: int, m: int):
+        self.K, self.N, self.m = K, N, m
+        self._pattern_A: np.ndarray | None = None
+        self._pattern_B: np.ndarray | None = None
+        self.changed = False
+
+    def _structure(self, lin: Linearization) -> None:
+        eye = np.eye(self.N, dtype=bool)
+        patA = eye | (np.abs(lin.jac_x0) > 0).any(axis=0) | (np.abs(lin.jac_x1) > 0).any(axis=0)
+        patB = (np.abs(lin.jac_u) > 0).any(axis=0)
+        self.changed = False
+        if self._pattern_A is not None and not (patA & ~self._pattern_A).any() and not (patB & ~self._pattern_B).any():
+            return
+        if self._pattern_A is not None:
+            patA |= self._pattern_A
+            patB |= self._pattern_B
+        self._pattern_A, self._pattern_B = patA, patB
+        K, N, m = self.K, self.N, self.m
+        ar, ac = np.nonzero(patA)
+        br, bc = np.nonzero(patB)
+        self._ar, self._ac, self._br, self._bc = ar, ac, br, bc
+        k = np.arange(K - 1)[:, None]
+        rows = np.concatenate([(k * N + ar).reshape(-1), (k * N + ar).reshape(-1), (k * N + br).reshape(-1)])
+        cols = np.concatenate(
+            [(k * N + ac).reshape(-1), ((k + 1) * N + ac).reshape(-1), (K * N + k * m + bc).reshape(-1)]
+        )
+        self.sparse = _BlockSparse(rows, cols, ((K - 1) * N, K * N + (K - 1) * m))
+        self.changed = True
+
+    def rows(self, lin: Linearization, X: np.ndarray, U: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+        self._structure(lin)
+        vals = np.concatenate(
+            [
+                lin.jac_x0[:, self._ar, self._ac].reshape(-1),
+                lin.jac_x1[:, self._ar, self._ac].reshape(-1),
+                lin.jac_u[:, self._br, self._bc].reshape(-1),
+            ]
+        )
+        rhs = (
+            np.einsum("kij,kj->ki", lin.jac_x0, X[:-1])
+            + np.einsum("kij,kj->ki", lin.jac_x1, X[1:])
+            + np.einsum("kij,kj->ki", lin.jac_u, U)
+            - lin.residual
+        )
+        return self.sparse.matrix(vals), rhs.reshape(-1)
+
+
 class LeocpBuilder:
     """Builds (LEOCP)_k once for ``problem`` and updates it in place around each new reference."""
 
@@ -118,8 +173,7 @@ class LeocpBuilder:
         self._ix, self._iu = np.asarray(idx[:nx]), np.asarray(idx[nx : nx + nu])
 
         self.initial = prog.AddLinearEqualityConstraint(np.eye(N), problem.x0, self.X[0])
-        self._pattern_A: np.ndarray | None = None
-        self._pattern_B: np.ndarray | None = None
+        self.dynamics_rows = DynamicsRows(K, N, m)
         self.dynamics = None
         self.constraints = []
         for c, k in zip(problem.constraints, problem.constraint_knots):
@@ -193,59 +247,20 @@ class LeocpBuilder:
                     self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
                 )
 
-    def _dynamics_structure(self, lin: Linearization) -> bool:
-        """Decide (or widen) the structural non-zeros of the dynamics Jacobians; True if it changed."""
-        eye = np.eye(self.N, dtype=bool)
-        patA = eye | (np.abs(lin.jac_x0) > 0).any(axis=0) | (np.abs(lin.jac_x1) > 0).any(axis=0)
-        patB = (np.abs(lin.jac_u) > 0).any(axis=0)
-        if self._pattern_A is not None and not (patA & ~self._pattern_A).any() and not (patB & ~self._pattern_B).any():
-            return False
-        if self._pattern_A is not None:
-            patA |= self._pattern_A
-            patB |= self._pattern_B
-        self._pattern_A, self._pattern_B = patA, patB
-        K, N, m = self.K, self.N, self.m
-        ar, ac = np.nonzero(patA)
-        br, bc = np.nonzero(patB)
-        self._ar, self._ac, self._br, self._bc = ar, ac, br, bc
-        k = np.arange(K - 1)[:, None]
-        rows = np.concatenate(
-            [(k * N + ar).reshape(-1), (k * N + ar).reshape(-1), (k * N + br).reshape(-1)]
-        )
-        cols = np.concatenate(
-            [(k * N + ac).reshape(-1), ((k + 1) * N + ac).reshape(-1), (K * N + k * m + bc).reshape(-1)]
-        )
-        self._dyn_sparse = _BlockSparse(rows, cols, ((K - 1) * N, K * N + (K - 1) * m))
-        if self.dynamics is not None:
-            self.prog.RemoveConstraint(self.dynamics)
-        zero = self._dyn_sparse.matrix(np.zeros(rows.size))
-        self.dynamics = self.prog.AddLinearEqualityConstraint(
-            zero, np.zeros((K - 1) * N), np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
-        )
-        return True
-
     # -- per-iteration update ---------------------------------------------------------------
     def update(self, lin: Linearized, delta: float, omega: float, tr_weight: float) -> None:
         """Write the linearisation at ``lin`` with trust region ``delta``, penalty weight ``omega``
         and trust-region penalty weight ``tr_weight``."""
         K, N, m = self.K, self.N, self.m
-        d = lin.dynamics
-        self._dynamics_structure(d)
-        vals = np.concatenate(
-            [
-                d.jac_x0[:, self._ar, self._ac].reshape(-1),
-                d.jac_x1[:, self._ar, self._ac].reshape(-1),
-                d.jac_u[:, self._br, self._bc].reshape(-1),
-            ]
-        )
+        A, b = self.dynamics_rows.rows(lin.dynamics, lin.X, lin.U)
+        if self.dynamics_rows.changed:
+            if self.dynamics is not None:
+                self.prog.RemoveConstraint(self.dynamics)
+            self.dynamics = self.prog.AddLinearEqualityConstraint(
+                A, b, np.concatenate([self.X.reshape(-1), self.U.reshape(-1)]))
+        else:
+            self.dynamics.evaluator().UpdateCoefficients(A, b)
         Xr, Ur = lin.X, lin.U
-        rhs = (
-            np.einsum("kij,kj->ki", d.jac_x0, Xr[:-1])
-            + np.einsum("kij,kj->ki", d.jac_x1, Xr[1:])
-            + np.einsum("kij,kj->ki", d.jac_u, Ur)
-            - d.residual
-        )
-        self.dynamics.evaluator().UpdateCoefficients(self._dyn_sparse.matrix(vals), rhs.reshape(-1))
 
         for binding, k, g, J in zip(self.constraints, self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians):
             binding.evaluator().UpdateCoefficients(J, J @ Xr[k] - g)

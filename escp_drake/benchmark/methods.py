@@ -142,3 +142,38 @@ METHODS: dict[str, Callable] = {
     "scp-penalty": run_scp_penalty,
     "scp-chart": run_scp_chart,
 }
+
+
+def _run_trajopt(instance, params: GustoParameters, manifold: bool) -> MethodOutput:
+    from .trajopt import TrajOpt, TrajOptParameters
+
+    p = instance.problem
+    groups = manifold_groups(p.system) if manifold else None
+    out = TrajOpt(p, groups, TrajOptParameters(time_limit=params.time_limit or 60.0)).solve()
+    return MethodOutput(out.status, out.converged, out.iterations, p.times, out.states, out.controls, out.wall_time,
+                        out.dynamics_error, out.message)
+
+
+def run_trajopt(instance, params: GustoParameters) -> MethodOutput:
+    return _run_trajopt(instance, params, manifold=False)
+
+
+def run_trajopt_penalty(instance, params: GustoParameters) -> MethodOutput:
+    return _run_trajopt(instance, params, manifold=True)
+
+
+METHODS["trajopt"] = run_trajopt
+METHODS["trajopt-penalty"] = run_trajopt_penalty
+
+
+def _run_nlp(instance, params: GustoParameters, solver: str) -> MethodOutput:
+    from .drake_nlp import solve_nlp
+
+    p = instance.problem
+    out = solve_nlp(p, solver, manifold_groups(p.system), time_limit=params.time_limit or 60.0)
+    return MethodOutput(out.status, out.converged, out.iterations, p.times, out.states, out.controls, out.wall_time,
+                        out.dynamics_error, out.message)
+
+
+METHODS["drake-nlp-snopt"] = lambda instance, params: _run_nlp(instance, params, "snopt")
+METHODS["drake-nlp-ipopt"] = lambda instance, params: _run_nlp(instance, params, "ipopt")

@@ -1,0 +1,120 @@
+"""What a Drake user would do without this project: one nonlinear program for SNOPT or IPOPT.
+
+The same discretised dynamics as E-SCP as nonlinear equality constraints (one per interval,
+the system's own function evaluated on AutoDiffXd), the manifold imposed explicitly as
+equality constraints (|x_g|^2 = 1 for every unit-norm group at every knot), the same goal
+rows, the control set, and the same obstacle penalty in the cost (omega times the hinge sum,
+written as a Python cost with its gradient), all from the same straight-line initial guess.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
+from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
+
+from ..problem import Problem
+
+OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on these instances)
+
+
+@dataclass
+class NlpResult:
+    status: str
+    converged: bool
+    iterations: int
+    states: np.ndarray
+    controls: np.ndarray
+    dynamics_error: float
+    wall_time: float
+    message: str
+
+
+def _midpoint_residual(system, h):
+    def residual(z):
+        N, m = system.state_dim, system.control_dim
+        x0, x1, u = z[:N], z[N:2 * N], z[2 * N:]
+        return x1 - x0 - h * np.asarray(system.dynamics(0.5 * (x0 + x1), u))
+    return residual
+
+
+def _trapezoidal_residual(system, h):
+    def residual(z):
+        N = system.state_dim
+        x0, x1, u = z[:N], z[N:2 * N], z[2 * N:]
+        return x1 - x0 - 0.5 * h * (np.asarray(system.dynamics(x0, u)) + np.asarray(system.dynamics(x1, u)))
+    return residual
+
+
+def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: float = 60.0) -> NlpResult:
+    sys = problem.system
+    K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
+    prog = MathematicalProgram()
+    X = prog.NewContinuousVariables(K, N, "x")
+    U = prog.NewContinuousVariables(K - 1, m, "u")
+    make = _midpoint_residual if problem.discretization == "midpoint" else _trapezoidal_residual
+    for k in range(K - 1):
+        prog.AddConstraint(make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N),
+                           np.concatenate([X[k], X[k + 1], U[k]]))
+    prog.AddBoundingBoxConstraint(problem.x0, problem.x0, X[0])
+    for c, k in zip(problem.constraints, problem.constraint_knots):
+        if c.matrix is None:
+            raise NotImplementedError("drake-nlp takes linear pointwise constraints only")
+        prog.AddLinearEqualityConstraint(c.matrix, c.offset, X[k])
+    for k in range(1, K):
+        for g in manifold_groups:
+            v = X[k, g]
+            prog.AddConstraint(v.dot(v) == 1.0)
+    Us = sys.control_set
+    prog.AddBoundingBoxConstraint(np.tile(Us.lower, K - 1), np.tile(Us.upper, K - 1), U.reshape(-1))
+    for ball in Us.balls:
+        n = len(ball.indices)
+        A = np.vstack([np.zeros((1, n)), np.eye(n)])
+        b = np.concatenate([[ball.radius], np.zeros(n)])
+        for k in range(K - 1):
+            prog.AddLorentzConeConstraint(A, b, U[k, list(ball.indices)])
+    for k in range(K - 1):
+        prog.AddQuadraticCost(2.0 * problem.steps[k] * problem.cost_R, np.zeros(m), U[k], is_convex=True)
+    w = problem.knot_weights
+    if problem.penalties:
+        def obstacle_cost(z):
+            ad = z.dtype == object
+            x = ExtractValue(z).reshape(K, N) if ad else np.asarray(z).reshape(K, N)
+            val, grad = 0.0, np.zeros((K, N))
+            for pen in problem.penalties:
+                G, J = pen.evaluate(x)
+                act = G > 0
+                val += float(w @ np.where(act, G, 0.0).sum(axis=1))
+                grad += w[:, None] * np.einsum("kp,kpn->kn", act.astype(float), J)
+            val, grad = OMEGA * val, OMEGA * grad.reshape(-1)
+            if not ad:
+                return val
+            return AutoDiffXd(val, grad @ ExtractGradient(z))
+        prog.AddCost(obstacle_cost, X.reshape(-1))
+    Xg, Ug = problem.default_guess()
+    prog.SetInitialGuess(X, Xg)
+    prog.SetInitialGuess(U, Ug)
+    opts = SolverOptions()
+    if solver_name == "snopt":
+        solver = SnoptSolver()
+        opts.SetOption(solver.solver_id(), "Time limit", float(time_limit))
+        opts.SetOption(solver.solver_id(), "Major iterations limit", 3000)
+    else:
+        solver = IpoptSolver()
+        opts.SetOption(solver.solver_id(), "max_wall_time", float(time_limit))
+        opts.SetOption(solver.solver_id(), "max_iter", 3000)
+    if not solver.available() or not solver.enabled():
+        raise RuntimeError(f"{solver_name} is not available in this Drake build")
+    start = time.perf_counter()
+    res = solver.Solve(prog, None, opts)
+    wall = time.perf_counter() - start
+    Xs, Us_ = res.GetSolution(X), res.GetSolution(U)
+    from .. import discretization
+
+    r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
+    status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
+    return NlpResult(status, bool(res.is_success()), -1, Xs, Us_, float(np.max(np.abs(r))), wall,
+                     str(res.get_solution_result()))
