@@ -51,19 +51,36 @@ def test_a_method_that_raises_is_a_recorded_failure(monkeypatch):
     assert good["method"] == "escp" and good["status"] is not None
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
-def test_each_method_solves_an_easy_instance(method):
-    # an instance whose straight line is collision-free: every method should converge and validate
+@pytest.fixture(scope="module")
+def easy_instance():
+    """A collision-free straight line, 40 knots, and a guess with zero controls (so that every
+    method must iterate: the straight line with its own speeds would already be the optimum)."""
+    from escp_drake import Problem
     from escp_drake.benchmark.harness import Instance
     from escp_drake.systems.arm import arm_problem, build_arm
 
     arm = build_arm("table_shelves")
-    problem, _ = arm_problem(seed=5, arm=arm, require_collision=False)
-    assert problem.penalties[0].min_distance(problem.initial_guess[0]) > 0
-    instance = Instance("manipulator", 5, problem, arm, problem.start_angles, problem.goal_angles)
-    out = METHODS[method](instance, __import__("escp_drake").GustoParameters())
+    p, _ = arm_problem(seed=5, arm=arm, require_collision=False, num_knots=40)
+    assert p.penalties[0].min_distance(p.initial_guess[0]) > 0
+    X, U = p.initial_guess
+    easy = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, penalties=p.penalties,
+                   initial_guess=(X, np.zeros_like(U)))
+    return Instance("manipulator", 5, easy, arm, p.start_angles, p.goal_angles)
+
+
+@pytest.mark.parametrize("method", sorted(METHODS))
+def test_each_method_solves_an_easy_instance(method, easy_instance):
+    from escp_drake import GustoParameters
+    from escp_drake.systems.arm import NUM_JOINTS
+
+    out = METHODS[method](easy_instance, GustoParameters(time_limit=120.0))
     assert out.converged, out.message
-    assert problem.system.manifold_error(out.states) < 1e-6
+    p = easy_instance.problem
+    assert p.system.manifold_error(out.states) < 1e-6
+    assert out.dynamics_error < 1e-6
+    q_end = np.arctan2(out.states[-1, 1::2], out.states[-1, 0::2])
+    assert np.max(np.abs(q_end - easy_instance.goal_angles)) < 1e-4
+    assert out.controls.shape == (p.num_knots - 1, NUM_JOINTS)
 
 
 def test_bad_arguments():

@@ -67,7 +67,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     for k in range(1, K):
         for g in manifold_groups:
             v = X[k, g]
-            prog.AddConstraint(v.dot(v) == 1.0)
+            prog.AddConstraint(sum(vi * vi for vi in v) == 1.0)
     Us = sys.control_set
     prog.AddBoundingBoxConstraint(np.tile(Us.lower, K - 1), np.tile(Us.upper, K - 1), U.reshape(-1))
     for ball in Us.balls:
