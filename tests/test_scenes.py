@@ -108,6 +108,13 @@ def test_generators_are_deterministic_and_collision_free(arm, flyer):
     cluttered = build_arm(c1)
     q = sample_configuration(cluttered, np.random.default_rng(0), clearance=0.03)
     assert cluttered.collision.min_distance(q) >= 0.03
+    iss = flyer.scene
+    v1 = add_random_clutter(iss, 9, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25))
+    assert v1.to_dict() == add_random_clutter(iss, 9, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
+    assert v1.to_dict() != add_random_clutter(iss, 10, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
+    variant = build_flyer(v1)
+    r = sample_position(variant, np.random.default_rng(1), clearance=0.1)
+    assert variant.collision.min_distance(flyer_positions(r[None, :])[0]) >= 0.1
 
 
 def test_clear_errors_before_any_solve(arm, flyer):
