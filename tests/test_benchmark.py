@@ -51,6 +51,20 @@ def test_a_method_that_raises_is_a_recorded_failure(monkeypatch):
     assert good["method"] == "escp" and good["status"] is not None
 
 
+def test_a_method_that_hangs_is_killed_and_recorded(monkeypatch):
+    import time as _time
+
+    def hangs(instance, params):
+        while True:
+            _time.sleep(1.0)
+
+    monkeypatch.setitem(METHODS, "hangs", hangs)
+    t = _time.perf_counter()
+    (rec,) = run_benchmark("spacecraft", trials=1, seed=0, methods=["hangs"], progress=False, time_limit=1.0, grace=3.0)
+    assert rec["status"] == "timeout" and rec["success"] is False
+    assert _time.perf_counter() - t < 20.0
+
+
 @pytest.fixture(scope="module")
 def easy_instance():
     """A collision-free straight line, 40 knots, and a guess with zero controls (so that every

@@ -67,8 +67,47 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None) -> In
 
 
 def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
-              max_iterations: int) -> dict:
-    """One (method, instance) record; never raises."""
+              max_iterations: int, grace: float = 60.0) -> dict:
+    """One (method, instance) record; never raises, never hangs.
+
+    The trial runs in a child process that is killed past twice the time limit plus a grace for
+    building the problem and validating the answer (SNOPT and IPOPT do not always keep to
+    their own time options); it is then a failure with status "timeout".
+    """
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_trial_in_child, args=(child, robot_kind, method, trial, seed, scene, time_limit,
+                                                      max_iterations))
+    proc.start()
+    child.close()
+    deadline = 2.0 * time_limit + grace
+    record = None
+    if parent.poll(deadline):
+        try:
+            record = parent.recv()
+        except EOFError:
+            record = None
+    if proc.is_alive():
+        proc.kill()
+    proc.join()
+    if record is None:
+        record = {k: None for k in RECORD_FIELDS}
+        status = "timeout" if proc.exitcode in (-9, None) else f"crashed (exit code {proc.exitcode})"
+        record.update(method=method, trial=trial, seed=seed, success=False, status=status,
+                      message=f"no answer within {deadline:.0f} s" if status == "timeout" else "the trial process died",
+                      solve_time_s=deadline if status == "timeout" else None)
+    return record
+
+
+def _trial_in_child(conn, *args) -> None:
+    conn.send(_run_trial(*args))
+    conn.close()
+
+
+def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
+               max_iterations: int) -> dict:
     from ..validation import validate
     from .methods import METHODS
 
@@ -102,7 +141,7 @@ def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Option
 
 def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str], jobs: int = 1,
                   scene: Optional[str] = None, time_limit: float = 60.0, max_iterations: int = 100,
-                  progress: bool = True) -> list[dict]:
+                  progress: bool = True, grace: float = 60.0) -> list[dict]:
     from .methods import METHODS
 
     unknown = [m for m in methods if m not in METHODS]
@@ -114,7 +153,8 @@ def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     if robot_kind not in ("manipulator", "spacecraft"):
         raise ValueError(f"robot {robot_kind!r} is not one of ('manipulator', 'spacecraft')")
-    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations) for i in range(trials) for m in methods]
+    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace)
+             for i in range(trials) for m in methods]
     records: list[dict] = []
     start = time.perf_counter()
 
