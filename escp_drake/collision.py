@@ -57,23 +57,28 @@ class CollisionModel:
             self._frames[geometry_id] = cached
         return cached
 
-    def signed_distances(self, q: np.ndarray, cutoff: float, with_gradient: bool = True):
-        """Pairs within ``cutoff`` at positions q: (distances (n,), gradients d phi/dq (n, nq), names)."""
+    def signed_distances(self, q: np.ndarray, cutoff: float, with_gradient: bool = True, nearest: int | None = None):
+        """Pairs within ``cutoff`` at positions q: (distances (n,), gradients d phi/dq (n, nq), pair ids).
+
+        With ``nearest``, only the ``nearest`` closest pairs are returned (closest first), and
+        only their gradients are computed.
+        """
         plant, ctx = self.plant, self.plant_context
         plant.SetPositions(ctx, q)
         qo = self.query()
         pairs = qo.ComputeSignedDistancePairwiseClosestPoints(cutoff)
+        if nearest is not None and len(pairs) > 0:
+            order = np.argsort([p.distance for p in pairs])[:nearest]
+            pairs = [pairs[i] for i in order]
         nq = plant.num_positions()
-        dist = np.empty(len(pairs))
+        dist = np.array([p.distance for p in pairs])
         grad = np.zeros((len(pairs), nq))
-        names = []
+        names = [(p.id_A, p.id_B) for p in pairs]
+        if not with_gradient:
+            return dist, grad, names
         inspector = qo.inspector()
         world = plant.world_frame()
         for i, p in enumerate(pairs):
-            dist[i] = p.distance
-            names.append((p.id_A, p.id_B))
-            if not with_gradient:
-                continue
             n = p.nhat_BA_W
             for gid, p_G, sign in ((p.id_A, p.p_ACa, 1.0), (p.id_B, p.p_BCb, -1.0)):
                 frame, X_BG = self._frame_of(gid, inspector)
@@ -124,13 +129,10 @@ class SignedDistancePenalty:
         G = np.full((K, P), self.margin - self.cutoff)
         J = np.zeros((K, P, N))
         for k in range(K):
-            dist, grad, _ = self.model.signed_distances(Q[k], self.cutoff)
-            if dist.size == 0:
-                continue
-            order = np.argsort(dist)[:P]
-            n = order.size
-            G[k, :n] = self.margin - dist[order]
-            J[k, :n] = -grad[order] @ dQ[k]
+            dist, grad, _ = self.model.signed_distances(Q[k], self.cutoff, nearest=P)
+            n = dist.size
+            G[k, :n] = self.margin - dist
+            J[k, :n] = -grad @ dQ[k]
         return G, J
 
     def min_distance(self, X: np.ndarray, cutoff: float = 10.0) -> float:
