@@ -100,3 +100,18 @@ class ControlSet:
         for ball in self.balls:
             v = max(v, float(np.max(np.linalg.norm(U[:, list(ball.indices)], axis=1) - ball.radius, initial=0.0)))
         return v
+
+
+def add_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> None:
+    """Add u_k in U for every row u_k of the decision variables U: bounding boxes, and one
+    Lorentz cone per interval and ball."""
+    K1 = U.shape[0]
+    lo, hi = np.tile(control_set.lower, K1), np.tile(control_set.upper, K1)
+    if np.isfinite(lo).any() or np.isfinite(hi).any():
+        prog.AddBoundingBoxConstraint(lo, hi, U.reshape(-1))
+    for ball in control_set.balls:
+        n = len(ball.indices)
+        A = np.vstack([np.zeros((1, n)), np.eye(n)])
+        b = np.concatenate([[ball.radius], np.zeros(n)])
+        for k in range(K1):
+            prog.AddLorentzConeConstraint(A, b, U[k, list(ball.indices)])

@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
+from .control_set import add_control_set
 from .discretization import Linearization
 from .problem import Problem
 from .solvers import ConvexSolver, failure_message
@@ -179,24 +180,12 @@ class LeocpBuilder:
         for c, k in zip(problem.constraints, problem.constraint_knots):
             g, J = c.evaluate(problem.x0)
             self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
-        self._add_control_set()
+        add_control_set(prog, self.U, problem.system.control_set)
         self._add_costs()
         self._add_penalty_rows()
         self._add_trust_region()
 
     # -- construction -----------------------------------------------------------------------
-    def _add_control_set(self) -> None:
-        U_set = self.problem.system.control_set
-        lo, hi = np.tile(U_set.lower, self.K - 1), np.tile(U_set.upper, self.K - 1)
-        if np.isfinite(lo).any() or np.isfinite(hi).any():
-            self.prog.AddBoundingBoxConstraint(lo, hi, self.U.reshape(-1))
-        for ball in U_set.balls:
-            n = len(ball.indices)
-            A = np.vstack([np.zeros((1, n)), np.eye(n)])
-            b = np.concatenate([[ball.radius], np.zeros(n)])
-            for k in range(self.K - 1):
-                self.prog.AddLorentzConeConstraint(A, b, self.U[k, list(ball.indices)])
-
     def _add_costs(self) -> None:
         R = self.problem.cost_R
         for k in range(self.K - 1):

@@ -1,7 +1,6 @@
 """A quaternion in R^4 with a time-varying angular velocity: the discretisation sets the manifold error."""
 
 import numpy as np
-import pytest
 
 from escp_drake import Status, solve
 from escp_drake.examples import attitude_slew

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from escp_drake.benchmark import METHODS, run_benchmark, summarize
-from escp_drake.benchmark.harness import RECORD_FIELDS, make_instance, run_trial, write_outputs
+from escp_drake.benchmark.harness import RECORD_FIELDS, make_instance, write_outputs
 
 
 def test_small_run_writes_well_formed_outputs(tmp_path):

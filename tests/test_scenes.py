@@ -5,7 +5,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from escp_drake import GustoParameters, Status, solve
+from escp_drake import Status, solve
 from escp_drake.manifolds import quat_angle_between, torus_angles, torus_embed, wrap_angle
 from escp_drake.scene import Scene, add_random_clutter, load_scene
 from escp_drake.systems.arm import (angles_jacobian, arm_problem, build_arm, collision_penalty, sample_configuration,
@@ -79,7 +79,6 @@ def test_arm_penalty_chain_rule_in_the_embedding(arm):
 
 
 def test_flyer_signed_distance_gradients_match_finite_differences(flyer):
-    rng = np.random.default_rng(0)
     seen = set()
     for r in ([2.6, 0.4, 0.0], [1.9, -0.5, 0.5], [5.0, 3.0, -0.5], [5.5, 0.0, 0.8]):
         q = flyer_positions(np.array([r]))[0]

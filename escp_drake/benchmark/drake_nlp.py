@@ -10,32 +10,20 @@ written as a Python cost with its gradient), all from the same straight-line ini
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
 from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
 
+from ..control_set import add_control_set
 from ..problem import Problem
+from .output import MethodOutput
 
 OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on these instances)
 
 
-@dataclass
-class NlpResult:
-    status: str
-    converged: bool
-    iterations: int
-    states: np.ndarray
-    controls: np.ndarray
-    dynamics_error: float
-    wall_time: float
-    message: str
-
-
 def _midpoint_residual(system, h):
     def residual(z):
-        N, m = system.state_dim, system.control_dim
+        N = system.state_dim
         x0, x1, u = z[:N], z[N:2 * N], z[2 * N:]
         return x1 - x0 - h * np.asarray(system.dynamics(0.5 * (x0 + x1), u))
     return residual
@@ -49,7 +37,7 @@ def _trapezoidal_residual(system, h):
     return residual
 
 
-def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: float = 60.0) -> NlpResult:
+def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: float = 60.0) -> MethodOutput:
     sys = problem.system
     K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
     prog = MathematicalProgram()
@@ -68,14 +56,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
         for g in manifold_groups:
             v = X[k, g]
             prog.AddConstraint(sum(vi * vi for vi in v) == 1.0)
-    Us = sys.control_set
-    prog.AddBoundingBoxConstraint(np.tile(Us.lower, K - 1), np.tile(Us.upper, K - 1), U.reshape(-1))
-    for ball in Us.balls:
-        n = len(ball.indices)
-        A = np.vstack([np.zeros((1, n)), np.eye(n)])
-        b = np.concatenate([[ball.radius], np.zeros(n)])
-        for k in range(K - 1):
-            prog.AddLorentzConeConstraint(A, b, U[k, list(ball.indices)])
+    add_control_set(prog, U, sys.control_set)
     for k in range(K - 1):
         prog.AddQuadraticCost(2.0 * problem.steps[k] * problem.cost_R, np.zeros(m), U[k], is_convex=True)
     w = problem.knot_weights
@@ -116,5 +97,5 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
 
     r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
-    return NlpResult(status, bool(res.is_success()), -1, Xs, Us_, float(np.max(np.abs(r))), wall,
-                     str(res.get_solution_result()))
+    return MethodOutput(status, bool(res.is_success()), -1, problem.times, Xs, Us_, wall, float(np.max(np.abs(r))),
+                        str(res.get_solution_result()))

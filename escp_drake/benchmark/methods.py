@@ -12,13 +12,11 @@ TrajOpt, TrajOpt-P and Drake's NLP route are not implemented yet (see the issue)
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
-from ..control_set import ControlSet
 from ..gusto import solve
 from ..manifolds import torus_angles, torus_embed
 from ..parameters import GustoParameters
@@ -27,21 +25,7 @@ from ..pointwise import euclidean_rows, linear_constraint
 from ..problem import Problem
 from ..result import ScpResult
 from ..system import EmbeddedSystem
-
-
-@dataclass
-class MethodOutput:
-    """What every method returns, in the embedded coordinates of the instance."""
-
-    status: str
-    converged: bool
-    iterations: int
-    times: np.ndarray
-    states: np.ndarray  # (K, N), embedded
-    controls: np.ndarray  # (K-1, m)
-    solve_time: float
-    dynamics_error: float  # residual of the method's own discrete dynamics
-    message: str = ""
+from .output import MethodOutput
 
 
 def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> MethodOutput:
@@ -105,7 +89,6 @@ def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
 def _joint_chart_problem(instance) -> Problem:
     """The arm in joint angles: q' = u in R^7, the same collision penalty through the identity map."""
     from ..collision import SignedDistancePenalty
-    from ..systems.arm import joint_limit_penalty
 
     p, arm = instance.problem, instance.robot
     n = p.system.control_dim
@@ -149,9 +132,7 @@ def _run_trajopt(instance, params: GustoParameters, manifold: bool) -> MethodOut
 
     p = instance.problem
     groups = manifold_groups(p.system) if manifold else None
-    out = TrajOpt(p, groups, TrajOptParameters(time_limit=params.time_limit or 60.0)).solve()
-    return MethodOutput(out.status, out.converged, out.iterations, p.times, out.states, out.controls, out.wall_time,
-                        out.dynamics_error, out.message)
+    return TrajOpt(p, groups, TrajOptParameters(time_limit=params.time_limit or 60.0)).solve()
 
 
 def run_trajopt(instance, params: GustoParameters) -> MethodOutput:
@@ -170,9 +151,7 @@ def _run_nlp(instance, params: GustoParameters, solver: str) -> MethodOutput:
     from .drake_nlp import solve_nlp
 
     p = instance.problem
-    out = solve_nlp(p, solver, manifold_groups(p.system), time_limit=params.time_limit or 60.0)
-    return MethodOutput(out.status, out.converged, out.iterations, p.times, out.states, out.controls, out.wall_time,
-                        out.dynamics_error, out.message)
+    return solve_nlp(p, solver, manifold_groups(p.system), time_limit=params.time_limit or 60.0)
 
 
 METHODS["drake-nlp-snopt"] = lambda instance, params: _run_nlp(instance, params, "snopt")

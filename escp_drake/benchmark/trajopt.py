@@ -21,9 +21,11 @@ import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
 from .. import discretization
+from ..control_set import add_control_set
 from ..leocp import DynamicsRows
 from ..problem import Problem
 from ..solvers import failure_message, make_solver
+from .output import MethodOutput
 
 
 @dataclass
@@ -40,18 +42,6 @@ class TrajOptParameters:
     cnt_tolerance: float = 1e-4
     max_iter: int = 100
     time_limit: float = 60.0
-
-
-@dataclass
-class TrajOptResult:
-    status: str
-    converged: bool
-    iterations: int
-    states: np.ndarray
-    controls: np.ndarray
-    dynamics_error: float
-    wall_time: float
-    message: str
 
 
 class TrajOpt:
@@ -81,14 +71,7 @@ class TrajOpt:
         for k in range(K - 1):
             prog.AddQuadraticCost(2.0 * problem.steps[k] * R, np.zeros(m), self.U[k], is_convex=True)
         prog.AddBoundingBoxConstraint(problem.x0, problem.x0, self.X[0])
-        U_set = sys.control_set
-        prog.AddBoundingBoxConstraint(np.tile(U_set.lower, K - 1), np.tile(U_set.upper, K - 1), self.U.reshape(-1))
-        for ball in U_set.balls:
-            n = len(ball.indices)
-            A = np.vstack([np.zeros((1, n)), np.eye(n)])
-            b = np.concatenate([[ball.radius], np.zeros(n)])
-            for k in range(K - 1):
-                prog.AddLorentzConeConstraint(A, b, self.U[k, list(ball.indices)])
+        add_control_set(prog, self.U, sys.control_set)
         self.box = prog.AddBoundingBoxConstraint(-np.inf, np.inf, self.z)
         self.dyn_rows = DynamicsRows(K, N, m)
         self.bindings = []
@@ -111,7 +94,7 @@ class TrajOpt:
 
     # -- one convex subproblem -------------------------------------------------------------
     def _write(self, X, U, delta, mu):
-        p, K, N = self.p, self.K, self.N
+        p, K = self.p, self.K
         for b in self.bindings:
             self.prog.RemoveConstraint(b)
         self.bindings = []
@@ -152,7 +135,7 @@ class TrajOpt:
         self.box.evaluator().set_bounds(zref - delta, zref + delta)
         self.slack_cost.evaluator().UpdateCoefficients(np.full(self.slack_cost.variables().size, mu))
 
-    def solve(self) -> TrajOptResult:
+    def solve(self) -> MethodOutput:
         prm, p = self.params, self.p
         start = time.perf_counter()
         X, U = p.default_guess()
@@ -197,4 +180,4 @@ class TrajOpt:
 
     def _out(self, status, ok, it, X, U, start, message):
         r = discretization.residual(self.p.system, self.p.discretization, X, U, self.p.steps)
-        return TrajOptResult(status, ok, it, X, U, float(np.max(np.abs(r))), time.perf_counter() - start, message)
+        return MethodOutput(status, ok, it, self.p.times, X, U, time.perf_counter() - start, float(np.max(np.abs(r))), message)
