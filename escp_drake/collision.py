@@ -95,6 +95,12 @@ class CollisionModel:
         dist, _, _ = self.signed_distances(q, cutoff, with_gradient=False)
         return float(dist.min()) if dist.size else cutoff
 
+    def require_clear(self, name: str, value: np.ndarray, q: np.ndarray, margin: float) -> None:
+        """ValueError naming ``name`` when positions q are closer than ``margin`` to collision."""
+        d = self.min_distance(q)
+        if d < margin:
+            raise ValueError(f"{name} = {np.round(value, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+
 
 @dataclass
 class SignedDistancePenalty:

@@ -14,6 +14,7 @@ across the kinks costs 5x, across zero-order-hold jumps 15-20x).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Optional
 
@@ -115,9 +116,7 @@ def simulate(
     record: bool = False,
 ) -> SimulatedTrajectory:
     """Integrate x' = F(x, u_k) over each [t_k, t_{k+1}] and sample ``substeps`` points per interval."""
-    import time as _time
-
-    start = _time.perf_counter()
+    start = time.perf_counter()
     context = sim.diagram.CreateDefaultContext()
     dyn_context = sim.dynamics.GetMyMutableContextFromRoot(context)
     dyn_context.SetContinuousState(np.asarray(x0, dtype=float))
@@ -160,4 +159,4 @@ def simulate(
         sim.visualizer.StopRecording()
         sim.visualizer.PublishRecording()
     min_d = None if sg_context is None else float(min(dists))
-    return SimulatedTrajectory(np.array(fine_t), np.array(fine_x), np.array(knots), min_d, _time.perf_counter() - start)
+    return SimulatedTrajectory(np.array(fine_t), np.array(fine_x), np.array(knots), min_d, time.perf_counter() - start)

@@ -79,7 +79,7 @@ def knot_tolerance(problem: Problem, states: np.ndarray, controls: np.ndarray) -
     return 10.0 * problem.horizon * h**2 * float(np.max(np.abs(third))) / 12.0 + 1e-9
 
 
-def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.ndarray, substeps: int) -> float:
+def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.ndarray) -> float:
     h = problem.steps
     cost = float(np.einsum("k,ki,ij,kj->", h, controls, problem.cost_R, controls))
     if problem.cost.control_linear is not None:
@@ -104,7 +104,7 @@ def validate(problem: Problem, result: ScpResult, robot=None, substeps: int = 4,
         goal_err = max(goal_err, float(np.max(np.abs(g))))
         goal_gain = max(goal_gain, float(np.max(np.sum(np.abs(J), axis=1))))
     tol = knot_tolerance(problem, result.states, result.controls)
-    sim_cost = simulated_cost(problem, traj, result.controls, substeps)
+    sim_cost = simulated_cost(problem, traj, result.controls)
     report = ValidationReport(
         knot_deviation=float(dev.max()), final_deviation=float(dev[-1]), goal_error=goal_err,
         sim_manifold_error=problem.system.manifold_error(traj.states), min_signed_distance=traj.min_signed_distance,

@@ -165,9 +165,7 @@ def arm_problem(
                 bad = int(np.nonzero((q < arm.lower) | (q > arm.upper))[0][0])
                 raise ValueError(f"{name}[{bad}] = {q[bad]:.4f} rad is outside the joint limits "
                                  f"[{arm.lower[bad]:.4f}, {arm.upper[bad]:.4f}]")
-            d = arm.collision.min_distance(q)
-            if d < margin:
-                raise ValueError(f"{name} = {np.round(q, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+            arm.collision.require_clear(name, q, q, margin)
     for _ in range(200):
         a = np.asarray(q0, dtype=float) if q0 is not None else sample_configuration(arm, rng, clearance)
         b = np.asarray(qf, dtype=float) if qf is not None else sample_configuration(arm, rng, clearance)

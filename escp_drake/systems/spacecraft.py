@@ -176,9 +176,7 @@ def spacecraft_problem(
             r = np.asarray(r, dtype=float)
             if r.shape != (3,) or not np.isfinite(r).all():
                 raise ValueError(f"{name} must be 3 finite coordinates, got {r!r}")
-            d = flyer.collision.min_distance(flyer_positions(r[None, :])[0])
-            if d < margin:
-                raise ValueError(f"{name} = {np.round(r, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+            flyer.collision.require_clear(name, r, flyer_positions(r[None, :])[0], margin)
     a = np.asarray(r0, dtype=float) if r0 is not None else sample_position(flyer, rng, margin + 0.05)
     b = np.asarray(rf, dtype=float) if rf is not None else sample_position(flyer, rng, margin + 0.05)
     q0, qf = random_quaternion(rng), random_quaternion(rng)
