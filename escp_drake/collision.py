@@ -42,18 +42,20 @@ class CollisionModel:
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
         self._query_port = scene_graph.get_query_output_port()
-        self._frames: dict = {}  # geometry id -> (body frame or None, X_BG)
+        self._frames: dict = {}  # geometry id -> (body frame or None, R_BG, p_BG)
+        self._world = plant.world_frame()  # 17 us per call through pybind: fetched once
 
     def query(self):
         return self._query_port.Eval(self.sg_context)
 
     def _frame_of(self, geometry_id, inspector):
+        """(body frame or None when anchored, R_BG, p_BG) of a geometry, cached as numpy arrays."""
         cached = self._frames.get(geometry_id)
         if cached is None:
             body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
             anchored = body is None or body.index() == self.plant.world_body().index()
             X_BG = inspector.GetPoseInFrame(geometry_id)
-            cached = (None if anchored else body.body_frame(), X_BG)
+            cached = (None if anchored else body.body_frame(), X_BG.rotation().matrix(), X_BG.translation())
             self._frames[geometry_id] = cached
         return cached
 
@@ -67,25 +69,26 @@ class CollisionModel:
         plant.SetPositions(ctx, q)
         qo = self.query()
         pairs = qo.ComputeSignedDistancePairwiseClosestPoints(cutoff)
-        if nearest is not None and len(pairs) > 0:
-            order = np.argsort([p.distance for p in pairs])[:nearest]
-            pairs = [pairs[i] for i in order]
-        nq = plant.num_positions()
+        # This runs once per knot per iteration: plain Python sorting and cached numpy poses
+        # (a RigidTransform product costs 4 us through pybind, numpy 1 us) keep it cheap.
+        if nearest is not None and len(pairs) > 1:
+            pairs = sorted(pairs, key=lambda p: p.distance)[:nearest]
         dist = np.array([p.distance for p in pairs])
-        grad = np.zeros((len(pairs), nq))
+        grad = np.zeros((len(pairs), plant.num_positions()))
         names = [(p.id_A, p.id_B) for p in pairs]
         if not with_gradient:
             return dist, grad, names
         inspector = qo.inspector()
-        world = plant.world_frame()
+        world = self._world
+        kqdot = JacobianWrtVariable.kQDot
         for i, p in enumerate(pairs):
             n = p.nhat_BA_W
-            for gid, p_G, sign in ((p.id_A, p.p_ACa, 1.0), (p.id_B, p.p_BCb, -1.0)):
-                frame, X_BG = self._frame_of(gid, inspector)
-                if frame is None:
-                    continue
-                J = plant.CalcJacobianTranslationalVelocity(ctx, JacobianWrtVariable.kQDot, frame, X_BG @ p_G, world, world)
-                grad[i] += sign * (n @ J)
+            frame, R, t = self._frame_of(p.id_A, inspector)
+            if frame is not None:
+                grad[i] = n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_ACa + t, world, world)
+            frame, R, t = self._frame_of(p.id_B, inspector)
+            if frame is not None:
+                grad[i] -= n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_BCb + t, world, world)
         return dist, grad, names
 
     def geometry_name(self, geometry_id) -> str:
