@@ -22,6 +22,7 @@ from .parameters import GustoParameters
 from .penalty import hinge_total
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
+from .shooting import shoot
 from .solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
 
@@ -111,6 +112,8 @@ class GustoSolver:
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
         w = p.knot_weights
+        shots: list = []
+        finished_by = "scp"
 
         for it in range(1, params.max_iterations + 1):
             if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
@@ -188,6 +191,21 @@ class GustoSolver:
             if stationary and not pen_violated:
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
+            sp = params.shooting
+            # the trigger: a small accepted step whose iterate keeps every penalised row (its duals
+            # have settled; earlier attempts measured 0.5-1 s each and failed)
+            if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated
+                    and len(shots) < sp.max_attempts):
+                report = shoot(p, duals, X, state.omega, sp)
+                shots.append(report)
+                if params.verbose:
+                    print(f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)", flush=True)
+                if report.success:
+                    X, U = report.states, report.controls
+                    lin, _, _ = self._evaluate(X, U)
+                    finished_by = "shooting"
+                    status, message = Status.CONVERGED, f"shooting after SCP iteration {it}: {report.message}"
+                    break
 
         return ScpResult(
             status=status,
@@ -206,6 +224,8 @@ class GustoSolver:
             wall_time=time.perf_counter() - start,
             omega=state.omega,
             delta=state.delta,
+            finished_by=finished_by,
+            shooting=shots,
         )
 
 

@@ -300,8 +300,13 @@ class LeocpBuilder:
             return LeocpSolution(False, "solver returned non-finite values", X, U, np.nan, result)
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
-    def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
         dyn = np.asarray(result.GetDualSolution(self.dynamics)).reshape(self.K - 1, self.N)
         ini = np.asarray(result.GetDualSolution(self.initial)).reshape(-1)
         cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in self.constraints]
-        return dyn, ini, cons
+        if self.P:
+            # Drake's dual of an active upper bound is <= 0; the multiplier of the hinge row is its negative
+            pen = -np.asarray(result.GetDualSolution(self.penalty_rows)).reshape(self.K, self.P)
+        else:
+            pen = np.zeros((self.K, 0))
+        return dyn, ini, cons, pen

@@ -23,6 +23,10 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
 - termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
   step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
   stationary point; max_iterations or time_limit.
+- shooting (Section IV, off by default): with ``shooting=ShootingParameters()``, after an
+  accepted iteration whose relative step is at most ``shooting.trigger_step``, a shooting
+  method warm-started from the duals tries to finish the solve (escp_drake/shooting.py);
+  the result's ``finished_by`` says which one did.
 
 Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
 T^7 rest-to-rest, attitude slews, a point on S^2):
@@ -46,6 +50,8 @@ from typing import Optional
 
 import numpy as np
 
+from .shooting import ShootingParameters
+
 TRUST_REGIONS = ("penalty", "hard", "quadratic")
 
 
@@ -68,6 +74,7 @@ class GustoParameters:
     solver_options: dict = field(default_factory=dict)
     time_limit: Optional[float] = None
     verbose: bool = False
+    shooting: Optional[ShootingParameters] = None
 
     def __post_init__(self) -> None:
         positive = ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance")
@@ -97,6 +104,8 @@ class GustoParameters:
             raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
         if not isinstance(self.solver_options, dict):
             raise ValueError(f"parameters.solver_options must be a dict, got {type(self.solver_options).__name__}")
+        if self.shooting is not None and not isinstance(self.shooting, ShootingParameters):
+            raise ValueError(f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}")
 
     def replace(self, **changes) -> "GustoParameters":
         values = {f.name: getattr(self, f.name) for f in fields(self)}

@@ -57,11 +57,16 @@ class Duals:
       (How these relate to the PMP costates is the shooting method's business.)
     - ``initial`` (N,): of x_0 = x0, i.e. dJ*/dx0.
     - ``constraints[i]``: of G^i linearised = 0 (a perturbation of -G^i(x_k)).
+    - ``penalties`` (K, P): the multipliers lambda_kj >= 0 of the hinge rows
+      S_kj >= g_j(x_k) (linearised), i.e. minus Drake's dual; lambda_kj lies in
+      [0, omega w_k], strictly inside on a contact (g_j = 0), and the penalty's share of the
+      costate jump at knot k is sum_j lambda_kj grad g_j.
     """
 
     dynamics: np.ndarray
     initial: np.ndarray
     constraints: list[np.ndarray]
+    penalties: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass
@@ -82,6 +87,8 @@ class ScpResult:
     wall_time: float = 0.0
     omega: float = 0.0
     delta: float = 0.0
+    finished_by: str = "scp"  # "scp", or "shooting" when the shooting method's trajectory was accepted
+    shooting: list = field(default_factory=list)  # ShootingReport of every shooting attempt
 
     @property
     def converged(self) -> bool:

@@ -21,6 +21,7 @@ from .control_set import ControlSet
 DynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchDynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchJacobianFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+BatchInputMatrixFn = Callable[[np.ndarray], np.ndarray]
 ResidualFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -43,6 +44,9 @@ class EmbeddedSystem:
         batch_jacobian: optional analytic Jacobians over all knots, (K, N), (K, m) ->
             (dF/dx (K, N, N), dF/du (K, N, m)); checked against autodiff by
             :meth:`jacobian_mismatch` (the test suite does it for every built-in system).
+        batch_input_matrix: optional [F_1(x) ... F_m(x)] over all knots, (K, N) -> (K, N, m):
+            dF/du alone, which the shooting method's maximality condition needs at every
+            integration stage (also checked by :meth:`jacobian_mismatch`).
     """
 
     name: str
@@ -53,6 +57,7 @@ class EmbeddedSystem:
     control_set: ControlSet
     batch_dynamics: Optional[BatchDynamicsFn] = None
     batch_jacobian: Optional[BatchJacobianFn] = None
+    batch_input_matrix: Optional[BatchInputMatrixFn] = None
 
     def __post_init__(self) -> None:
         for field_name in ("state_dim", "control_dim"):
@@ -84,6 +89,15 @@ class EmbeddedSystem:
             return self.f(X, U), np.asarray(A, dtype=float), np.asarray(B, dtype=float)
         return self.autodiff_jacobians(X, U)
 
+    def input_matrices(self, X: np.ndarray) -> np.ndarray:
+        """dF/du = [F_1(x) ... F_m(x)] at each row of X, (K, N, m): the same for every u (control-affine)."""
+        if self.batch_input_matrix is not None:
+            return np.asarray(self.batch_input_matrix(X), dtype=float)
+        U0 = np.zeros((X.shape[0], self.control_dim))
+        if self.batch_jacobian is not None:
+            return np.asarray(self.batch_jacobian(X, U0)[1], dtype=float)
+        return self.autodiff_jacobians(X, U0)[2]
+
     def autodiff_jacobians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         K, N, m = X.shape[0], self.state_dim, self.control_dim
         F = np.empty((K, N))
@@ -94,12 +108,19 @@ class EmbeddedSystem:
         return F, A, B
 
     def jacobian_mismatch(self, X: np.ndarray, U: np.ndarray) -> float:
-        """Largest |analytic - autodiff| entry of (dF/dx, dF/du, F) over the rows of (X, U)."""
+        """Largest |analytic - autodiff| entry of (dF/dx, dF/du, F, input matrices) over the rows of (X, U)."""
         F1, A1, B1 = self.f_and_jacobians(X, U)
         F2, A2, B2 = self.autodiff_jacobians(X, U)
-        return float(max(np.abs(F1 - F2).max(), np.abs(A1 - A2).max(), np.abs(B1 - B2).max()))
+        B3 = self.input_matrices(X)
+        return float(max(np.abs(F1 - F2).max(), np.abs(A1 - A2).max(), np.abs(B1 - B2).max(), np.abs(B3 - B2).max()))
 
     def manifold_error(self, X: np.ndarray) -> float:
         """max over rows of |E(x)|_inf (0 for a system on all of R^N)."""
         E = np.asarray(self.manifold_residual(np.atleast_2d(X)), dtype=float)
         return float(np.max(np.abs(E), initial=0.0))
+
+
+def constant_input_matrix(batch_jacobian: BatchJacobianFn, state_dim: int, control_dim: int) -> BatchInputMatrixFn:
+    """A ``batch_input_matrix`` for a system whose F_j do not depend on x (read once from its Jacobian)."""
+    B = np.asarray(batch_jacobian(np.zeros((1, state_dim)), np.zeros((1, control_dim)))[1][0], dtype=float)
+    return lambda X: np.broadcast_to(B, (X.shape[0],) + B.shape)

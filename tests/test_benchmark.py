@@ -91,7 +91,9 @@ def test_each_method_solves_an_easy_instance(method, easy_instance):
     assert out.converged, out.message
     p = easy_instance.problem
     assert p.system.manifold_error(out.states) < 1e-6
-    assert out.dynamics_error < 1e-6
+    # a shooting-finished trajectory solves the continuous PMP with a continuous control; its
+    # residual in the midpoint rule with the interval means of that control is O(h^3) per step
+    assert out.dynamics_error < (1e-4 if out.finished_by == "shooting" else 1e-6)
     q_end = np.arctan2(out.states[-1, 1::2], out.states[-1, 0::2])
     assert np.max(np.abs(q_end - easy_instance.goal_angles)) < 1e-4
     assert out.controls.shape == (p.num_knots - 1, NUM_JOINTS)

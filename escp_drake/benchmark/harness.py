@@ -30,7 +30,7 @@ from ..parameters import GustoParameters
 
 RECORD_FIELDS = ("method", "trial", "seed", "status", "success", "iterations", "cost", "sim_cost", "dynamics_error",
                  "manifold_error", "sim_manifold_error", "knot_deviation", "min_signed_distance", "goal_error",
-                 "solve_time_s", "message")
+                 "solve_time_s", "finished_by", "dual_agreement", "message")
 
 
 @dataclass
@@ -121,7 +121,7 @@ def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optio
         record.update(status=out.status, iterations=out.iterations, solve_time_s=out.solve_time,
                       dynamics_error=out.dynamics_error, manifold_error=p.system.manifold_error(out.states),
                       cost=float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls)),
-                      message=out.message)
+                      message=out.message, finished_by=out.finished_by or None, dual_agreement=out.dual_agreement)
         from ..result import ScpResult, Status
 
         as_result = ScpResult(Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,
@@ -219,7 +219,39 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get((m, t), {}).get("success")]
             le = sum(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6) for t in both)
             wins[m] = {"both_solved": len(both), "escp_cost_not_higher": le}
-    return {"methods": per, "escp_cost_vs": wins}
+    out = {"methods": per, "escp_cost_vs": wins}
+    if "escp" in methods and "escp-shooting" in methods:
+        out["shooting"] = _shooting_table(records)
+    return out
+
+
+def _shooting_table(records: list[dict]) -> dict:
+    """The paper's Table II: escp against escp-shooting, on all trials and on the ones both solve."""
+    by = {(r["method"], r["trial"]): r for r in records}
+    trials = sorted({r["trial"] for r in records})
+    table = {}
+    for m in ("escp", "escp-shooting"):
+        rs = [by[(m, t)] for t in trials if (m, t) in by]
+        ok = [r for r in rs if r["success"]]
+        table[m] = {
+            "trials": len(rs), "success_rate": len(ok) / max(1, len(rs)),
+            "mean_scp_iterations": _stats([r["iterations"] for r in rs])["mean"],
+            "mean_cost": _stats([r["cost"] for r in ok])["mean"],
+            "median_wall_time_s": _stats([r["solve_time_s"] for r in rs])["median"],
+        }
+    sh = [by[("escp-shooting", t)] for t in trials if ("escp-shooting", t) in by]
+    table["escp-shooting"]["finished_by_shooting"] = sum(1 for r in sh if r.get("finished_by") == "shooting")
+    table["escp-shooting"]["median_dual_agreement"] = _stats([r.get("dual_agreement") for r in sh])["median"]
+    both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get(("escp-shooting", t), {}).get("success")]
+    table["both_solved"] = len(both)
+    table["shooting_cost_not_higher"] = sum(by[("escp-shooting", t)]["cost"] <= by[("escp", t)]["cost"] * (1 + 1e-9) for t in both)
+    it_e = _stats([by[("escp", t)]["iterations"] for t in both])["mean"]
+    it_s = _stats([by[("escp-shooting", t)]["iterations"] for t in both])["mean"]
+    table["iteration_ratio_on_both"] = None if not it_e or it_s is None else it_s / it_e
+    tm_e = _stats([by[("escp", t)]["solve_time_s"] for t in both])["median"]
+    tm_s = _stats([by[("escp-shooting", t)]["solve_time_s"] for t in both])["median"]
+    table["wall_time_ratio_on_both"] = None if not tm_e or tm_s is None else tm_s / tm_e
+    return table
 
 
 def _fmt(x, spec):
@@ -242,6 +274,20 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
         lines += ["", "escp's cost against each method, on the instances both solve:", ""]
         for m, w in summary["escp_cost_vs"].items():
             lines.append(f"- {m}: not higher on {w['escp_cost_not_higher']} of {w['both_solved']}")
+    sh = summary.get("shooting")
+    if sh:
+        lines += ["", "Shooting (the paper's Table II):", "",
+                  "| method | mean SCP iterations | mean cost | median wall time (s) | success | finished by shooting | dual agreement (median) |",
+                  "|---|---|---|---|---|---|---|"]
+        for m in ("escp", "escp-shooting"):
+            v = sh[m]
+            fin = f"{v['finished_by_shooting']}/{v['trials']}" if "finished_by_shooting" in v else "-"
+            agree = _fmt(v.get("median_dual_agreement"), ".1e") if m == "escp-shooting" else "-"
+            lines.append(f"| {m} | {_fmt(v['mean_scp_iterations'], '.2f')} | {_fmt(v['mean_cost'], '.5g')} | "
+                         f"{_fmt(v['median_wall_time_s'], '.3f')} | {v['success_rate']:.0%} | {fin} | {agree} |")
+        lines += ["", f"On the {sh['both_solved']} instances both solve: escp-shooting's cost is not higher on "
+                  f"{sh['shooting_cost_not_higher']}; SCP iterations ratio {_fmt(sh['iteration_ratio_on_both'], '.2f')}; "
+                  f"median wall-time ratio {_fmt(sh['wall_time_ratio_on_both'], '.2f')}."]
     return "\n".join(lines) + "\n"
 
 

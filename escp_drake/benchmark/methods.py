@@ -2,12 +2,14 @@
 
 - ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained).
 - ``escp-trapezoidal``: the same with the paper's trapezoidal rule.
+- ``escp-shooting``: ``escp`` with the shooting method of Section IV finishing the solve
+  (escp_drake/shooting.py, default ShootingParameters).
 - ``scp-penalty``: the paper's "SCP": the same engine with the manifold constraint E(x) = 0
   linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
 - ``scp-chart``: the same engine in local coordinates, the usual Euclidean route: joint angles
   in R^7 for the arm (a global chart of the joints' range, which never crosses +-pi here).
 
-TrajOpt, TrajOpt-P and Drake's NLP route are not implemented yet (see the issue).
+TrajOpt and TrajOpt-P (trajopt.py) and Drake's NLP route (drake_nlp.py) are registered below.
 """
 
 from __future__ import annotations
@@ -24,18 +26,25 @@ from ..penalty import LinearPenalty
 from ..pointwise import euclidean_rows, linear_constraint
 from ..problem import Problem
 from ..result import ScpResult
+from ..shooting import ShootingParameters
 from ..system import EmbeddedSystem
 from .output import MethodOutput
 
 
 def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> MethodOutput:
+    accepted = [s for s in result.shooting if s.success]
     return MethodOutput(result.status.value, result.converged, result.iterations, result.times,
                         result.states if states is None else states, result.controls, result.wall_time,
-                        result.dynamics_error, result.message)
+                        result.dynamics_error, result.message, result.finished_by,
+                        accepted[0].dual_agreement if accepted else None)
 
 
 def run_escp(instance, params: GustoParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, params))
+
+
+def run_escp_shooting(instance, params: GustoParameters) -> MethodOutput:
+    return _from_result(solve(instance.problem, params.replace(shooting=ShootingParameters())))
 
 
 def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
@@ -122,6 +131,7 @@ def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:
 METHODS: dict[str, Callable] = {
     "escp": run_escp,
     "escp-trapezoidal": run_escp_trapezoidal,
+    "escp-shooting": run_escp_shooting,
     "scp-penalty": run_scp_penalty,
     "scp-chart": run_scp_chart,
 }

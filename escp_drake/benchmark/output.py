@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -18,3 +19,5 @@ class MethodOutput:
     solve_time: float
     dynamics_error: float  # residual of the method's own discrete dynamics
     message: str = ""
+    finished_by: str = ""  # "scp" or "shooting" for the E-SCP methods
+    dual_agreement: Optional[float] = None  # |p(0) from the duals - converged p(0)| / |p(0)| of an accepted shooting

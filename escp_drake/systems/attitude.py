@@ -11,7 +11,7 @@ import numpy as np
 
 from ..control_set import Ball, ControlSet
 from ..manifolds import quat_omega
-from ..system import EmbeddedSystem
+from ..system import EmbeddedSystem, constant_input_matrix
 
 
 def inertia_matrix(inertia: np.ndarray | float) -> np.ndarray:
@@ -50,6 +50,7 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         control_set=controls,
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
+        batch_input_matrix=constant_input_matrix(batch_jacobian, 7, 3),
     )
 
 
@@ -66,13 +67,13 @@ def attitude_jacobian(q: np.ndarray, w: np.ndarray, J: np.ndarray, Jinv: np.ndar
     A = np.zeros((K, 7, 7))
     A[:, :4, :4] = 0.5 * _omega_batch(w)
     # d(Omega(w) q)/dw: column j is Omega(e_j) q
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = 1.0
-        A[:, :4, 4 + j] = 0.5 * q @ quat_omega(e).T
+    A[:, :4, 4:7] = np.einsum("jab,kb->kaj", _HALF_OMEGA_E, q)
     # d(w x Jw)/dw = [w]x J - [Jw]x
     A[:, 4:, 4:] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(w @ J.T))
     return A
+
+
+_HALF_OMEGA_E = 0.5 * np.stack([quat_omega(e) for e in np.eye(3)])
 
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..control_set import ControlSet
-from ..system import EmbeddedSystem
+from ..system import EmbeddedSystem, constant_input_matrix
 
 
 def double_integrator(dim: int = 3, mass: float = 1.0, force_limit: float = np.inf) -> EmbeddedSystem:
@@ -38,4 +38,5 @@ def double_integrator(dim: int = 3, mass: float = 1.0, force_limit: float = np.i
         control_set=controls,
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
+        batch_input_matrix=constant_input_matrix(batch_jacobian, 2 * d, d),
     )

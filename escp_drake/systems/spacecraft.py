@@ -23,7 +23,7 @@ from ..manifolds import quat_omega, quat_slerp
 from ..pointwise import euclidean_rows, linear_constraint, quaternion_rows
 from ..problem import Problem
 from ..scene import Scene, add_scene_geometry, load_scene
-from ..system import EmbeddedSystem
+from ..system import EmbeddedSystem, constant_input_matrix
 from .attitude import attitude_jacobian, attitude_rates, inertia_matrix
 
 MASS = 7.0
@@ -68,6 +68,7 @@ def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX
         control_set=ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)]),
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
+        batch_input_matrix=constant_input_matrix(batch_jacobian, 13, 6),
     )
 
 

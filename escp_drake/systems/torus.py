@@ -39,9 +39,13 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         B = np.zeros((K, 2 * n, n))
         A[:, 2 * i, 2 * i + 1] = -U
         A[:, 2 * i + 1, 2 * i] = U
+        return A, batch_input_matrix(X)
+
+    def batch_input_matrix(X):
+        B = np.zeros((X.shape[0], 2 * n, n))
         B[:, 2 * i, i] = -X[:, 1::2]
         B[:, 2 * i + 1, i] = X[:, 0::2]
-        return A, B
+        return B
 
     return EmbeddedSystem(
         name=name or f"torus T^{n}",
@@ -52,4 +56,5 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         control_set=ControlSet(dim=n, lower=-lim, upper=lim),
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
+        batch_input_matrix=batch_input_matrix,
     )
