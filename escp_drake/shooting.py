@@ -63,6 +63,9 @@ class ShootingParameters:
     """Settings of the shooting finisher.
 
     Args:
+        method: "multiple" (default: every knot interval one arc, the knot states and costates
+            unknowns; escp_drake/multiple_shooting.py) or "single" (the costate at t = 0 and
+            the multipliers only; one integration over [0, T]).
         substeps: RK4 steps per knot interval.
         max_newton: Gauss-Newton iterations per attempt.
         tolerance: convergence when every goal, waypoint and contact row is below
@@ -81,17 +84,20 @@ class ShootingParameters:
             far faster; a slow one costs more than the SCP iterations it would save).
     """
 
+    method: str = "multiple"
     substeps: int = 1
     max_newton: int = 6
     tolerance: float = 1e-10
-    trigger_step: float = 2e-3
-    max_attempts: int = 2
+    trigger_step: float = 5e-3
+    max_attempts: int = 3
     goal_tolerance: float = 1e-7
     contact_band: float = 5e-3
     divergence_factor: float = 1e2
     contraction: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.method not in ("multiple", "single"):
+            raise ValueError(f"shooting.method must be 'multiple' or 'single', got {self.method!r}")
         for name in ("substeps", "max_newton", "max_attempts"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -501,5 +507,13 @@ def shoot(problem: Problem, duals: Duals, X: np.ndarray, omega: float,
     """One shooting attempt warm-started from the duals of the LEOCP solved at iterate X."""
     params = params if params is not None else ShootingParameters()
     p0, jumps, contacts = costate_from_duals(problem, duals, X, omega, params.contact_band)
-    shooter = Shooter(problem, omega, params, contacts)
-    return shooter.solve(shooter.unknowns(p0, jumps))
+    if params.method == "single":
+        shooter = Shooter(problem, omega, params, contacts)
+        return shooter.solve(shooter.unknowns(p0, jumps))
+    from .multiple_shooting import MultipleShooter
+
+    # p(t_k+) ~ -duals.dynamics[k], the costate at the interval's midpoint; p(0+) from the initial row
+    P = -np.vstack([np.asarray(duals.dynamics), np.asarray(duals.dynamics)[-1:]])
+    P[0] = p0
+    shooter = MultipleShooter(problem, omega, params, contacts)
+    return shooter.solve(shooter.pack(X, P, jumps))

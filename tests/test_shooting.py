@@ -19,11 +19,15 @@ def _rest(d):
     return np.concatenate([d, np.zeros(3)])
 
 
-def test_double_integrator_matches_the_analytic_optimum_and_costates():
+METHODS = ["multiple", "single"]
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_double_integrator_matches_the_analytic_optimum_and_costates(method):
     d = np.array([1.5, -0.7, 0.4])
     problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))])
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega)
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(method=method))
     assert rep.success, rep.message
     analytic = 12.0 * M**2 * float(d @ d) / T**3
     assert abs(rep.continuous_cost / analytic - 1.0) < 1e-8
@@ -40,12 +44,13 @@ def test_double_integrator_matches_the_analytic_optimum_and_costates():
     assert rep.dual_agreement < 1e-2
 
 
-def test_waypoint_jump_gives_two_independent_minimum_energy_legs():
+@pytest.mark.parametrize("method", METHODS)
+def test_waypoint_jump_gives_two_independent_minimum_energy_legs(method):
     d1, d2 = np.array([1.0, 0.5, -0.3]), np.array([0.2, -0.6, 0.9])
     problem = Problem(double_integrator(3, mass=M), T, K + 1, np.zeros(6),
                       [linear_constraint(T / 2, euclidean_rows(_rest(d1), 6)), linear_constraint(T, euclidean_rows(_rest(d2), 6))])
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega)
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(method=method))
     assert rep.success, rep.message
     tau = T / 2
     analytic = 12.0 * M**2 * (float(d1 @ d1) + float((d2 - d1) @ (d2 - d1))) / tau**3
@@ -56,10 +61,11 @@ def test_waypoint_jump_gives_two_independent_minimum_energy_legs():
     assert np.allclose(rep.costates[k + 1, 0, :3], 24 * M**2 * (d2 - d1) / tau**3, rtol=1e-8)
 
 
-def test_torus_matches_constant_speed_geodesics_and_their_costates():
+@pytest.mark.parametrize("method", METHODS)
+def test_torus_matches_constant_speed_geodesics_and_their_costates(method):
     problem, q0, qf = torus_problem(n=3, K=40, T=10.0, seed=0)
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4))
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4, method=method))
     assert rep.success, rep.message
     u = (qf - q0) / problem.horizon
     assert abs(rep.continuous_cost / (problem.horizon * float(u @ u)) - 1.0) < 1e-8
@@ -73,10 +79,10 @@ def test_torus_matches_constant_speed_geodesics_and_their_costates():
     assert np.abs(rep.controls - u).max() < 1e-8
 
 
-@pytest.fixture(scope="module")
-def spacecraft_shooting():
+@pytest.fixture(scope="module", params=METHODS)
+def spacecraft_shooting(request):
     problem, flyer = spacecraft_problem(seed=1)
-    result = solve(problem, GustoParameters(shooting=ShootingParameters()))
+    result = solve(problem, GustoParameters(shooting=ShootingParameters(method=request.param)))
     return problem, flyer, result
 
 
@@ -160,6 +166,8 @@ def test_shooting_bad_input_is_rejected_before_any_work():
         ShootingParameters(substeps=0)
     with pytest.raises(ValueError, match="shooting.tolerance"):
         ShootingParameters(tolerance=float("nan"))
+    with pytest.raises(ValueError, match="shooting.method"):
+        ShootingParameters(method="double")
     with pytest.raises(ValueError, match="parameters.shooting"):
         GustoParameters(shooting="yes")
     problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6),
