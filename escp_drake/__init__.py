@@ -12,12 +12,14 @@ from .penalty import FunctionPenalty, StateConstraintPenalty
 from .pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
+from .shooting import ShootingParameters, ShootingReport, shoot
 from .system import EmbeddedSystem
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Ball", "ControlSet", "Cost", "Duals", "EmbeddedSystem", "FunctionPenalty", "GustoParameters",
-    "GustoSolver", "IterationRecord", "PointwiseConstraint", "Problem", "ScpResult", "StateConstraintPenalty",
-    "Status", "euclidean_rows", "linear_constraint", "quaternion_rows", "solve", "torus_rows",
+    "GustoSolver", "IterationRecord", "PointwiseConstraint", "Problem", "ScpResult", "ShootingParameters",
+    "ShootingReport", "StateConstraintPenalty", "Status", "euclidean_rows", "linear_constraint", "quaternion_rows",
+    "shoot", "solve", "torus_rows",
 ]

@@ -28,6 +28,7 @@ def _build(example: str, seed: int, scene: str | None):
 
 def _demo(args: argparse.Namespace) -> int:
     from . import GustoParameters, solve
+    from .shooting import ShootingParameters
     from .examples import EXAMPLES
 
     names = list(SCENE_DEMOS) + sorted(EXAMPLES)
@@ -44,7 +45,8 @@ def _demo(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         problem, robot = _build(args.example, args.seed, args.scene)
         t_build = time.perf_counter() - t0
-        params = GustoParameters(verbose=args.verbose, solver=args.solver)
+        params = GustoParameters(verbose=args.verbose, solver=args.solver,
+                                 shooting=ShootingParameters() if args.shooting else None)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -123,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--scene", default=None, help="scene name in models/scenes or path to a scene JSON file")
     demo.add_argument("--solver", default="clarabel")
     demo.add_argument("--verbose", "-v", action="store_true", help="one line per SCP iteration")
+    demo.add_argument("--shooting", action="store_true",
+                      help="let the shooting method of Section IV finish the solve once SCP's steps are small")
     demo.add_argument("--meshcat", action="store_true", help="show the animation in Meshcat and serve until Ctrl-C")
     demo.add_argument("--html", metavar="PATH", help="write the animation as one self-contained HTML page")
     demo.add_argument("--plots", metavar="DIR", help="write convergence.png and trajectory.png")

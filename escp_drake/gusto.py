@@ -196,7 +196,7 @@ class GustoSolver:
             # have settled; earlier attempts measured 0.5-1 s each and failed)
             if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated
                     and len(shots) < sp.max_attempts):
-                report = shoot(p, duals, X, state.omega, sp)
+                report = shoot(p, duals, X, state.omega, sp, U)
                 shots.append(report)
                 if params.verbose:
                     print(f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)", flush=True)

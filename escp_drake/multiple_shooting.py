@@ -45,6 +45,9 @@ class MultipleShooter:
         self.params = params if params is not None else ShootingParameters()
         self.flow = StateCostateFlow(problem)
         self.N, self.K = problem.system.state_dim, problem.num_knots
+        self.m = problem.system.control_dim
+        self.held = self.params.control == "held"
+        self.law = self.flow.control
         self.waypoints = list(zip(problem.constraints, problem.constraint_knots))
         # the multipliers of the waypoints before the goal, then the goal's (transversality)
         self.nu_sizes = [c.evaluate(problem.x0)[0].size for c, _ in self.waypoints]
@@ -55,24 +58,32 @@ class MultipleShooter:
         self.contacts = sorted(contacts, key=lambda c: (c.knot, c.penalty))
         N, K = self.N, self.K
         self._p_off = N * (K - 1)
-        self._nu_off = self._p_off + N * K
+        self._u_off = self._p_off + N * K
+        self._nu_off = self._u_off + (self.m * (K - 1) if self.held else 0)
         offs = np.cumsum([self._nu_off] + self.nu_sizes)
         self._nu_slices = [slice(int(offs[i]), int(offs[i + 1])) for i in range(len(self.nu_sizes))]
         self._goal_nu = self._nu_slices[-1]
         self._c_off = int(offs[-1])
         self.n = self._c_off + len(self.contacts)
 
-    def pack(self, X: np.ndarray, P: np.ndarray, jumps: list[np.ndarray], goal_nu: Optional[np.ndarray] = None) -> np.ndarray:
+    def pack(self, X: np.ndarray, P: np.ndarray, jumps: list[np.ndarray], goal_nu: Optional[np.ndarray] = None,
+             U: Optional[np.ndarray] = None) -> np.ndarray:
         if goal_nu is None:  # least squares on p(T+) = dG/dx' nu
             goal_nu = np.linalg.lstsq(self.waypoints[-1][0].evaluate(X[-1])[1].T, P[-1], rcond=None)[0]
-        return np.concatenate([X[1:].reshape(-1), P.reshape(-1)] + [np.asarray(j, dtype=float) for j in jumps]
+        parts = [X[1:].reshape(-1), P.reshape(-1)]
+        if self.held:
+            if U is None:
+                raise ValueError("shooting.control = 'held' needs the iterate's controls U as the warm start")
+            parts.append(np.asarray(U, dtype=float).reshape(-1))
+        return np.concatenate(parts + [np.asarray(j, dtype=float) for j in jumps]
                               + [goal_nu, np.array([c.nu for c in self.contacts])])
 
-    def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
         N, K = self.N, self.K
         X = np.vstack([self.problem.x0, z[: self._p_off].reshape(K - 1, N)])
-        P = z[self._p_off : self._nu_off].reshape(K, N)
-        return X, P
+        P = z[self._p_off : self._u_off].reshape(K, N)
+        U = z[self._u_off : self._nu_off].reshape(K - 1, self.m) if self.held else None
+        return X, P, U
 
     def _ix(self, k: int) -> slice:  # columns of x_k, k >= 1
         return slice(self.N * (k - 1), self.N * k)
@@ -81,29 +92,49 @@ class MultipleShooter:
         return slice(self._p_off + self.N * k, self._p_off + self.N * (k + 1))
 
     # -- the arcs -------------------------------------------------------------------------------
-    def _arcs(self, X: np.ndarray, P: np.ndarray, with_stm: bool):
-        """RK4 over every interval at once from (x_k, p_k): ends, Simpson-mean controls, costs, STMs."""
-        N, M = self.N, self.K - 1
+    def _arcs(self, X: np.ndarray, P: np.ndarray, U: Optional[np.ndarray], with_stm: bool):
+        """RK4 over every interval at once from (x_k, p_k[, u_k]).
+
+        The arc state is (x, p) for a continuous control, (x, p, u, q) for a held one, with
+        u' = 0 and q' = dF/du' p - F0u (so q(t_{k+1}) / h_k is the interval mean b_k of the
+        maximality condition). Returns the arc ends, the controls (held, or Simpson means),
+        q's ends, the cost, and the sensitivities of the arc ends to (x_k, p_k[, u_k]).
+        """
+        N, M, m = self.N, self.K - 1, self.m
         h = self.problem.steps / self.params.substeps
-        Z = np.concatenate([X[:-1], P[:-1]], axis=1)
-        S = np.broadcast_to(np.eye(2 * N), (M, 2 * N, 2 * N)).copy() if with_stm else None
-        Um = np.zeros((M, self.problem.system.control_dim))
+        if self.held:
+            Z = np.concatenate([X[:-1], P[:-1], U, np.zeros((M, m))], axis=1)
+            C = 2 * N + m
+        else:
+            Z = np.concatenate([X[:-1], P[:-1]], axis=1)
+            C = 2 * N
+        D = Z.shape[1]
+        S = None
+        if with_stm:
+            S = np.zeros((M, D, C))
+            S[:, np.arange(C), np.arange(C)] = 1.0
+        Um = np.zeros((M, m))
         cost = np.zeros(M)
-        flow = self.flow
+        flow, held = self.flow, self.held
+
+        def f(B):
+            if held:
+                F, Pd, b, run = flow.rhs_held(B[:, :N], B[:, N : 2 * N], B[:, 2 * N : 2 * N + m])
+                return np.concatenate([F, Pd, np.zeros_like(b), b], axis=1), B[:, 2 * N : 2 * N + m], run
+            F, Pd, Uc, run = flow.rhs(B[:, :N], B[:, N:])
+            return np.concatenate([F, Pd], axis=1), Uc, run
 
         def stage(Zs, Ss):
             if Ss is None:
-                F, Pd, U, run = flow.rhs(Zs[:, :N], Zs[:, N:])
-                return np.concatenate([F, Pd], axis=1), None, U, run
+                Dz, Uc, run = f(Zs)
+                return Dz, None, Uc, run
             # directional differences of the right-hand side along the sensitivity columns
             eps = 1e-7 * (1.0 + np.abs(Zs).max(axis=1))[:, None] / np.maximum(np.abs(Ss).max(axis=1), 1e-300)
             Zp = Zs[:, None, :] + (Ss * eps[:, None, :]).transpose(0, 2, 1)
-            B = np.concatenate([Zs, Zp.reshape(-1, 2 * N)])
-            F, Pd, U, run = flow.rhs(B[:, :N], B[:, N:])
-            D = np.concatenate([F, Pd], axis=1)
-            D0, Dp = D[:M], D[M:].reshape(M, 2 * N, 2 * N)
+            Dz, Uc, run = f(np.concatenate([Zs, Zp.reshape(-1, D)]))
+            D0, Dp = Dz[:M], Dz[M:].reshape(M, C, D)
             dS = ((Dp - D0[:, None, :]) / eps[:, :, None]).transpose(0, 2, 1)
-            return D0, dS, U[:M], run[:M]
+            return D0, dS, Uc[:M], run[:M]
 
         hh = h[:, None]
         for _ in range(self.params.substeps):
@@ -116,7 +147,30 @@ class MultipleShooter:
                 S = S + hh[:, :, None] / 6.0 * (s1 + 2 * s2 + 2 * s3 + s4)
             Um += (u1 + 2 * u2 + 2 * u3 + u4) / (6.0 * self.params.substeps)
             cost += h / 6.0 * (c1 + 2 * c2 + 2 * c3 + c4)
-        return Z[:, :N], Z[:, N:], Um, float(cost.sum()), S
+        Q = Z[:, 2 * N + m :] if held else None
+        return Z[:, :N], Z[:, N : 2 * N], Um, Q, float(cost.sum()), S
+
+    def _control_rows(self, U: np.ndarray, Q: np.ndarray, S: Optional[np.ndarray]):
+        """Sampled-data maximality u_k - Proj_U(R^{-1} q_k / (2 h_k)) and its Jacobian over (x_k, p_k, u_k)."""
+        N, m = self.N, self.m
+        h = self.problem.steps[:, None]
+        Rinv = self.law.R_inv
+        v = 0.5 * (Q / h) @ Rinv.T
+        proj = self.law(v.copy())
+        r = U - proj
+        if S is None:
+            return r, None
+        # derivative of the projection by differences (a clip or a radial scaling, piecewise smooth)
+        dP = np.empty((U.shape[0], m, m))
+        for i in range(m):
+            e = np.zeros(m)
+            d = 1e-7 * (1.0 + np.abs(v).max())
+            e[i] = d
+            dP[:, :, i] = (self.law(v + e) - proj) / d
+        dv = 0.5 * np.einsum("ij,kjc->kic", Rinv, S[:, 2 * N + m :, :]) / h[:, :, None]  # dv/d(x_k, p_k, u_k)
+        J = -np.einsum("kij,kjc->kic", dP, dv)
+        J[:, :, 2 * N : 2 * N + m] += np.eye(m)
+        return r, J
 
     def _contact_terms(self, k: int, x: np.ndarray, z: np.ndarray):
         """Contacts' share of p's jump at knot k, their (g, grad g), and each penalty's largest row."""
@@ -136,8 +190,10 @@ class MultipleShooter:
         """Residual r(z), its sparse Jacobian, and the trajectory pieces."""
         N, K = self.N, self.K
         self._contact_col = {(c.knot, c.penalty): self._c_off + i for i, c in enumerate(self.contacts)}
-        X, P = self._unpack(z)
-        X1, P1, Um, cost, S = self._arcs(X, P, with_jacobian)
+        X, P, U = self._unpack(z)
+        X1, P1, Um, Q, cost, S = self._arcs(X, P, U, with_jacobian)
+        if self.held:
+            ru, Ju = self._control_rows(U, Q, S)
         rows_r: list[np.ndarray] = []
         trip: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (row indices, col indices, values)
         row = 0
@@ -156,7 +212,7 @@ class MultipleShooter:
         for k in range(K - 1):
             k1 = k + 1
             block_rows[k] = row
-            # state continuity
+            # state continuity (then the costate's, then the held control's maximality)
             rows_r.append(X1[k] - X[k1])
             row += N
             # costate continuity with the jumps at t_{k+1}
@@ -187,6 +243,9 @@ class MultipleShooter:
                 if wp_J is not None and i < len(self.waypoints) - 1:
                     add(row, self._nu_slices[i], wp_J.T)
             row += N
+            if self.held:
+                rows_r.append(ru[k])
+                row += self.m
             # complementarity rows of the contacts at t_{k+1}
             for col, g, grad in terms:
                 nu = z[col]
@@ -216,24 +275,27 @@ class MultipleShooter:
         jac = None
         if with_jacobian:
             # the continuity blocks, all intervals at once: [STM | -I] over (x_k, p_k, x_{k+1}, p_{k+1})
+            m = self.m
             k = np.arange(K - 1)
-            a2 = np.arange(2 * N)
             aN = np.arange(N)
-            rows2 = block_rows[:, None] + a2[None, :]  # (K-1, 2N)
-            xcols = N * (k - 1)[:, None] + aN[None, :]  # x_k (invalid for k = 0)
-            pcols = self._p_off + N * k[:, None] + aN[None, :]
-            cols = np.concatenate([xcols, pcols], axis=1)  # (K-1, 2N)
-            RR = np.broadcast_to(rows2[:, :, None], (K - 1, 2 * N, 2 * N))
-            CC = np.broadcast_to(cols[:, None, :], (K - 1, 2 * N, 2 * N))
-            keep = np.broadcast_to((k[:, None, None] > 0) | (a2[None, None, :] >= N), RR.shape)  # x_0 is fixed
-            trip.append((RR[keep], CC[keep], S[keep]))
+            nr = 2 * N + (m if self.held else 0)  # rows per interval block; as many columns (x_k, p_k, u_k)
+            rows2 = block_rows[:, None] + np.arange(nr)[None, :]
+            cols = [N * (k - 1)[:, None] + aN[None, :], self._p_off + N * k[:, None] + aN[None, :]]  # x_k invalid for k = 0
+            if self.held:
+                cols.append(self._u_off + m * k[:, None] + np.arange(m)[None, :])
+            cols = np.concatenate(cols, axis=1)
+            blocks = np.concatenate([S[:, : 2 * N, :], Ju], axis=1) if self.held else S
+            RR = np.broadcast_to(rows2[:, :, None], blocks.shape)
+            CC = np.broadcast_to(cols[:, None, :], blocks.shape)
+            keep = np.broadcast_to((k[:, None, None] > 0) | (np.arange(nr)[None, None, :] >= N), RR.shape)  # x_0 is fixed
+            trip.append((RR[keep], CC[keep], blocks[keep]))
             nxt = np.concatenate([N * k[:, None] + aN[None, :], self._p_off + N * (k + 1)[:, None] + aN[None, :]], axis=1)
-            trip.append((rows2.ravel(), nxt.ravel(), -np.ones(rows2.size)))
+            trip.append((rows2[:, : 2 * N].ravel(), nxt.ravel(), -np.ones((K - 1) * 2 * N)))
             ri = np.concatenate([t[0] for t in trip])
             ci = np.concatenate([t[1] for t in trip])
             vi = np.concatenate([t[2] for t in trip])
             jac = sp.csc_matrix((vi, (ri, ci)), shape=(row, self.n))
-        return r, jac, dict(X=X, P=P, Pminus=Pminus, U=Um, cost=cost, gmax=gmax, n_eq=n_eq)
+        return r, jac, dict(X=X, P=P, Pminus=Pminus, U=U if self.held else Um, cost=cost, gmax=gmax, n_eq=n_eq)
 
     def _norm(self, r: np.ndarray, info: dict) -> float:
         ne = info["n_eq"]
@@ -309,12 +371,12 @@ class MultipleShooter:
                        if (int(k), int(j)) not in known and k > 0]
             if not entered:
                 break
-            X, P = self._unpack(z)
+            X, P, U = self._unpack(z)
             jumps = [z[s] for s in self._nu_slices[:-1]]
             goal_nu = z[self._goal_nu]
             kept = [Contact(c.knot, c.penalty, float(z[self._c_off + i])) for i, c in enumerate(self.contacts)]
             self._set_contacts(kept + entered)
-            z = self.pack(X, P, jumps, goal_nu)
+            z = self.pack(X, P, jumps, goal_nu, U)
         else:
             fail = f"new penetrating knots after {self.max_rounds} rounds"
         nus = z[self._c_off :]

@@ -95,9 +95,12 @@ class ScpResult:
         return self.status is Status.CONVERGED
 
     def phase_times(self) -> dict[str, float]:
-        """Total seconds per phase over all iterations."""
+        """Total seconds per phase over all iterations, and the shooting attempts' when there were any."""
         keys = ("time_linearize", "time_constraints", "time_update", "time_solve")
-        return {k[5:]: float(sum(getattr(r, k) for r in self.history)) for k in keys}
+        phases = {k[5:]: float(sum(getattr(r, k) for r in self.history)) for k in keys}
+        if self.shooting:
+            phases["shooting"] = float(sum(s.wall_time for s in self.shooting))
+        return phases
 
     def summary(self) -> str:
         phases = self.phase_times()
@@ -109,6 +112,8 @@ class ScpResult:
             f"dynamics error    {self.dynamics_error:.3e}",
             f"manifold error    {self.manifold_error:.3e}",
             f"goal error        {max(self.constraint_errors, default=0.0):.3e}",
+            *([f"finished by       {self.finished_by} ({sum(not s.success for s in self.shooting)} failed shooting attempts)"]
+              if self.shooting else []),
             f"wall time         {self.wall_time:.3f} s  "
             + "  ".join(f"{k} {v * 1e3:.1f} ms" for k, v in phases.items()),
         ]

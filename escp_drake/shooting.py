@@ -66,6 +66,13 @@ class ShootingParameters:
         method: "multiple" (default: every knot interval one arc, the knot states and costates
             unknowns; escp_drake/multiple_shooting.py) or "single" (the costate at t = 0 and
             the multipliers only; one integration over [0, T]).
+        control: "held" (default: one control u_k per knot interval, as the LEOCP, the result
+            and the Simulator replay have it; the maximality condition is then that of the
+            sampled-data problem, u_k = Proj_U(R^{-1} b_k / 2) with b_k the interval mean of
+            dF/du' p - F0u, and u_k are unknowns; multiple shooting only) or "continuous"
+            (u(t) = Proj_U(R^{-1} b(t) / 2) at every instant: the continuous-time PMP, whose
+            optimum the tests compare with analytic ones; replayed with interval means it
+            deviates from the Simulator by O(h^2)).
         substeps: RK4 steps per knot interval.
         max_newton: Gauss-Newton iterations per attempt.
         tolerance: convergence when every goal, waypoint and contact row is below
@@ -85,6 +92,7 @@ class ShootingParameters:
     """
 
     method: str = "multiple"
+    control: str = "held"
     substeps: int = 1
     max_newton: int = 6
     tolerance: float = 1e-10
@@ -98,6 +106,10 @@ class ShootingParameters:
     def __post_init__(self) -> None:
         if self.method not in ("multiple", "single"):
             raise ValueError(f"shooting.method must be 'multiple' or 'single', got {self.method!r}")
+        if self.control not in ("held", "continuous"):
+            raise ValueError(f"shooting.control must be 'held' or 'continuous', got {self.control!r}")
+        if self.method == "single" and self.control == "held":
+            raise ValueError("shooting.control = 'held' needs shooting.method = 'multiple' (the held controls are unknowns)")
         for name in ("substeps", "max_newton", "max_attempts"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -230,6 +242,18 @@ class StateCostateFlow:
             ga, ga_grad = self.cost.state_terms(X)
             dl, run = dl + ga_grad, run + ga
         return F, -np.einsum("kij,ki->kj", A, P) + dl, U, run
+
+    def rhs_held(self, X: np.ndarray, P: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(x', p', b = dF/du' p - F0u, running cost) per row with the control U given (held)."""
+        F, A, B = self.sys.f_and_jacobians(X, U)
+        f0u, f0u_jac = self.cost.control_linear_terms(X, self.m)
+        dl = np.einsum("km,kmn->kn", U, f0u_jac)
+        run = np.einsum("ki,ij,kj->k", U, self.problem.cost_R, U) + np.einsum("km,km->k", U, f0u)
+        if self.cost.state_cost is not None:
+            ga, ga_grad = self.cost.state_terms(X)
+            dl, run = dl + ga_grad, run + ga
+        b = np.einsum("knm,kn->km", B, P) - f0u
+        return F, -np.einsum("kij,ki->kj", A, P) + dl, b, run
 
 
 @dataclass
@@ -503,8 +527,8 @@ class Shooter:
 
 
 def shoot(problem: Problem, duals: Duals, X: np.ndarray, omega: float,
-          params: Optional[ShootingParameters] = None) -> ShootingReport:
-    """One shooting attempt warm-started from the duals of the LEOCP solved at iterate X."""
+          params: Optional[ShootingParameters] = None, U: Optional[np.ndarray] = None) -> ShootingReport:
+    """One shooting attempt warm-started from the duals of the LEOCP solved at iterate (X, U)."""
     params = params if params is not None else ShootingParameters()
     p0, jumps, contacts = costate_from_duals(problem, duals, X, omega, params.contact_band)
     if params.method == "single":
@@ -516,4 +540,4 @@ def shoot(problem: Problem, duals: Duals, X: np.ndarray, omega: float,
     P = -np.vstack([np.asarray(duals.dynamics), np.asarray(duals.dynamics)[-1:]])
     P[0] = p0
     shooter = MultipleShooter(problem, omega, params, contacts)
-    return shooter.solve(shooter.pack(X, P, jumps))
+    return shooter.solve(shooter.pack(X, P, jumps, U=U))

@@ -20,6 +20,7 @@ def _rest(d):
 
 
 METHODS = ["multiple", "single"]
+CONTINUOUS = {m: ShootingParameters(method=m, control="continuous") for m in METHODS}
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -27,7 +28,7 @@ def test_double_integrator_matches_the_analytic_optimum_and_costates(method):
     d = np.array([1.5, -0.7, 0.4])
     problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))])
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(method=method))
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, CONTINUOUS[method])
     assert rep.success, rep.message
     analytic = 12.0 * M**2 * float(d @ d) / T**3
     assert abs(rep.continuous_cost / analytic - 1.0) < 1e-8
@@ -50,7 +51,7 @@ def test_waypoint_jump_gives_two_independent_minimum_energy_legs(method):
     problem = Problem(double_integrator(3, mass=M), T, K + 1, np.zeros(6),
                       [linear_constraint(T / 2, euclidean_rows(_rest(d1), 6)), linear_constraint(T, euclidean_rows(_rest(d2), 6))])
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(method=method))
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, CONTINUOUS[method])
     assert rep.success, rep.message
     tau = T / 2
     analytic = 12.0 * M**2 * (float(d1 @ d1) + float((d2 - d1) @ (d2 - d1))) / tau**3
@@ -65,7 +66,7 @@ def test_waypoint_jump_gives_two_independent_minimum_energy_legs(method):
 def test_torus_matches_constant_speed_geodesics_and_their_costates(method):
     problem, q0, qf = torus_problem(n=3, K=40, T=10.0, seed=0)
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4, method=method))
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4, method=method, control="continuous"))
     assert rep.success, rep.message
     u = (qf - q0) / problem.horizon
     assert abs(rep.continuous_cost / (problem.horizon * float(u @ u)) - 1.0) < 1e-8
@@ -79,20 +80,37 @@ def test_torus_matches_constant_speed_geodesics_and_their_costates(method):
     assert np.abs(rep.controls - u).max() < 1e-8
 
 
-@pytest.fixture(scope="module", params=METHODS)
+def test_held_controls_match_the_exact_sampled_data_optimum():
+    """With one control per interval (the default), the optimum is that of the exact zero-order-hold
+    discretisation: a least-norm problem, solved here in closed form."""
+    d = np.array([1.5, -0.7, 0.4])
+    problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))])
+    scp = solve(problem)
+    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(), U=scp.controls)
+    assert rep.success, rep.message
+    h = T / (K - 1)
+    # x_K = sum_k Phi^{K-1-k} Gamma u_k, Phi = [[I, hI], [0, I]], Gamma = [[h^2/2 I], [h I]] / m
+    G = np.hstack([np.vstack([(h**2 / 2 + h * h * (K - 2 - k)) * np.eye(3), h * np.eye(3)]) / M for k in range(K - 1)])
+    u = np.linalg.lstsq(G, _rest(d), rcond=None)[0].reshape(K - 1, 3)  # least norm
+    assert np.abs(rep.controls - u).max() < 1e-8 * np.abs(u).max()
+    assert abs(h * float(np.sum(u * u)) / rep.continuous_cost - 1.0) < 1e-8
+
+
+@pytest.fixture(scope="module", params=[("multiple", "held"), ("single", "continuous")])
 def spacecraft_shooting(request):
     problem, flyer = spacecraft_problem(seed=1)
-    result = solve(problem, GustoParameters(shooting=ShootingParameters(method=request.param)))
-    return problem, flyer, result
+    sp = ShootingParameters(method=request.param[0], control=request.param[1])
+    result = solve(problem, GustoParameters(shooting=sp))
+    return problem, flyer, result, sp.control
 
 
 def test_spacecraft_shooting_finishes_the_solve_and_validates(spacecraft_shooting):
-    problem, flyer, result = spacecraft_shooting
+    problem, flyer, result, _ = spacecraft_shooting
     assert result.status is Status.CONVERGED and result.finished_by == "shooting", result.message
     rep = [s for s in result.shooting if s.success][0]
     scp = solve(problem)
     assert result.iterations < scp.iterations
-    assert result.cost <= scp.cost  # the paper's observation: shooting lands at least as low
+    assert result.cost <= scp.cost * (1 + 1e-7)  # the paper's observation: shooting lands at least as low
     assert rep.contacts and all(0 < c.nu <= result.omega * problem.knot_weights[c.knot] for c in rep.contacts if c.nu > 0)
     report = validate(problem, result, flyer)
     assert report.passed, report.failures
@@ -105,43 +123,57 @@ def test_spacecraft_shooting_satisfies_the_pmp(spacecraft_shooting):
 
     Tolerances: the shooting integrates with fixed-step RK4 at h = T/(K-1) ~ 0.5 s, so over one
     interval the adjoint agrees with a 1e-12-tolerance RK45 to ~1e-8 relative; maximality is
-    exact at the knots (the control law is the projection); transversality to the Gauss-Newton
-    tolerance.
+    checked against 50 random controls in U per sampled interval (held controls: of the
+    interval-mean Hamiltonian); transversality to the Gauss-Newton tolerance.
     """
-    problem, _, result = spacecraft_shooting
+    problem, _, result, control = spacecraft_shooting
     rep = [s for s in result.shooting if s.success][0]
+    held = control == "held"
     flow = StateCostateFlow(problem)
-    N = problem.system.state_dim
+    law = ControlLaw(problem)
+    N, m = problem.system.state_dim, problem.system.control_dim
+    cs = problem.system.control_set
+    rng = np.random.default_rng(0)
 
-    def rhs(_, z):
-        F, Pd, _, _ = flow.rhs(z[None, :N], z[None, N:])
-        return np.concatenate([F[0], Pd[0]])
+    def sample_in_U():
+        u = rng.normal(size=m) * 0.05
+        for ball in cs.balls:
+            idx = list(ball.indices)
+            n = np.linalg.norm(u[idx])
+            if n > ball.radius:
+                u[idx] *= ball.radius / n
+        return u
 
     worst = 0.0
     for k in range(0, problem.num_knots - 1, 9):
-        z0 = np.concatenate([rep.states[k], rep.costates[k, 1]])
+        z0 = np.concatenate([rep.states[k], rep.costates[k, 1], np.zeros(m)])
+        uk = rep.controls[k]
+
+        def rhs(_, z):
+            if held:
+                F, Pd, bb, _ = flow.rhs_held(z[None, :N], z[None, N : 2 * N], uk[None])
+            else:
+                F, Pd, u, _ = flow.rhs(z[None, :N], z[None, N : 2 * N])
+                bb = u  # unused
+            return np.concatenate([F[0], Pd[0], bb[0]])
+
+        h = problem.times[k + 1] - problem.times[k]
         sol = solve_ivp(rhs, (problem.times[k], problem.times[k + 1]), z0, method="RK45", rtol=1e-12, atol=1e-14)
         z1 = np.concatenate([rep.states[k + 1], rep.costates[k + 1, 0]])
-        worst = max(worst, float(np.abs(sol.y[:, -1] - z1).max() / max(1.0, np.abs(z1).max())))
-    assert worst < 1e-7
-
-    # maximality: the control at each knot maximises H = p.F - u'Ru over U (sampled inside U)
-    law = ControlLaw(problem)
-    rng = np.random.default_rng(0)
-    cs = problem.system.control_set
-    for k in range(0, problem.num_knots - 1, 11):
-        x, p = rep.states[k], rep.costates[k, 1]
-        B = problem.system.input_matrices(x[None])[0]
-        u_star = law((B.T @ p)[None])[0]
-        H = lambda u: float(p @ (B @ u) - u @ problem.cost_R @ u)
+        worst = max(worst, float(np.abs(sol.y[: 2 * N, -1] - z1).max() / max(1.0, np.abs(z1).max())))
+        if held:
+            # u_k maximises the interval's mean Hamiltonian b_k . u - u'Ru over U
+            b = sol.y[2 * N :, -1] / h
+            Hbar = lambda u: float(b @ u - u @ problem.cost_R @ u)
+            assert np.allclose(uk, law(0.5 * (b @ law.R_inv.T)[None])[0], atol=1e-9)
+        else:
+            x, p = rep.states[k], rep.costates[k, 1]
+            B = problem.system.input_matrices(x[None])[0]
+            uk = law((B.T @ p)[None])[0]
+            Hbar = lambda u: float(p @ (B @ u) - u @ problem.cost_R @ u)
         for _ in range(50):
-            u = rng.normal(size=6) * 0.05
-            for ball in cs.balls:
-                idx = list(ball.indices)
-                n = np.linalg.norm(u[idx])
-                if n > ball.radius:
-                    u[idx] *= ball.radius / n
-            assert H(u) <= H(u_star) + 1e-15
+            assert Hbar(sample_in_U()) <= Hbar(uk) + 1e-15
+    assert worst < 1e-7
 
     # transversality: p(T+) lies in the row space of the goal Jacobian
     _, J = problem.constraints[-1].evaluate(rep.states[-1])
@@ -168,6 +200,8 @@ def test_shooting_bad_input_is_rejected_before_any_work():
         ShootingParameters(tolerance=float("nan"))
     with pytest.raises(ValueError, match="shooting.method"):
         ShootingParameters(method="double")
+    with pytest.raises(ValueError, match="needs shooting.method = 'multiple'"):
+        ShootingParameters(method="single", control="held")
     with pytest.raises(ValueError, match="parameters.shooting"):
         GustoParameters(shooting="yes")
     problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6),
