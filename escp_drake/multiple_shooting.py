@@ -151,24 +151,23 @@ class MultipleShooter:
         return Z[:, :N], Z[:, N : 2 * N], Um, Q, float(cost.sum()), S
 
     def _control_rows(self, U: np.ndarray, Q: np.ndarray, S: Optional[np.ndarray]):
-        """Sampled-data maximality u_k - Proj_U(R^{-1} q_k / (2 h_k)) and its Jacobian over (x_k, p_k, u_k)."""
+        """Sampled-data maximality u_k - Proj_U(R^{-1} b_k / 2), b_k = q_k / h_k, and its Jacobian over (x_k, p_k, u_k)."""
         N, m = self.N, self.m
         h = self.problem.steps[:, None]
-        Rinv = self.law.R_inv
-        v = 0.5 * (Q / h) @ Rinv.T
-        proj = self.law(v.copy())
+        b = Q / h
+        proj = self.law(b.copy())  # the control law takes b: it applies R^{-1} / 2 and projects
         r = U - proj
         if S is None:
             return r, None
-        # derivative of the projection by differences (a clip or a radial scaling, piecewise smooth)
+        # derivative of the law by differences (a clip or a radial scaling: piecewise smooth)
         dP = np.empty((U.shape[0], m, m))
+        d = 1e-7 * (1.0 + np.abs(b).max())
         for i in range(m):
             e = np.zeros(m)
-            d = 1e-7 * (1.0 + np.abs(v).max())
             e[i] = d
-            dP[:, :, i] = (self.law(v + e) - proj) / d
-        dv = 0.5 * np.einsum("ij,kjc->kic", Rinv, S[:, 2 * N + m :, :]) / h[:, :, None]  # dv/d(x_k, p_k, u_k)
-        J = -np.einsum("kij,kjc->kic", dP, dv)
+            dP[:, :, i] = (self.law(b + e) - proj) / d
+        db = S[:, 2 * N + m :, :] / h[:, :, None]  # d b_k / d(x_k, p_k, u_k)
+        J = -np.einsum("kij,kjc->kic", dP, db)
         J[:, :, 2 * N : 2 * N + m] += np.eye(m)
         return r, J
 

@@ -94,6 +94,8 @@ def test_held_controls_match_the_exact_sampled_data_optimum():
     u = np.linalg.lstsq(G, _rest(d), rcond=None)[0].reshape(K - 1, 3)  # least norm
     assert np.abs(rep.controls - u).max() < 1e-8 * np.abs(u).max()
     assert abs(h * float(np.sum(u * u)) / rep.continuous_cost - 1.0) < 1e-8
+    # the costate's scale is the PMP's (u = R^-1 mean(B'p) / 2): the duals predict it to O(h^2)
+    assert rep.dual_agreement < 1e-2
 
 
 @pytest.fixture(scope="module", params=[("multiple", "held"), ("single", "continuous")])
@@ -165,7 +167,7 @@ def test_spacecraft_shooting_satisfies_the_pmp(spacecraft_shooting):
             # u_k maximises the interval's mean Hamiltonian b_k . u - u'Ru over U
             b = sol.y[2 * N :, -1] / h
             Hbar = lambda u: float(b @ u - u @ problem.cost_R @ u)
-            assert np.allclose(uk, law(0.5 * (b @ law.R_inv.T)[None])[0], atol=1e-9)
+            assert np.allclose(uk, law(b[None])[0], atol=1e-9)
         else:
             x, p = rep.states[k], rep.costates[k, 1]
             B = problem.system.input_matrices(x[None])[0]
