@@ -31,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .problem import Problem
-from .shooting import Contact, ShootingParameters, ShootingReport, StateCostateFlow
+from .shooting import Contact, ShootingParameters, ShootingReport, _common_setup, fischer_burmeister
 
 
 class MultipleShooter:
@@ -41,14 +41,10 @@ class MultipleShooter:
 
     def __init__(self, problem: Problem, omega: float, params: Optional[ShootingParameters] = None,
                  contacts: Optional[list[Contact]] = None):
-        self.problem, self.omega = problem, float(omega)
-        self.params = params if params is not None else ShootingParameters()
-        self.flow = StateCostateFlow(problem)
-        self.N, self.K = problem.system.state_dim, problem.num_knots
-        self.m = problem.system.control_dim
+        _common_setup(self, problem, omega, params)
+        self.K, self.m = problem.num_knots, problem.system.control_dim
         self.held = self.params.control == "held"
         self.law = self.flow.control
-        self.waypoints = list(zip(problem.constraints, problem.constraint_knots))
         # the multipliers of the waypoints before the goal, then the goal's (transversality)
         self.nu_sizes = [c.evaluate(problem.x0)[0].size for c, _ in self.waypoints]
         self._set_contacts([c for c in (contacts or []) if c.knot > 0])  # x_0 is fixed: no contact there
@@ -247,12 +243,9 @@ class MultipleShooter:
                 row += self.m
             # complementarity rows of the contacts at t_{k+1}
             for col, g, grad in terms:
-                nu = z[col]
-                r = np.hypot(nu, g)
-                rows_r.append(np.array([nu - g - r]))
+                phi, d_nu, d_g = fischer_burmeister(z[col], g)
+                rows_r.append(np.atleast_1d(phi))
                 if with_jacobian:
-                    d_nu = 1.0 - nu / r if r > 0 else 1.0 - 1.0 / np.sqrt(2.0)
-                    d_g = -1.0 - g / r if r > 0 else -1.0 + 1.0 / np.sqrt(2.0)
                     add(row, self._ix(k1), d_g * grad[None])
                     add(row, np.array([col]), np.array([[d_nu]]))
                 row += 1

@@ -186,6 +186,20 @@ def costate_from_duals(problem: Problem, duals: Duals, X: np.ndarray, omega: flo
     return -np.asarray(duals.initial, dtype=float), jumps, contacts
 
 
+def fischer_burmeister(nu: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """phi(nu, -g) = nu - g - sqrt(nu^2 + g^2) and its partial derivatives in nu and g.
+
+    phi = 0 exactly when nu >= 0, g <= 0 and nu g = 0 (a contact's complementarity). At the
+    kink nu = g = 0 the derivatives are those of the direction (1, -1), a generalised gradient.
+    """
+    nu, g = np.asarray(nu, dtype=float), np.asarray(g, dtype=float)
+    r = np.hypot(nu, g)
+    safe = np.where(r > 0, r, 1.0)
+    d_nu = np.where(r > 0, 1.0 - nu / safe, 1.0 - 1.0 / np.sqrt(2.0))
+    d_g = np.where(r > 0, -1.0 - g / safe, -1.0 + 1.0 / np.sqrt(2.0))
+    return nu - g - r, d_nu, d_g
+
+
 class ControlLaw:
     """u*(x, p) = argmin_{u in U} u'Ru - u . b, the maximality condition, over a batch of states."""
 
@@ -256,6 +270,15 @@ class StateCostateFlow:
         return F, -np.einsum("kij,ki->kj", A, P) + dl, b, run
 
 
+def _common_setup(shooter, problem: Problem, omega: float, params: Optional[ShootingParameters]) -> None:
+    """What every shooter keeps: the problem, omega, its parameters, the flow, the waypoints."""
+    shooter.problem, shooter.omega = problem, float(omega)
+    shooter.params = params if params is not None else ShootingParameters()
+    shooter.flow = StateCostateFlow(problem)
+    shooter.N = problem.system.state_dim
+    shooter.waypoints = list(zip(problem.constraints, problem.constraint_knots))
+
+
 @dataclass
 class _Trajectory:
     X: np.ndarray  # (K, N)
@@ -283,11 +306,7 @@ class Shooter:
 
     def __init__(self, problem: Problem, omega: float, params: Optional[ShootingParameters] = None,
                  contacts: Optional[list[Contact]] = None):
-        self.problem, self.omega = problem, float(omega)
-        self.params = params if params is not None else ShootingParameters()
-        self.flow = StateCostateFlow(problem)
-        self.N = problem.system.state_dim
-        self.waypoints = list(zip(problem.constraints, problem.constraint_knots))
+        _common_setup(self, problem, omega, params)
         self._waypoint_at = {k: i for i, (_, k) in enumerate(self.waypoints)}
         self.nu_sizes = [c.evaluate(problem.x0)[0].size for c, _ in self.waypoints[:-1]]
         offs = np.cumsum([self.N] + self.nu_sizes)
@@ -331,13 +350,9 @@ class Shooter:
                 cols = [col for (kk, _), col in sorted(self._contact_cols.items()) if kk == k]
                 # complementarity nu >= 0, -g >= 0, nu g = 0 as the Fischer-Burmeister equation
                 # nu - g - sqrt(nu^2 + g^2) = 0: Newton then finds which candidates touch
-                nu, g = z[cols], np.array(rows)
-                r = np.sqrt(nu**2 + g**2)
-                res.append(nu - g - r)
+                phi, d_nu, d_g = fischer_burmeister(z[cols], np.array(rows))
+                res.append(phi)
                 if S is not None:
-                    safe = np.where(r > 0, r, 1.0)
-                    d_nu = np.where(r > 0, 1.0 - nu / safe, 1.0 - 1.0 / np.sqrt(2.0))
-                    d_g = np.where(r > 0, -1.0 - g / safe, -1.0 + 1.0 / np.sqrt(2.0))
                     Sx = S[:N].copy()
                     # d jump / dx along the sensitivity columns by differences of the gradients:
                     # the signed-distance Hessian (a contact's curvature times nu) is not negligible

@@ -36,3 +36,13 @@ def test_readme_scene_example_runs():
     exec(compile(scene_block, "README.md", "exec"), scope)
     assert scope["result"].status is Status.CONVERGED
     assert scope["problem2"].penalties and scope["craft"].system.state_dim == 13
+
+
+def test_readme_shooting_example_finishes_by_shooting(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in blocks if "ShootingParameters()" in b)
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)
+    result = scope["result"]
+    assert result.status is Status.CONVERGED and result.finished_by == "shooting"
+    assert capsys.readouterr().out.startswith(f"shooting {result.iterations}")
