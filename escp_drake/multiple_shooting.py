@@ -120,10 +120,35 @@ class MultipleShooter:
             F, Pd, Uc, run = flow.rhs(B[:, :N], B[:, N:])
             return np.concatenate([F, Pd], axis=1), Uc, run
 
+        def stage_held(Zs, Ss):
+            # The Jacobian of the arc's right-hand side, then dS = J S: the state rows are
+            # exact (A, B), the costate enters linearly (-A'), and only the x- and u-derivatives
+            # of p' and b need differences: N + m perturbed rows per arc instead of 2N + m.
+            x, p, u = Zs[:, :N], Zs[:, N : 2 * N], Zs[:, 2 * N : 2 * N + m]
+            F, Pd, b, run, A, B = flow.rhs_held(x, p, u, with_jacobians=True)
+            ex = 1e-7 * (1.0 + np.abs(x).max(axis=1))
+            eu = 1e-7 * (1.0 + np.abs(u).max(axis=1))
+            Xp = np.concatenate([x[:, None, :] + ex[:, None, None] * np.eye(N), np.repeat(x[:, None, :], m, axis=1)], axis=1)
+            Up = np.concatenate([np.repeat(u[:, None, :], N, axis=1), u[:, None, :] + eu[:, None, None] * np.eye(m)], axis=1)
+            Pp = np.repeat(p[:, None, :], N + m, axis=1)
+            _, Pd2, b2, _ = flow.rhs_held(Xp.reshape(-1, N), Pp.reshape(-1, N), Up.reshape(-1, m))
+            step = np.concatenate([np.repeat(ex[:, None], N, axis=1), np.repeat(eu[:, None], m, axis=1)], axis=1)
+            dPd = ((Pd2.reshape(M, N + m, N) - Pd[:, None, :]) / step[:, :, None]).transpose(0, 2, 1)  # (M, N, N + m)
+            db = ((b2.reshape(M, N + m, m) - b[:, None, :]) / step[:, :, None]).transpose(0, 2, 1)  # (M, m, N + m)
+            J = np.zeros((M, D, D))
+            J[:, :N, :N], J[:, :N, 2 * N : 2 * N + m] = A, B
+            J[:, N : 2 * N, :N], J[:, N : 2 * N, 2 * N : 2 * N + m] = dPd[:, :, :N], dPd[:, :, N:]
+            J[:, N : 2 * N, N : 2 * N] = -A.transpose(0, 2, 1)
+            J[:, 2 * N + m :, :N], J[:, 2 * N + m :, 2 * N : 2 * N + m] = db[:, :, :N], db[:, :, N:]
+            J[:, 2 * N + m :, N : 2 * N] = B.transpose(0, 2, 1)
+            return np.concatenate([F, Pd, np.zeros_like(b), b], axis=1), J @ Ss, u, run
+
         def stage(Zs, Ss):
             if Ss is None:
                 Dz, Uc, run = f(Zs)
                 return Dz, None, Uc, run
+            if held:
+                return stage_held(Zs, Ss)
             # directional differences of the right-hand side along the sensitivity columns
             eps = 1e-7 * (1.0 + np.abs(Zs).max(axis=1))[:, None] / np.maximum(np.abs(Ss).max(axis=1), 1e-300)
             Zp = Zs[:, None, :] + (Ss * eps[:, None, :]).transpose(0, 2, 1)

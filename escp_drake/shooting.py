@@ -257,8 +257,9 @@ class StateCostateFlow:
             dl, run = dl + ga_grad, run + ga
         return F, -np.einsum("kij,ki->kj", A, P) + dl, U, run
 
-    def rhs_held(self, X: np.ndarray, P: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(x', p', b = dF/du' p - F0u, running cost) per row with the control U given (held)."""
+    def rhs_held(self, X: np.ndarray, P: np.ndarray, U: np.ndarray, with_jacobians: bool = False) -> tuple:
+        """(x', p', b = dF/du' p - F0u, running cost) per row with the control U given (held);
+        with ``with_jacobians`` also dF/dx and dF/du."""
         F, A, B = self.sys.f_and_jacobians(X, U)
         f0u, f0u_jac = self.cost.control_linear_terms(X, self.m)
         dl = np.einsum("km,kmn->kn", U, f0u_jac)
@@ -267,7 +268,8 @@ class StateCostateFlow:
             ga, ga_grad = self.cost.state_terms(X)
             dl, run = dl + ga_grad, run + ga
         b = np.einsum("knm,kn->km", B, P) - f0u
-        return F, -np.einsum("kij,ki->kj", A, P) + dl, b, run
+        out = (F, -np.einsum("kij,ki->kj", A, P) + dl, b, run)
+        return out + (A, B) if with_jacobians else out
 
 
 def _common_setup(shooter, problem: Problem, omega: float, params: Optional[ShootingParameters]) -> None:
