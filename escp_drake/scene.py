@@ -17,7 +17,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Union
+from typing import Optional, Union
 
 import numpy as np
 
@@ -63,6 +63,49 @@ class Scene:
             raise ValueError(f"scene {name!r}: unknown keys {sorted(unknown)}")
         return cls(name=str(data.get("name", name)), boxes=boxes("keepout_zones") + boxes("obstacle_boxes"),
                    spheres=spheres, keepin=boxes("keepin_zones"))
+
+    def usable_keepin(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The keep-in boxes not swallowed whole by a keep-out box (the authors' ISS corner has
+        one: its central module lies inside keep-out zone 0, so nothing can pass through it)."""
+        inside = lambda k, o: np.all(k[0] >= o[0]) and np.all(k[1] <= o[1])
+        return [k for k in self.keepin if not any(inside(k, o) for o in self.boxes)]
+
+    def keepin_route(self, a: np.ndarray, b: np.ndarray, tol: float = 1e-6) -> Optional[np.ndarray]:
+        """A polyline from a to b through the usable keep-in boxes: (P, 3) points, a and b included.
+
+        The boxes touching or overlapping one another form a graph; the route visits the fewest
+        boxes (breadth-first), passing through the centre of each pair's common face (or
+        overlap). With a or b outside every usable keep-in box it is the segment; with both
+        inside but in parts of the graph that do not connect, None (no route).
+        """
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        boxes = self.usable_keepin()
+        inside = lambda p: [i for i, (lo, hi) in enumerate(boxes) if np.all(p >= lo - tol) and np.all(p <= hi + tol)]
+        ia, ib = inside(a), inside(b)
+        if not ia or not ib or set(ia) & set(ib):
+            return np.array([a, b])
+        n = len(boxes)
+        meets = lambda i, j: np.all(np.maximum(boxes[i][0], boxes[j][0]) <= np.minimum(boxes[i][1], boxes[j][1]) + tol)
+        prev = {i: None for i in ia}
+        frontier = list(ia)
+        while frontier and not any(i in prev for i in ib):
+            nxt = []
+            for i in frontier:
+                for j in range(n):
+                    if j not in prev and meets(i, j):
+                        prev[j] = i
+                        nxt.append(j)
+            frontier = nxt
+        end = next((i for i in ib if i in prev), None)
+        if end is None:
+            return None
+        chain = [end]
+        while prev[chain[-1]] is not None:
+            chain.append(prev[chain[-1]])
+        chain.reverse()
+        vias = [0.5 * (np.maximum(boxes[i][0], boxes[j][0]) + np.minimum(boxes[i][1], boxes[j][1]))
+                for i, j in zip(chain[:-1], chain[1:])]
+        return np.array([a, *vias, b])
 
     def to_dict(self) -> dict:
         box = lambda b: {"corner1": b[0].tolist(), "corner2": b[1].tolist()}

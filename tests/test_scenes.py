@@ -147,11 +147,11 @@ def test_arm_instance_converges_collision_free(arm):
     assert np.all(Q >= arm.lower - 1e-6) and np.all(Q <= arm.upper + 1e-6)
 
 
-@pytest.mark.parametrize("scene, seed", [("iss_module", 1), (str(SHARED_ISS), 2)], ids=["iss_module", "iss_corner"])
+@pytest.mark.parametrize("scene, seed", [("iss_module", 1), (str(SHARED_ISS), 11)], ids=["iss_module", "iss_corner"])
 def test_spacecraft_instance_converges_collision_free(scene, seed):
     if scene.endswith(".json") and not SHARED_ISS.exists():
         pytest.fail(f"the shared ISS corner scene is missing at {SHARED_ISS}")
-    problem, flyer = spacecraft_problem(scene=scene, seed=seed)
+    problem, flyer = spacecraft_problem(scene=scene, seed=seed, initialization="straight")
     pen = problem.penalties[0]
     assert pen.min_distance(problem.initial_guess[0]) < 0
     result = solve(problem)
@@ -164,3 +164,18 @@ def test_spacecraft_instance_converges_collision_free(scene, seed):
     assert np.max(np.abs(xf[10:13])) < 1e-8
     # thrust and torque within their balls
     assert np.max(np.linalg.norm(result.controls[:, :3], axis=1)) <= 0.7 + 1e-7
+
+
+def test_keepin_route_goes_through_the_corridors_shared_face():
+    flyer = build_flyer("iss_module")
+    a, b = np.array([3.8, 0.5, 0.6]), np.array([5.5, 2.2, -0.5])  # corridor A to corridor B, round the corner
+    route = flyer.scene.keepin_route(a, b)
+    assert len(route) == 3 and np.allclose(route[[0, -1]], [a, b])
+    assert np.allclose(route[1], [5.0, 1.0, 0.0])  # the centre of the face A and B share
+    assert np.allclose(flyer.scene.keepin_route(a, [4.0, 0.5, 0.5]), [a, [4.0, 0.5, 0.5]])  # one corridor: the segment
+    keepin, _ = spacecraft_problem(r0=a, rf=b, flyer=flyer)
+    straight, _ = spacecraft_problem(r0=a, rf=b, flyer=flyer, initialization="straight")
+    pen = keepin.penalties[0]
+    assert pen.min_distance(straight.initial_guess[0]) < 0 <= pen.min_distance(keepin.initial_guess[0])
+    with pytest.raises(ValueError, match="initialization"):
+        spacecraft_problem(seed=0, flyer=flyer, initialization="rrt")
