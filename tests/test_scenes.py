@@ -179,3 +179,22 @@ def test_keepin_route_goes_through_the_corridors_shared_face():
     assert pen.min_distance(straight.initial_guess[0]) < 0 <= pen.min_distance(keepin.initial_guess[0])
     with pytest.raises(ValueError, match="initialization"):
         spacecraft_problem(seed=0, flyer=flyer, initialization="rrt")
+
+
+def test_roadmap_route_is_collision_free_and_deterministic():
+    from escp_drake.systems.spacecraft import polyline_at, roadmap_route
+
+    flyer = build_flyer("iss_module")
+    problem, _ = spacecraft_problem(seed=1014, flyer=flyer, initialization="straight")
+    a, b = problem.x0[:3], problem.goal_state[:3]
+    pen = problem.penalties[0]
+    assert pen.min_distance(problem.initial_guess[0]) < 0  # the straight line runs through an obstacle box
+    r1 = roadmap_route(flyer, a, b, 0.05, np.random.default_rng(3))
+    r2 = roadmap_route(flyer, a, b, 0.05, np.random.default_rng(3))
+    assert r1 is not None and np.array_equal(r1, r2)
+    assert np.allclose(r1[0], a) and np.allclose(r1[-1], b)
+    dense = polyline_at(r1, np.linspace(0.0, 1.0, 400))
+    assert min(flyer.collision.min_distance(flyer_positions(p[None])[0]) for p in dense) >= 0.05 - 1e-3
+    # the default initial guess follows such a route
+    guess, _ = spacecraft_problem(seed=1014, flyer=flyer)
+    assert pen.min_distance(guess.initial_guess[0]) >= 0.05 - 1e-3

@@ -139,6 +139,88 @@ def collision_penalty(flyer: FlyerModel, margin: float = 0.05, cutoff: float = 0
                                  "free-flyer collisions")
 
 
+def roadmap_route(flyer: FlyerModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
+                  nodes: int = 400, neighbours: int = 8, step: float = 0.1, clearance: float = 0.01) -> Optional[np.ndarray]:
+    """A collision-free polyline from a to b by a lazy probabilistic roadmap, or None.
+
+    ``nodes`` points sampled in the usable keep-in boxes with signed distance at least
+    margin + clearance; each joined to its ``neighbours`` nearest; Dijkstra over lengths, an
+    edge checked (points every ``step`` metres at signed distance >= margin + clearance / 2)
+    only when the search reaches it; then shortcuts along the path where a straight segment is
+    free. Deterministic for ``rng``'s state.
+    """
+    import heapq
+
+    want = margin + clearance
+    sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=want + 0.1)
+    pts = [np.asarray(a, dtype=float), np.asarray(b, dtype=float)]
+    boxes = flyer.scene.usable_keepin()
+    vol = np.array([np.prod(hi - lo) for lo, hi in boxes])
+    for _ in range(20 * nodes):
+        if len(pts) >= nodes + 2:
+            break
+        lo, hi = boxes[rng.choice(len(boxes), p=vol / vol.sum())]
+        p = rng.uniform(lo, hi)
+        if sd(p) >= want:
+            pts.append(p)
+    P = np.array(pts)
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    near = np.argsort(D, axis=1)[:, 1 : neighbours + 1]
+    adj = [set(row) for row in near]
+    for i, row in enumerate(near):
+        for j in row:
+            adj[j].add(i)
+    checked: dict = {}
+
+    def free(i: int, j: int) -> bool:
+        key = (min(i, j), max(i, j))
+        if key not in checked:
+            n = max(2, int(np.ceil(D[i, j] / step)) + 1)
+            checked[key] = all(sd(P[i] + s * (P[j] - P[i])) >= margin + 0.5 * clearance for s in np.linspace(0, 1, n)[1:-1])
+        return checked[key]
+
+    def shortest() -> Optional[list]:
+        dist, prev, heap = {0: 0.0}, {0: None}, [(0.0, 0)]
+        done = set()
+        while heap:
+            d, i = heapq.heappop(heap)
+            if i in done:
+                continue
+            done.add(i)
+            if i == 1:
+                path = [1]
+                while prev[path[-1]] is not None:
+                    path.append(prev[path[-1]])
+                return path[::-1]
+            for j in adj[i]:
+                nd = d + D[i, j]
+                if j not in done and nd < dist.get(j, np.inf):
+                    dist[j], prev[j] = nd, i
+                    heapq.heappush(heap, (nd, j))
+        return None
+
+    # lazy: search as if every edge were free, check the path's edges, drop the first blocked one
+    for _ in range(400):
+        path = shortest()
+        if path is None:
+            return None
+        bad = next(((i, j) for i, j in zip(path[:-1], path[1:]) if not free(i, j)), None)
+        if bad is None:
+            break
+        adj[bad[0]].discard(bad[1])
+        adj[bad[1]].discard(bad[0])
+    else:
+        return None
+    out, i = [path[0]], 0
+    while i < len(path) - 1:  # shortcuts
+        j = len(path) - 1
+        while j > i + 1 and not free(path[i], path[j]):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return P[out]
+
+
 def detour_obstacles(flyer: FlyerModel, route: np.ndarray, margin: float, samples: int = 20,
                      clearance: float = 0.05) -> np.ndarray:
     """Bend each segment of ``route`` round the obstacles in its way: the segment's midpoint
@@ -212,18 +294,20 @@ def spacecraft_problem(
     horizon: float = 50.0,
     margin: float = 0.05,
     flyer: Optional[FlyerModel] = None,
-    initialization: str = "keepin",
+    initialization: str = "roadmap",
     **problem_kwargs,
 ) -> tuple[Problem, FlyerModel]:
     """Rest-to-rest between two free positions with random attitudes (seeded).
 
-    ``initialization``: "keepin" (default) moves the positions at constant speed along the
-    scene's keep-in route (:meth:`Scene.keepin_route`, through the faces the corridors share,
-    a straight line when start and goal share a corridor); "straight" is the straight line,
-    through walls if need be. Attitudes by SLERP in both.
+    ``initialization`` (positions at constant speed along a polyline, attitudes by SLERP):
+    "roadmap" (default) a collision-free route from a lazy probabilistic roadmap in the
+    keep-in boxes (:func:`roadmap_route`, seeded from ``seed``), else the keep-in route;
+    "keepin" the scene's keep-in route (:meth:`Scene.keepin_route`, through the faces the
+    corridors share) bent round obstacles (:func:`detour_obstacles`); "straight" the straight
+    line, through walls if need be.
     """
-    if initialization not in ("keepin", "straight"):
-        raise ValueError(f"initialization must be 'keepin' or 'straight', got {initialization!r}")
+    if initialization not in ("roadmap", "keepin", "straight"):
+        raise ValueError(f"initialization must be 'roadmap', 'keepin' or 'straight', got {initialization!r}")
     flyer = flyer if flyer is not None else build_flyer(scene)
     rng = np.random.default_rng(seed)
     for name, r in (("r0", r0), ("rf", rf)):
@@ -244,11 +328,15 @@ def spacecraft_problem(
     x0 = np.concatenate([a, np.zeros(3), q0, np.zeros(3)])
     s = np.linspace(0.0, 1.0, num_knots)[:, None]
     X = np.zeros((num_knots, 13))
-    route = flyer.scene.keepin_route(a, b) if initialization == "keepin" else None
+    route = None
+    if initialization == "roadmap":
+        route = roadmap_route(flyer, a, b, margin, np.random.default_rng([seed, 7]))
+    if route is None and initialization in ("roadmap", "keepin"):
+        route = flyer.scene.keepin_route(a, b)
+        if route is not None:
+            route = detour_obstacles(flyer, route, margin)
     if route is None:  # straight, or given start and goal with no route between them
         route = np.array([a, b])
-    elif len(route) > 1:
-        route = detour_obstacles(flyer, route, margin)
     X[:, 0:3] = polyline_at(route, s[:, 0])
     X[:, 6:10] = quat_slerp(q0, qf, s[:, 0])
     goal = linear_constraint(horizon, euclidean_rows(np.concatenate([b, np.zeros(3)]), 13, 0),
