@@ -130,7 +130,7 @@ def test_clear_errors_before_any_solve(arm, flyer):
 
 
 def test_arm_instance_converges_collision_free(arm):
-    problem, _ = arm_problem(seed=ARM_SEED, arm=arm)
+    problem, _ = arm_problem(seed=ARM_SEED, arm=arm, initialization="straight")
     pen = problem.penalties[0]
     assert pen.min_distance(problem.initial_guess[0]) < 0  # the straight line collides
     result = solve(problem)
@@ -182,7 +182,8 @@ def test_keepin_route_goes_through_the_corridors_shared_face():
 
 
 def test_roadmap_route_is_collision_free_and_deterministic():
-    from escp_drake.systems.spacecraft import polyline_at, roadmap_route
+    from escp_drake.roadmap import polyline_at
+    from escp_drake.systems.spacecraft import roadmap_route
 
     flyer = build_flyer("iss_module")
     problem, _ = spacecraft_problem(seed=1014, flyer=flyer, initialization="straight")
@@ -198,3 +199,17 @@ def test_roadmap_route_is_collision_free_and_deterministic():
     # the default initial guess follows such a route
     guess, _ = spacecraft_problem(seed=1014, flyer=flyer)
     assert pen.min_distance(guess.initial_guess[0]) >= 0.05 - 1e-3
+
+
+def test_arm_roadmap_guess_is_collision_free_and_exact_in_the_dynamics(arm):
+    from escp_drake import discretization
+
+    problem, _ = arm_problem(seed=ARM_SEED, arm=arm)
+    straight, _ = arm_problem(seed=ARM_SEED, arm=arm, initialization="straight")
+    pen = problem.penalties[0]
+    assert pen.min_distance(straight.initial_guess[0]) < 0 <= pen.min_distance(problem.initial_guess[0])
+    X, U = problem.initial_guess
+    r = discretization.residual(problem.system, problem.discretization, X, U, problem.steps)
+    assert np.abs(r).max() < 1e-12
+    with pytest.raises(ValueError, match="initialization"):
+        arm_problem(seed=ARM_SEED, arm=arm, initialization="rrt")

@@ -23,6 +23,7 @@ from ..pointwise import linear_constraint, torus_rows
 from ..problem import Problem
 from ..scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
 from .torus import torus_kinematics
+from ..roadmap import lazy_prm, polyline_at
 
 PANDA_SDF = MODELS_DIR / "panda_spheres.sdf"
 NUM_JOINTS = 7
@@ -129,6 +130,21 @@ def straight_line_speeds(q0: np.ndarray, qf: np.ndarray, num_knots: int, horizon
     return np.tile(2.0 / h * np.tan(0.5 * dq), (num_knots - 1, 1))
 
 
+def polyline_speeds(Q: np.ndarray, horizon: float) -> np.ndarray:
+    """Joint speeds u_k = (2 / h) tan(dq_k / 2) that make the knot angles Q (K, n) an exact
+    solution of the discrete dynamics (see :func:`straight_line_speeds`)."""
+    h = horizon / (Q.shape[0] - 1)
+    return 2.0 / h * np.tan(0.5 * np.diff(Q, axis=0))
+
+
+def joint_roadmap_route(arm: ArmModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
+                        nodes: int = 400, clearance: float = 0.01) -> Optional[np.ndarray]:
+    """A collision-free polyline of joint angles from a to b, within the limits, or None."""
+    sd = lambda q: arm.collision.min_distance(q, cutoff=margin + clearance + 0.05)
+    return lazy_prm(a, b, lambda: rng.uniform(arm.lower, arm.upper), lambda q: sd(q) >= margin + clearance,
+                    lambda q: sd(q) >= margin + 0.5 * clearance, step=0.05, nodes=nodes)
+
+
 def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:
     s = np.linspace(0.0, 1.0, samples)[:, None]
     return any(arm.collision.min_distance(q, cutoff=0.05) < 0.0 for q in q0 + s * (qf - q0))
@@ -144,6 +160,7 @@ def arm_problem(
     margin: float = 0.02,
     arm: Optional[ArmModel] = None,
     require_collision: bool = True,
+    initialization: str = "roadmap",
     **problem_kwargs,
 ) -> tuple[Problem, ArmModel]:
     """The paper's arm instance: rest-to-rest between two collision-free configurations.
@@ -151,7 +168,14 @@ def arm_problem(
     Without q0 and qf, both are sampled from ``seed`` (and, with ``require_collision``,
     re-sampled until the straight line between them collides, as in the paper's benchmark).
     Given q0 or qf in collision (closer than ``margin``) raises ValueError before any solve.
+
+    ``initialization``: "roadmap" (default) follows a collision-free route in joint space
+    from :func:`escp_drake.roadmap.lazy_prm` (seeded from ``seed``; the straight line when none
+    is found), "straight" the straight line in the angles; either way the controls are the
+    exact speeds of the discrete dynamics along it (:func:`polyline_speeds`).
     """
+    if initialization not in ("roadmap", "straight"):
+        raise ValueError(f"initialization must be 'roadmap' or 'straight', got {initialization!r}")
     arm = arm if arm is not None else build_arm(scene)
     rng = np.random.default_rng(seed)
     clearance = margin + 0.01
@@ -172,8 +196,9 @@ def arm_problem(
         if given or not require_collision or straight_line_collides(arm, a, b):
             break
     system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
-    s = np.linspace(0.0, 1.0, num_knots)[:, None]
-    guess = (torus_embed(a + s * (b - a)), straight_line_speeds(a, b, num_knots, horizon))
+    route = joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7])) if initialization == "roadmap" else None
+    Q = polyline_at(route if route is not None else np.array([a, b]), np.linspace(0.0, 1.0, num_knots))
+    guess = (torus_embed(Q), polyline_speeds(Q, horizon))
     penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
     goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
     problem = Problem(system, horizon, num_knots, torus_embed(a), [goal], penalties=penalties,

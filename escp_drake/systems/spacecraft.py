@@ -22,6 +22,7 @@ from ..control_set import Ball, ControlSet
 from ..manifolds import quat_omega, quat_slerp
 from ..pointwise import euclidean_rows, linear_constraint, quaternion_rows
 from ..problem import Problem
+from ..roadmap import lazy_prm, polyline_at
 from ..scene import Scene, add_scene_geometry, load_scene
 from ..system import EmbeddedSystem, constant_input_matrix
 from .attitude import attitude_jacobian, attitude_rates, inertia_matrix
@@ -140,85 +141,19 @@ def collision_penalty(flyer: FlyerModel, margin: float = 0.05, cutoff: float = 0
 
 
 def roadmap_route(flyer: FlyerModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
-                  nodes: int = 400, neighbours: int = 8, step: float = 0.1, clearance: float = 0.01) -> Optional[np.ndarray]:
-    """A collision-free polyline from a to b by a lazy probabilistic roadmap, or None.
-
-    ``nodes`` points sampled in the usable keep-in boxes with signed distance at least
-    margin + clearance; each joined to its ``neighbours`` nearest; Dijkstra over lengths, an
-    edge checked (points every ``step`` metres at signed distance >= margin + clearance / 2)
-    only when the search reaches it; then shortcuts along the path where a straight segment is
-    free. Deterministic for ``rng``'s state.
-    """
-    import heapq
-
-    want = margin + clearance
-    sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=want + 0.1)
-    pts = [np.asarray(a, dtype=float), np.asarray(b, dtype=float)]
+                  nodes: int = 400, clearance: float = 0.01) -> Optional[np.ndarray]:
+    """A collision-free polyline of positions from a to b (:func:`escp_drake.roadmap.lazy_prm`),
+    sampled in the usable keep-in boxes, or None."""
+    sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=margin + clearance + 0.1)
     boxes = flyer.scene.usable_keepin()
     vol = np.array([np.prod(hi - lo) for lo, hi in boxes])
-    for _ in range(20 * nodes):
-        if len(pts) >= nodes + 2:
-            break
+
+    def sample() -> np.ndarray:
         lo, hi = boxes[rng.choice(len(boxes), p=vol / vol.sum())]
-        p = rng.uniform(lo, hi)
-        if sd(p) >= want:
-            pts.append(p)
-    P = np.array(pts)
-    D = np.linalg.norm(P[:, None] - P[None], axis=2)
-    near = np.argsort(D, axis=1)[:, 1 : neighbours + 1]
-    adj = [set(row) for row in near]
-    for i, row in enumerate(near):
-        for j in row:
-            adj[j].add(i)
-    checked: dict = {}
+        return rng.uniform(lo, hi)
 
-    def free(i: int, j: int) -> bool:
-        key = (min(i, j), max(i, j))
-        if key not in checked:
-            n = max(2, int(np.ceil(D[i, j] / step)) + 1)
-            checked[key] = all(sd(P[i] + s * (P[j] - P[i])) >= margin + 0.5 * clearance for s in np.linspace(0, 1, n)[1:-1])
-        return checked[key]
-
-    def shortest() -> Optional[list]:
-        dist, prev, heap = {0: 0.0}, {0: None}, [(0.0, 0)]
-        done = set()
-        while heap:
-            d, i = heapq.heappop(heap)
-            if i in done:
-                continue
-            done.add(i)
-            if i == 1:
-                path = [1]
-                while prev[path[-1]] is not None:
-                    path.append(prev[path[-1]])
-                return path[::-1]
-            for j in adj[i]:
-                nd = d + D[i, j]
-                if j not in done and nd < dist.get(j, np.inf):
-                    dist[j], prev[j] = nd, i
-                    heapq.heappush(heap, (nd, j))
-        return None
-
-    # lazy: search as if every edge were free, check the path's edges, drop the first blocked one
-    for _ in range(400):
-        path = shortest()
-        if path is None:
-            return None
-        bad = next(((i, j) for i, j in zip(path[:-1], path[1:]) if not free(i, j)), None)
-        if bad is None:
-            break
-        adj[bad[0]].discard(bad[1])
-        adj[bad[1]].discard(bad[0])
-    else:
-        return None
-    out, i = [path[0]], 0
-    while i < len(path) - 1:  # shortcuts
-        j = len(path) - 1
-        while j > i + 1 and not free(path[i], path[j]):
-            j -= 1
-        out.append(path[j])
-        i = j
-    return P[out]
+    return lazy_prm(a, b, sample, lambda p: sd(p) >= margin + clearance, lambda p: sd(p) >= margin + 0.5 * clearance,
+                    step=0.1, nodes=nodes)
 
 
 def detour_obstacles(flyer: FlyerModel, route: np.ndarray, margin: float, samples: int = 20,
@@ -255,15 +190,6 @@ def detour_obstacles(flyer: FlyerModel, route: np.ndarray, margin: float, sample
             out.append(best_pts[1])
         out.append(q)
     return np.array(out)
-
-
-def polyline_at(points: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Points at arc-length fractions s in [0, 1] along the polyline ``points`` (P, 3)."""
-    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg)])
-    if cum[-1] == 0.0:
-        return np.repeat(points[:1], len(s), axis=0)
-    return np.stack([np.interp(s * cum[-1], cum, points[:, i]) for i in range(points.shape[1])], axis=1)
 
 
 def sample_position(flyer: FlyerModel, rng: np.random.Generator, clearance: float, max_tries: int = 5000) -> np.ndarray:
