@@ -59,7 +59,7 @@ def _demo(args: argparse.Namespace) -> int:
     if robot is not None:
         collisions = problem.penalties[0]
         print(f"min signed dist   {collisions.min_distance(result.states):.4f} m at the knots "
-              f"(straight-line guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)")
+              f"(initial guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)")
     print(f"solve time        {result.wall_time:.3f} s (building the problem: {t_build:.3f} s)")
 
     meshcat = None
