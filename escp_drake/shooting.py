@@ -11,39 +11,36 @@ F(x, u) = F_0(x) + sum_j u_j F_j(x), the Hamiltonian is H = p . F(x, u) - l(x, u
                                                                         (maximality)
 
 so u = Proj_U(R^{-1} b / 2) in the R-metric: a clip for a box with diagonal R, a radial
-projection per ball when R is a multiple of the identity on the ball's inputs. The costate
-jumps at the knots: p(t_k+) = p(t_k-) + omega w_k sum_{g_j > 0} grad g_j for the penalty,
-+ dG^i/dx' nu_i at a waypoint time t_i, and + nu_c grad g_c at a *contact* knot, where the
-iterate rides a penalised row at g_c = 0 (the hinge's kink: its multiplier nu_c can be
-anything in [0, omega w_k], so single shooting with the hinge's 0-or-omega derivative
-chatters; instead g_c(x(t_k)) = 0 is imposed and nu_c solved for, as for a waypoint, and an
-accepted solution must have 0 <= nu_c <= omega w_k, which makes it an extremal of the
-penalised problem itself). At T the transversality condition asks p(T+) to lie in the row
-space of dG^l/dx(x(T)).
+projection per ball when R is a multiple of the identity on the ball's inputs (with held
+controls, b is the interval mean of b(t): the sampled-data maximality condition).
 
-**The shooting equations.** Unknowns z = (p(0-), nu_1, ..., nu_{l-1}, nu_c...); residual
+**Jumps at the knots.** p(t_i+) = p(t_i-) + dG^i/dx' nu_i at a waypoint time t_i. The hinge's
+derivative jumps between 0 and omega w_k at its kink, where converged SCP iterates ride the
+obstacles' margins, so the hinge is never differentiated there: the knots near a penalised
+row (within ``contact_band``, or with a positive hinge multiplier in the duals) are *contact
+candidates* with p(t_k+) = p(t_k-) + nu_c grad g_c(x(t_k)), g_c the penalty's largest row,
+and the complementarity nu_c >= 0 >= g_c, nu_c g_c = 0 as a Fischer-Burmeister equation;
+every other knot is free (no penalty jump), and a free knot that ends up with g > 0 becomes
+a candidate in a further round. An accepted solution has 0 <= nu_c <= omega w_k at every
+contact, which makes it an extremal of the penalised problem itself. At T the
+transversality condition asks p(T+) to lie in the row space of dG^l/dx(x(T)).
 
-    S(z) = ( G^i(x(t_i)) for each waypoint, g_c(x(t_c)) for each contact, (I - J^+ J) p(T+) ),
-    J = dG^l/dx(x(T)),
-
-solved by damped Gauss-Newton (least-squares steps, so the rank-deficient directions of
-the embedding, p + a grad c for a first integral c of the flow such as |q|^2, take the
-minimum-norm step). The Jacobian comes from the variational equations integrated alongside
-(internal numerical differentiation: directional derivatives of the state-costate
-right-hand side along the columns of the sensitivity matrix, one batched evaluation per RK
-stage), not from whole re-integrations. The Hessians of G^i, g_c and the hinge rows
-(signed-distance Hessians are not available) are dropped from the variational equations;
-the residual itself is exact.
+**Two shooters.** :class:`Shooter` (``method="single"``): unknowns p(0-), the waypoints' and
+the contacts' multipliers; one RK4 integration over [0, T] with a continuous control; damped
+Gauss-Newton with least-squares steps on (G^i, contact rows, (I - J^+ J) p(T+)), the
+Jacobian from the variational equations integrated alongside (directional differences of
+the right-hand side along the sensitivity columns, one batched evaluation per stage), not
+from re-integrations. The default, :class:`escp_drake.multiple_shooting.MultipleShooter`,
+makes every knot interval an arc (see there). In both, the Hessians of G^i are dropped from
+the Jacobian (zero for linear rows) and the contacts' signed-distance Hessians taken by
+differences of the gradients; the residual itself is exact.
 
 **From the duals** (``costate_from_duals``): Drake's dual of the row x_0 = x0 is dJ*/dx0 and
 the PMP costate is p = -grad V, so p(0-) = -duals.initial; the dynamics dual of interval k
 is -p(t_{k+1/2}) in the limit (checked against the analytic costates in the tests), which
-gives each waypoint's nu_i by least squares on p's jump across t_i; a contact's nu_c is the
-hinge row's multiplier ``duals.penalties``.
-
-Integration: classical RK4 with ``substeps`` steps per knot interval, the control evaluated
-at every stage (the shooting control is continuous in time, unlike the LEOCP's held
-controls). The returned knot controls are the Simpson means of u over each interval.
+gives each waypoint's nu_i by least squares on p's jump across t_i and, for the multiple
+shooter, every knot's costate; a contact's nu_c is the hinge rows' multiplier
+``duals.penalties``.
 """
 
 from __future__ import annotations
