@@ -192,8 +192,8 @@ class GustoSolver:
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
             sp = params.shooting
-            # the trigger: a small accepted step whose iterate keeps every penalised row (its duals
-            # have settled; earlier attempts measured 0.5-1 s each and failed)
+            # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
+            # duals have settled (attempts from iterates violating rows were measured to fail)
             if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated
                     and len(shots) < sp.max_attempts):
                 report = shoot(p, duals, X, state.omega, sp, U)
