@@ -54,7 +54,7 @@ class Duals:
 
     - ``dynamics[k]`` (K-1, N): rows written as linearised r_k = 0, where a perturbation eps of
       the right-hand side means x_{k+1} - x_k - h F(...) = eps. In the continuous limit
-      In the continuous limit -dynamics[k] is the PMP costate p(t_{k+1/2}) (escp_drake/shooting.py).
+      -dynamics[k] is the PMP costate p(t_{k+1/2}) (escp_drake/shooting.py).
     - ``initial`` (N,): of x_0 = x0, i.e. dJ*/dx0.
     - ``constraints[i]``: of G^i linearised = 0 (a perturbation of -G^i(x_k)).
     - ``penalties`` (K, P): the multipliers lambda_kj >= 0 of the hinge rows
