@@ -31,7 +31,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .problem import Problem
-from .shooting import Contact, ShootingParameters, ShootingReport, _common_setup, fischer_burmeister
+from .shooting import (Contact, ShootingParameters, ShootingReport, _common_setup, contact_terms,
+                       fischer_burmeister, waypoint_error)
 
 
 class MultipleShooter:
@@ -61,6 +62,7 @@ class MultipleShooter:
         self._goal_nu = self._nu_slices[-1]
         self._c_off = int(offs[-1])
         self.n = self._c_off + len(self.contacts)
+        self._contact_cols = {(c.knot, c.penalty): self._c_off + i for i, c in enumerate(self.contacts)}
 
     def pack(self, X: np.ndarray, P: np.ndarray, jumps: list[np.ndarray], goal_nu: Optional[np.ndarray] = None,
              U: Optional[np.ndarray] = None) -> np.ndarray:
@@ -192,24 +194,9 @@ class MultipleShooter:
         J[:, :, 2 * N : 2 * N + m] += np.eye(m)
         return r, J
 
-    def _contact_terms(self, k: int, x: np.ndarray, z: np.ndarray):
-        """Contacts' share of p's jump at knot k, their (g, grad g), and each penalty's largest row."""
-        jump = np.zeros(self.N)
-        terms, gmax = [], []
-        for j, pen in enumerate(self.problem.penalties):
-            G, J = pen.evaluate(x[None])
-            i = int(np.argmax(G[0]))
-            gmax.append(float(G[0, i]))
-            col = self._contact_col.get((k, j))
-            if col is not None:
-                terms.append((col, float(G[0, i]), J[0, i]))
-                jump += z[col] * J[0, i]
-        return jump, terms, gmax
-
     def evaluate(self, z: np.ndarray, with_jacobian: bool):
         """Residual r(z), its sparse Jacobian, and the trajectory pieces."""
         N, K = self.N, self.K
-        self._contact_col = {(c.knot, c.penalty): self._c_off + i for i, c in enumerate(self.contacts)}
         X, P, U = self._unpack(z)
         X1, P1, Um, Q, cost, S = self._arcs(X, P, U, with_jacobian)
         if self.held:
@@ -236,7 +223,7 @@ class MultipleShooter:
             rows_r.append(X1[k] - X[k1])
             row += N
             # costate continuity with the jumps at t_{k+1}
-            c_jump, terms, gk = self._contact_terms(k1, X[k1], z) if self.problem.penalties else (np.zeros(N), [], [])
+            c_jump, terms, gk = contact_terms(self.problem, self._contact_cols, k1, X[k1], z) if self.problem.penalties else (np.zeros(N), [], [])
             jump = c_jump
             if gk:
                 gmax[k1] = gk
@@ -256,7 +243,7 @@ class MultipleShooter:
                     for c in range(N):
                         xp = x.copy()
                         xp[c] += eps
-                        H[:, c] = (self._contact_terms(k1, xp, z)[0] - c_jump) / eps
+                        H[:, c] = (contact_terms(self.problem, self._contact_cols, k1, xp, z)[0] - c_jump) / eps
                     add(row, self._ix(k1), H)
                     for col, _, grad in terms:
                         add(row, np.array([col]), grad[:, None])
@@ -402,9 +389,7 @@ class MultipleShooter:
             k = self.contacts[int(np.argmax(nus - caps))].knot
             fail = f"contact multiplier at knot {k} above omega w_k: the penalised problem penetrates there"
         X, P = info["X"], info["P"]
-        goal_err = 0.0
-        for c, k in self.waypoints:
-            goal_err = max(goal_err, float(np.abs(c.evaluate(X[k])[0]).max()))
+        goal_err = waypoint_error(self.waypoints, X)
         margins = np.array([float(getattr(pen, "margin", 0.0)) for pen in self.problem.penalties])
         worst = float((info["gmax"][1:] - margins[None]).max(initial=-np.inf)) if margins.size else -np.inf
         if margins.size:

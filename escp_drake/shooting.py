@@ -197,6 +197,26 @@ def fischer_burmeister(nu: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.nd
     return nu - g - r, d_nu, d_g
 
 
+def contact_terms(problem: Problem, contact_cols: dict, k: int, x: np.ndarray, z: np.ndarray):
+    """The contacts' share of p's jump at knot k, their terms and every penalty's largest row.
+
+    ``contact_cols`` maps (knot, penalty index) to the column of that contact's multiplier in
+    z. Returns (sum_c nu_c grad g_c, [(column, g_c, grad g_c)] in penalty order, [max_j g_j per
+    penalty]), g_c being the penalty's largest row at x.
+    """
+    jump = np.zeros(x.shape[0])
+    terms, gmax = [], []
+    for j, pen in enumerate(problem.penalties):
+        G, J = pen.evaluate(x[None])
+        i = int(np.argmax(G[0]))
+        gmax.append(float(G[0, i]))
+        col = contact_cols.get((k, j))
+        if col is not None:
+            terms.append((col, float(G[0, i]), J[0, i]))
+            jump += z[col] * J[0, i]
+    return jump, terms, gmax
+
+
 class ControlLaw:
     """u*(x, p) = argmin_{u in U} u'Ru - u . b, the maximality condition, over a batch of states."""
 
@@ -269,6 +289,11 @@ class StateCostateFlow:
         return out + (A, B) if with_jacobians else out
 
 
+def waypoint_error(waypoints: list, X: np.ndarray) -> float:
+    """max |G^i(x(t_i))| over the (constraint, knot) pairs ``waypoints``, the goal included."""
+    return max((float(np.abs(c.evaluate(X[k])[0]).max()) for c, k in waypoints), default=0.0)
+
+
 def _common_setup(shooter, problem: Problem, omega: float, params: Optional[ShootingParameters]) -> None:
     """What every shooter keeps: the problem, omega, its parameters, the flow, the waypoints."""
     shooter.problem, shooter.omega = problem, float(omega)
@@ -322,34 +347,19 @@ class Shooter:
         return np.concatenate([np.asarray(p0, dtype=float)] + [np.asarray(j, dtype=float) for j in jumps]
                               + [np.array([c.nu for c in self.contacts])])
 
-    def _contact_jump(self, k: int, x: np.ndarray, z: np.ndarray):
-        """Contacts' share of p's jump at knot k, their rows g_c(x) and gradients, and every penalty's largest row."""
-        jump = np.zeros(self.N)
-        rows, grads, gmax = [], [], []
-        for j, pen in enumerate(self.problem.penalties):
-            G, J = pen.evaluate(x[None])
-            i = int(np.argmax(G[0]))
-            gmax.append(float(G[0, i]))
-            col = self._contact_cols.get((k, j))
-            if col is not None:
-                rows.append(G[0, i])
-                grads.append(J[0, i])
-                jump += z[col] * J[0, i]
-        return jump, rows, grads, gmax
-
     def _knot_jumps(self, k: int, x: np.ndarray, p: np.ndarray, z: np.ndarray, S: Optional[np.ndarray],
                     res: list, jac: list) -> tuple[np.ndarray, list]:
         """p(t_k+) from p(t_k-): contact and waypoint jumps; appends residual (and Jacobian) rows."""
         N = self.N
         gmax: list = []
         if self.problem.penalties:
-            jump, rows, grads, gmax = self._contact_jump(k, x, z)
+            jump, terms, gmax = contact_terms(self.problem, self._contact_cols, k, x, z)
             p = p + jump
-            if rows:
-                cols = [col for (kk, _), col in sorted(self._contact_cols.items()) if kk == k]
+            if terms:
+                cols = [col for col, _, _ in terms]
                 # complementarity nu >= 0, -g >= 0, nu g = 0 as the Fischer-Burmeister equation
                 # nu - g - sqrt(nu^2 + g^2) = 0: Newton then finds which candidates touch
-                phi, d_nu, d_g = fischer_burmeister(z[cols], np.array(rows))
+                phi, d_nu, d_g = fischer_burmeister(z[cols], np.array([g for _, g, _ in terms]))
                 res.append(phi)
                 if S is not None:
                     Sx = S[:N].copy()
@@ -357,8 +367,9 @@ class Shooter:
                     # the signed-distance Hessian (a contact's curvature times nu) is not negligible
                     eps = 1e-7 * (1.0 + np.abs(x).max()) / np.maximum(np.abs(Sx).max(axis=0), 1e-300)
                     for c in range(Sx.shape[1]):
-                        S[N:, c] += (self._contact_jump(k, x + eps[c] * Sx[:, c], z)[0] - jump) / eps[c]
-                    for grad, col, dn, dg in zip(grads, cols, d_nu, d_g):
+                        S[N:, c] += (contact_terms(self.problem, self._contact_cols, k, x + eps[c] * Sx[:, c], z)[0]
+                                     - jump) / eps[c]
+                    for (col, _, grad), dn, dg in zip(terms, d_nu, d_g):
                         row = dg * (grad[None] @ Sx)
                         row[0, col] += dn
                         jac.append(row)
@@ -502,7 +513,7 @@ class Shooter:
             over = [c.knot for c in self.contacts if z[self._contact_cols[(c.knot, c.penalty)]] > self.omega * w[c.knot] * (1 + 1e-9)]
             if over:
                 fail = f"contact multiplier at knot {over[0]} above omega w_k: the penalised problem penetrates there"
-        goal_err = self._goal_error(traj)
+        goal_err = waypoint_error(self.waypoints, traj.X)
         worst = self._worst_violation(traj)
         norm = self._scaled_norm(traj)
         if fail is None and goal_err > params.goal_tolerance:
@@ -516,18 +527,6 @@ class Shooter:
     def _worst_violation(self, traj: _Trajectory) -> float:
         margins = np.array([float(getattr(pen, "margin", 0.0)) for pen in self.problem.penalties])
         return float((traj.gmax - margins[None]).max(initial=-np.inf)) if margins.size else -np.inf
-
-    def _goal_error(self, traj: _Trajectory) -> float:
-        """max |G^i(x(t_i))| over the waypoints and the goal, from the residual's layout."""
-        rows, off = [], 0
-        for k in range(self.problem.num_knots):
-            off += sum(1 for j in range(len(self.problem.penalties)) if (k, j) in self._contact_cols)
-            i = self._waypoint_at.get(k)
-            if i is not None:
-                size = self.waypoints[i][0].evaluate(self.problem.x0)[0].size
-                rows.append(traj.residual[off : off + size])
-                off += size
-        return float(np.abs(np.concatenate(rows)).max(initial=0.0))
 
     def _report(self, ok, message, it, norm, z, z_start, traj, goal_err, worst, start) -> ShootingReport:
         contacts = [Contact(c.knot, c.penalty, float(z[self._contact_cols[(c.knot, c.penalty)]])) for c in self.contacts]

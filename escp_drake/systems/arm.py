@@ -118,21 +118,13 @@ def sample_configuration(arm: ArmModel, rng: np.random.Generator, clearance: flo
     raise RuntimeError(f"no collision-free configuration in {max_tries} samples of scene {arm.scene.name!r}")
 
 
-def straight_line_speeds(q0: np.ndarray, qf: np.ndarray, num_knots: int, horizon: float) -> np.ndarray:
-    """Joint speeds that make the straight line in angles an exact solution of the discrete dynamics.
+def polyline_speeds(Q: np.ndarray, horizon: float) -> np.ndarray:
+    """Joint speeds that make the knot angles Q (K, n) an exact solution of the discrete dynamics.
 
     With the control held over an interval, both rules turn a circle by 2 atan(h u / 2) per step,
-    so u = (2 / h) tan(dq / 2) with dq the step of the straight line. A guess whose controls
-    agree with its states starts E-SCP with zero dynamics residual.
+    so u_k = (2 / h) tan(dq_k / 2) with dq_k the step from knot k to k + 1. A guess whose
+    controls agree with its states starts E-SCP with zero dynamics residual.
     """
-    h = horizon / (num_knots - 1)
-    dq = (np.asarray(qf, dtype=float) - np.asarray(q0, dtype=float)) / (num_knots - 1)
-    return np.tile(2.0 / h * np.tan(0.5 * dq), (num_knots - 1, 1))
-
-
-def polyline_speeds(Q: np.ndarray, horizon: float) -> np.ndarray:
-    """Joint speeds u_k = (2 / h) tan(dq_k / 2) that make the knot angles Q (K, n) an exact
-    solution of the discrete dynamics (see :func:`straight_line_speeds`)."""
     h = horizon / (Q.shape[0] - 1)
     return 2.0 / h * np.tan(0.5 * np.diff(Q, axis=0))
 

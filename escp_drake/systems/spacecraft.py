@@ -244,10 +244,12 @@ def spacecraft_problem(
             flyer.collision.require_clear(name, r, flyer_positions(r[None, :])[0], margin)
     a = np.asarray(r0, dtype=float) if r0 is not None else sample_position(flyer, rng, margin + 0.05)
     b = np.asarray(rf, dtype=float) if rf is not None else sample_position(flyer, rng, margin + 0.05)
+    corridor = flyer.scene.keepin_route(a, b)
     for _ in range(100):  # a sampled goal must be reachable through the corridors
-        if rf is not None or flyer.scene.keepin_route(a, b) is not None:
+        if rf is not None or corridor is not None:
             break
         b = sample_position(flyer, rng, margin + 0.05)
+        corridor = flyer.scene.keepin_route(a, b)
     else:
         raise RuntimeError(f"no reachable goal in 100 samples of scene {flyer.scene.name!r} from r0 = {a}")
     q0, qf = random_quaternion(rng), random_quaternion(rng)
@@ -257,10 +259,8 @@ def spacecraft_problem(
     route = None
     if initialization == "roadmap":
         route = roadmap_route(flyer, a, b, margin, np.random.default_rng([seed, 7]))
-    if route is None and initialization in ("roadmap", "keepin"):
-        route = flyer.scene.keepin_route(a, b)
-        if route is not None:
-            route = detour_obstacles(flyer, route, margin)
+    if route is None and initialization in ("roadmap", "keepin") and corridor is not None:
+        route = detour_obstacles(flyer, corridor, margin)
     if route is None:  # straight, or given start and goal with no route between them
         route = np.array([a, b])
     X[:, 0:3] = polyline_at(route, s[:, 0])
