@@ -45,8 +45,10 @@ def _demo(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         problem, robot = _build(args.example, args.seed, args.scene)
         t_build = time.perf_counter() - t0
+        # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish
         params = GustoParameters(verbose=args.verbose, solver=args.solver,
-                                 shooting=ShootingParameters() if args.shooting else None)
+                                 shooting=ShootingParameters() if args.shooting else None,
+                                 **({"newton": None} if args.shooting else {}))
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -22,6 +22,7 @@ from .parameters import GustoParameters
 from .penalty import hinge_total
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
+from .kkt_newton import contact_set, kkt_newton
 from .shooting import shoot
 from .solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
@@ -113,6 +114,9 @@ class GustoSolver:
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
         w = p.knot_weights
         shots: list = []
+        newtons: list = []
+        newton_step = np.inf  # the step at the last failed Newton attempt
+        contacts, settled = None, 0  # the LEOCP's contact set, and for how many accepted iterations it has held
         finished_by = "scp"
 
         for it in range(1, params.max_iterations + 1):
@@ -185,12 +189,34 @@ class GustoSolver:
                 X_prev = X
                 X, U, lin = sol.X, sol.U, cand
                 duals = Duals(*builder.duals(sol.result))
+                if params.newton is not None:
+                    now = contact_set(duals, omega_used, w, params.newton.contact_tolerance)
+                    settled = settled + 1 if now == contacts else 0
+                    contacts = now
             if state.omega > params.omega_max:
                 status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
                 break
             if stationary and not pen_violated:
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
+            nw = params.newton
+            # the Newton finish: once the step is small, the iterate keeps every penalised row and
+            # the contact set has settled; after a failed attempt, wait for the step to halve
+            if (nw is not None and accepted and step <= nw.trigger_step and settled >= nw.settled and step <= 0.5 * newton_step
+                    and not pen_violated and sum(not r.screened for r in newtons) < nw.max_attempts):
+                report = kkt_newton(p, X, U, duals, state.omega, nw, step, self.true_cost(X, U), it)
+                newtons.append(report)
+                if params.verbose:
+                    print(f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
+                          f"{report.wall_time * 1e3:.0f} ms)", flush=True)
+                if report.success:
+                    X, U, duals = report.states, report.controls, report.duals
+                    lin, _, _ = self._evaluate(X, U)
+                    finished_by = "newton"
+                    status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
+                    break
+                if not report.screened:  # a real attempt failed, not just the start residual's screen
+                    newton_step = step
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
@@ -226,6 +252,7 @@ class GustoSolver:
             delta=state.delta,
             finished_by=finished_by,
             shooting=shots,
+            newton=newtons,
         )
 
 

@@ -50,6 +50,7 @@ from typing import Optional
 
 import numpy as np
 
+from .kkt_newton import NewtonParameters
 from .shooting import ShootingParameters
 
 TRUST_REGIONS = ("penalty", "hard", "quadratic")
@@ -74,6 +75,7 @@ class GustoParameters:
     solver_options: dict = field(default_factory=dict)
     time_limit: Optional[float] = None
     verbose: bool = False
+    newton: Optional[NewtonParameters] = field(default_factory=NewtonParameters)
     shooting: Optional[ShootingParameters] = None
 
     def __post_init__(self) -> None:
@@ -104,6 +106,8 @@ class GustoParameters:
             raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
         if not isinstance(self.solver_options, dict):
             raise ValueError(f"parameters.solver_options must be a dict, got {type(self.solver_options).__name__}")
+        if self.newton is not None and not isinstance(self.newton, NewtonParameters):
+            raise ValueError(f"parameters.newton must be NewtonParameters or None, got {type(self.newton).__name__}")
         if self.shooting is not None and not isinstance(self.shooting, ShootingParameters):
             raise ValueError(f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}")
 

@@ -87,8 +87,9 @@ class ScpResult:
     wall_time: float = 0.0
     omega: float = 0.0
     delta: float = 0.0
-    finished_by: str = "scp"  # "scp", or "shooting" when the shooting method's trajectory was accepted
+    finished_by: str = "scp"  # "scp", "newton" (escp_drake/kkt_newton.py) or "shooting" (escp_drake/shooting.py)
     shooting: list = field(default_factory=list)  # ShootingReport of every shooting attempt
+    newton: list = field(default_factory=list)  # NewtonReport of every KKT Newton attempt
 
     @property
     def converged(self) -> bool:
@@ -98,6 +99,8 @@ class ScpResult:
         """Total seconds per phase over all iterations, and the shooting attempts' when there were any."""
         keys = ("time_linearize", "time_constraints", "time_update", "time_solve")
         phases = {k[5:]: float(sum(getattr(r, k) for r in self.history)) for k in keys}
+        if self.newton:
+            phases["newton"] = float(sum(s.wall_time for s in self.newton))
         if self.shooting:
             phases["shooting"] = float(sum(s.wall_time for s in self.shooting))
         return phases
@@ -112,8 +115,9 @@ class ScpResult:
             f"dynamics error    {self.dynamics_error:.3e}",
             f"manifold error    {self.manifold_error:.3e}",
             f"goal error        {max(self.constraint_errors, default=0.0):.3e}",
-            *([f"finished by       {self.finished_by} ({sum(not s.success for s in self.shooting)} failed shooting attempts)"]
-              if self.shooting else []),
+            *([f"finished by       {self.finished_by} ({sum(not s.success for s in self.newton)} failed Newton, "
+               f"{sum(not s.success for s in self.shooting)} failed shooting attempts)"]
+              if self.shooting or self.newton else []),
             f"wall time         {self.wall_time:.3f} s  "
             + "  ".join(f"{k} {v * 1e3:.1f} ms" for k, v in phases.items()),
         ]

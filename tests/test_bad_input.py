@@ -114,7 +114,7 @@ def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
 
 def test_iteration_limit_returns_the_last_accepted_iterate():
     problem, _, _ = torus_problem(seed=3)
-    ok = solve(problem, GustoParameters(max_iterations=7))
+    ok = solve(problem, GustoParameters(max_iterations=7, newton=None))
     assert ok.status is Status.ITERATION_LIMIT
     accepted = [r for r in ok.history if r.accepted]
     assert accepted

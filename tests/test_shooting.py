@@ -102,7 +102,7 @@ def test_held_controls_match_the_exact_sampled_data_optimum():
 def spacecraft_shooting(request):
     problem, flyer = spacecraft_problem(seed=1)
     sp = ShootingParameters(method=request.param[0], control=request.param[1])
-    result = solve(problem, GustoParameters(shooting=sp))
+    result = solve(problem, GustoParameters(shooting=sp, newton=None))
     return problem, flyer, result, sp.control
 
 
@@ -110,7 +110,7 @@ def test_spacecraft_shooting_finishes_the_solve_and_validates(spacecraft_shootin
     problem, flyer, result, _ = spacecraft_shooting
     assert result.status is Status.CONVERGED and result.finished_by == "shooting", result.message
     rep = [s for s in result.shooting if s.success][0]
-    scp = solve(problem)
+    scp = solve(problem, GustoParameters(newton=None))
     assert result.iterations < scp.iterations
     assert result.cost <= scp.cost * (1 + 1e-7)  # the paper's observation: shooting lands at least as low
     assert rep.contacts and all(0 < c.nu <= result.omega * problem.knot_weights[c.knot] for c in rep.contacts if c.nu > 0)
@@ -188,10 +188,10 @@ def test_a_failing_shooting_falls_back_to_scp():
     # tried at the first accepted iteration, far from the solution, with one Gauss-Newton step
     problem, _ = spacecraft_problem(seed=1)
     sp = ShootingParameters(trigger_step=1.0, max_newton=1, max_attempts=2)
-    result = solve(problem, GustoParameters(shooting=sp))
+    result = solve(problem, GustoParameters(shooting=sp, newton=None))
     assert result.status is Status.CONVERGED and result.finished_by == "scp"
     assert len(result.shooting) == 2 and not any(s.success for s in result.shooting)
-    scp = solve(problem)
+    scp = solve(problem, GustoParameters(newton=None))
     assert abs(result.cost - scp.cost) < 1e-9 * scp.cost
 
 

@@ -32,7 +32,7 @@ def test_geodesic_cost_and_manifold(scheme):
 
 def test_history_is_recorded(torus):
     problem, _, _ = torus
-    result = solve(problem)
+    result = solve(problem, GustoParameters(newton=None))  # SCP's own history, to its step tolerance
     assert result.iterations == len(result.history) >= 2
     accepted = [r for r in result.history if r.accepted]
     assert accepted and accepted[-1].step <= GustoParameters().step_tolerance

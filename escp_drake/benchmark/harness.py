@@ -220,17 +220,19 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             le = sum(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6) for t in both)
             wins[m] = {"both_solved": len(both), "escp_cost_not_higher": le}
     out = {"methods": per, "escp_cost_vs": wins}
-    if "escp" in methods and "escp-shooting" in methods:
+    if "escp-shooting" in methods and ("escp" in methods or "escp-plain" in methods):
         out["shooting"] = _shooting_table(records)
     return out
 
 
 def _shooting_table(records: list[dict]) -> dict:
-    """The paper's Table II: escp against escp-shooting, on all trials and on the ones both solve."""
+    """The paper's Table II: escp-shooting against escp (and against escp-plain, GuSTO alone,
+    when it ran), on all trials and on the ones both solve."""
     by = {(r["method"], r["trial"]): r for r in records}
     trials = sorted({r["trial"] for r in records})
-    table = {}
-    for m in ("escp", "escp-shooting"):
+    present = [m for m in ("escp-plain", "escp", "escp-shooting") if any(k[0] == m for k in by)]
+    table = {"rows": present}
+    for m in present:
         rs = [by[(m, t)] for t in trials if (m, t) in by]
         ok = [r for r in rs if r["success"]]
         table[m] = {
@@ -238,19 +240,22 @@ def _shooting_table(records: list[dict]) -> dict:
             "mean_scp_iterations": _stats([r["iterations"] for r in rs])["mean"],
             "mean_cost": _stats([r["cost"] for r in ok])["mean"],
             "median_wall_time_s": _stats([r["solve_time_s"] for r in rs])["median"],
+            "finished_by": {f: sum(1 for r in rs if r.get("finished_by") == f) for f in ("scp", "newton", "shooting")},
         }
     sh = [by[("escp-shooting", t)] for t in trials if ("escp-shooting", t) in by]
-    table["escp-shooting"]["finished_by_shooting"] = sum(1 for r in sh if r.get("finished_by") == "shooting")
     table["escp-shooting"]["median_dual_agreement"] = _stats([r.get("dual_agreement") for r in sh])["median"]
-    both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get(("escp-shooting", t), {}).get("success")]
-    table["both_solved"] = len(both)
-    table["shooting_cost_not_higher"] = sum(by[("escp-shooting", t)]["cost"] <= by[("escp", t)]["cost"] * (1 + 1e-9) for t in both)
-    it_e = _stats([by[("escp", t)]["iterations"] for t in both])["mean"]
-    it_s = _stats([by[("escp-shooting", t)]["iterations"] for t in both])["mean"]
-    table["iteration_ratio_on_both"] = None if not it_e or it_s is None else it_s / it_e
-    tm_e = _stats([by[("escp", t)]["solve_time_s"] for t in both])["median"]
-    tm_s = _stats([by[("escp-shooting", t)]["solve_time_s"] for t in both])["median"]
-    table["wall_time_ratio_on_both"] = None if not tm_e or tm_s is None else tm_s / tm_e
+    for base in [b for b in ("escp", "escp-plain") if b in present]:
+        both = [t for t in trials if by.get((base, t), {}).get("success") and by.get(("escp-shooting", t), {}).get("success")]
+        it_b = _stats([by[(base, t)]["iterations"] for t in both])["mean"]
+        it_s = _stats([by[("escp-shooting", t)]["iterations"] for t in both])["mean"]
+        tm_b = _stats([by[(base, t)]["solve_time_s"] for t in both])["median"]
+        tm_s = _stats([by[("escp-shooting", t)]["solve_time_s"] for t in both])["median"]
+        table["vs_" + base] = {
+            "both_solved": len(both),
+            "shooting_cost_not_higher": sum(by[("escp-shooting", t)]["cost"] <= by[(base, t)]["cost"] * (1 + 1e-9) for t in both),
+            "iteration_ratio": None if not it_b or it_s is None else it_s / it_b,
+            "wall_time_ratio": None if not tm_b or tm_s is None else tm_s / tm_b,
+        }
     return table
 
 
@@ -277,17 +282,20 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
     sh = summary.get("shooting")
     if sh:
         lines += ["", "Shooting (the paper's Table II):", "",
-                  "| method | mean SCP iterations | mean cost | median wall time (s) | success | finished by shooting | dual agreement (median) |",
+                  "| method | mean SCP iterations | mean cost | median wall time (s) | success | finished by | dual agreement (median) |",
                   "|---|---|---|---|---|---|---|"]
-        for m in ("escp", "escp-shooting"):
+        for m in sh["rows"]:
             v = sh[m]
-            fin = f"{v['finished_by_shooting']}/{v['trials']}" if "finished_by_shooting" in v else "-"
+            fin = ", ".join(f"{f} {n}" for f, n in v["finished_by"].items() if n)
             agree = _fmt(v.get("median_dual_agreement"), ".1e") if m == "escp-shooting" else "-"
             lines.append(f"| {m} | {_fmt(v['mean_scp_iterations'], '.2f')} | {_fmt(v['mean_cost'], '.5g')} | "
                          f"{_fmt(v['median_wall_time_s'], '.3f')} | {v['success_rate']:.0%} | {fin} | {agree} |")
-        lines += ["", f"On the {sh['both_solved']} instances both solve: escp-shooting's cost is not higher on "
-                  f"{sh['shooting_cost_not_higher']}; SCP iterations ratio {_fmt(sh['iteration_ratio_on_both'], '.2f')}; "
-                  f"median wall-time ratio {_fmt(sh['wall_time_ratio_on_both'], '.2f')}."]
+        for base in ("escp", "escp-plain"):
+            w = sh.get("vs_" + base)
+            if w:
+                lines += ["", f"Against {base}, on the {w['both_solved']} instances both solve: escp-shooting's cost is not "
+                          f"higher on {w['shooting_cost_not_higher']}; SCP iterations ratio {_fmt(w['iteration_ratio'], '.2f')}; "
+                          f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}."]
     return "\n".join(lines) + "\n"
 
 

@@ -1,8 +1,10 @@
 """The compared methods, each a function (instance) -> MethodOutput, all on the same LEOCP machinery.
 
-- ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained).
-- ``escp-trapezoidal``: the same with the paper's trapezoidal rule.
-- ``escp-shooting``: ``escp`` with the shooting method of Section IV finishing the solve
+- ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained,
+  finished by Newton's method on the discrete KKT conditions, escp_drake/kkt_newton.py).
+- ``escp-plain``: GuSTO alone, to its step tolerance (no finish): what the Newton finish buys.
+- ``escp-trapezoidal``: ``escp`` with the paper's trapezoidal rule.
+- ``escp-shooting``: GuSTO finished by the shooting method of Section IV instead of by Newton
   (escp_drake/shooting.py, default ShootingParameters).
 - ``scp-penalty``: the paper's "SCP": the same engine with the manifold constraint E(x) = 0
   linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
@@ -44,7 +46,11 @@ def run_escp(instance, params: GustoParameters) -> MethodOutput:
 
 
 def run_escp_shooting(instance, params: GustoParameters) -> MethodOutput:
-    return _from_result(solve(instance.problem, params.replace(shooting=ShootingParameters())))
+    return _from_result(solve(instance.problem, params.replace(shooting=ShootingParameters(), newton=None)))
+
+
+def run_escp_plain(instance, params: GustoParameters) -> MethodOutput:
+    return _from_result(solve(instance.problem, params.replace(newton=None)))
 
 
 def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
@@ -132,6 +138,7 @@ METHODS: dict[str, Callable] = {
     "escp": run_escp,
     "escp-trapezoidal": run_escp_trapezoidal,
     "escp-shooting": run_escp_shooting,
+    "escp-plain": run_escp_plain,
     "scp-penalty": run_scp_penalty,
     "scp-chart": run_scp_chart,
 }

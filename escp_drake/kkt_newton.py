@@ -1,0 +1,571 @@
+"""Newton's method on the KKT conditions of the discrete problem: the quadratic finish of E-SCP.
+
+**Why.** The LEOCP keeps the cost's Hessian but linearises the dynamics, so it never sees
+their curvature: near a solution the SCP iterates converge only linearly. On the arm the
+relative step shrank by a factor of about 0.77 per iteration, and it took 46 to 52
+iterations to reach a step of 1e-6. A fixed point of the SCP, with the trust region
+inactive, is a KKT point of the discrete problem that the LEOCP linearises:
+
+    minimise   J(z) = sum_k h_k u_k' R u_k + omega sum_k w_k sum_j max(0, g_j(x_k))
+    subject to r_k(x_k, x_{k+1}, u_k) = 0          (the discrete dynamics, escp_drake/discretization.py)
+               G^i(x_{k_i}) = 0                    (waypoints and goal)
+               u_k in U
+
+with z = (x_1..x_{K-1}, u_0..u_{K-2}) (x_0 = x0 is fixed). At a solution that keeps every
+penalised row, the hinge contributes lambda_kj grad g_j(x_k) with lambda_kj in
+[0, omega w_k], its subdifferential, and lambda_kj g_j(x_k) = 0. Newton's method on these
+conditions reaches that point in a few steps:
+
+    F(z, y, lambda) = [ grad J + A' y + Gc' lambda ;  c(z) ;  phi(lambda / (omega w), -g_c(z)) ] = 0
+
+Here:
+- c collects the equality rows (dynamics, G^i, and the active bounds and balls of U), and A = dc/dz;
+- g_c are the *contact candidates*: the rows within ``contact_band`` of their kink, or with a
+  positive hinge multiplier in the LEOCP duals;
+- phi(a, b) = a + b - sqrt(a^2 + b^2) is the Fischer-Burmeister function (the shooting's,
+  escp_drake/shooting.py), zero exactly when a >= 0, b >= 0 and a b = 0. With it the method finds which candidates touch (the LEOCP's
+  linearised rows touch at more knots than the converged trajectory does), which a fixed
+  active set cannot.
+
+Each step solves J_F d = -F with the sparse LU of
+
+    J_F = [ H            A'  Gc'       ]
+          [ A            0   0         ]
+          [ D_g Gc       0   D_nu / ow ]
+
+where H = grad^2 J + sum_i y_i grad^2 c_i + sum_c lambda_c grad^2 g_c is the Lagrangian's
+Hessian. Its parts:
+- the dynamics' second derivatives, by central differences of the system's Jacobians (for a
+  control-affine F, d^2F/du^2 = 0); the residual F itself stays exact, only the step is approximate;
+- the contacts' second derivatives, by one-sided differences of the penalty's gradients;
+- y I for each active ball.
+
+The steps are damped by a backtracking line search on |F|.
+
+**Acceptance.** An answer is accepted only when it is a KKT point of the penalised problem:
+- the scaled residual is at most ``tolerance``;
+- every contact multiplier is at most omega w_k (above it, the hinge would prefer to penetrate);
+- every row that is not a candidate is <= 0;
+- U holds, with the multipliers of the active bounds and balls of the right sign;
+- it lies within ``max_distance`` times the last SCP step of the iterate, so it is the point
+  the SCP was converging to and not another;
+- its cost is no higher than the iterate's, up to 1e-4 relative.
+
+A violated row, bound or ball joins its set, and a bound or ball with the wrong sign leaves
+it, for up to ``rounds`` rounds. If no round succeeds, SCP carries on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import discretization
+from .penalty import LinearPenalty
+from .problem import Problem
+from .result import Duals
+from .shooting import fischer_burmeister
+
+
+@dataclass
+class NewtonParameters:
+    """Settings of the KKT Newton finish (on by default in :class:`GustoParameters`).
+
+    Args:
+        trigger_step: try after an accepted SCP iteration whose relative step is at most
+            this, and whose iterate keeps every penalised row.
+        settled: ... and only once the LEOCP's contact set (the hinge rows with a multiplier
+            above ``contact_tolerance * omega * w_k``) has stayed the same for this many accepted
+            iterations. On the arm the set settled after about half of the SCP iterations, and
+            Newton failed from every iterate before that.
+        max_attempts: attempts per solve. After a failed attempt, the next one waits until
+            the step has halved.
+        max_iterations: Newton iterations per round of an attempt.
+        tolerance: convergence bound on the infinity norm of F, its gradient rows divided by
+            max(1, |grad J|). Tight, because every dynamics residual left adds to the manifold
+            error along the knots (the SCP's own answers carry about 1e-14).
+        start_residual: an attempt whose |F| at the iterate exceeds this stops there (one
+            evaluation, a few ms): Newton was measured to converge from below about 3e-3.
+        contact_band: rows with g > -contact_band at the iterate are contact candidates
+            (in the penalty's units: metres for signed distances).
+        contact_tolerance: so are rows whose LEOCP hinge multiplier exceeds this fraction of
+            omega w_k.
+        bound_tolerance: relative distance to a bound, or to a ball's radius, that makes it active.
+        rounds: active-set corrections per attempt.
+        max_distance: the answer must lie within this many last SCP steps of the iterate
+            (relative, like the step).
+        fd_step: the difference step of the Hessians.
+    """
+
+    trigger_step: float = 3e-2
+    settled: int = 2
+    max_attempts: int = 4
+    max_iterations: int = 10
+    tolerance: float = 1e-13
+    start_residual: float = 5e-3
+    contact_band: float = 5e-3
+    contact_tolerance: float = 1e-6
+    bound_tolerance: float = 1e-6
+    rounds: int = 3
+    max_distance: float = 20.0
+    fd_step: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if isinstance(self.settled, bool) or not isinstance(self.settled, (int, np.integer)) or self.settled < 0:
+            raise ValueError(f"newton.settled must be an integer >= 0, got {self.settled!r}")
+        for name in ("max_attempts", "max_iterations", "rounds"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"newton.{name} must be a positive integer, got {v!r}")
+        for name in ("trigger_step", "tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
+                     "max_distance", "fd_step"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"newton.{name} must be a finite number > 0, got {v!r}")
+
+
+@dataclass
+class NewtonReport:
+    """What one attempt did. ``success`` means its trajectory was accepted."""
+
+    success: bool
+    message: str
+    scp_iteration: int = 0
+    screened: bool = False  # stopped at once: the residual at the iterate was above start_residual
+    iterations: int = 0  # Newton iterations over all rounds
+    residuals: list = field(default_factory=list)  # the scaled residual |F| at the start of each round and after each iteration
+    candidates: int = 0  # contact candidates in the last round
+    contacts: int = 0  # candidates that touch (lambda > 0) at the answer
+    cost: float = np.nan
+    states: Optional[np.ndarray] = None
+    controls: Optional[np.ndarray] = None
+    duals: Optional[Duals] = None  # the KKT multipliers, in the LEOCP's (Drake's) convention
+    wall_time: float = 0.0
+
+
+def contact_set(duals: Optional[Duals], omega: float, weights: np.ndarray, tolerance: float) -> frozenset:
+    """The hinge rows (k, j) whose LEOCP multiplier exceeds ``tolerance * omega * w_k``."""
+    if duals is None or not duals.penalties.size:
+        return frozenset()
+    return frozenset((int(k), int(j)) for k, j in zip(*np.nonzero(duals.penalties > tolerance * omega * weights[:, None])))
+
+
+def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
+    """Flatten dense blocks vals (B, r, c) at rows (B, r) x cols (B, c); entries with index -1 are dropped."""
+    R = np.broadcast_to(rows[:, :, None], vals.shape).reshape(-1)
+    C = np.broadcast_to(cols[:, None, :], vals.shape).reshape(-1)
+    V = vals.reshape(-1)
+    keep = (R >= 0) & (C >= 0)
+    return R[keep], C[keep], V[keep]
+
+
+def _coo(triplets, shape) -> sp.csr_matrix:
+    if not triplets:
+        return sp.csr_matrix(shape)
+    return sp.csr_matrix((np.concatenate([t[2] for t in triplets]),
+                          (np.concatenate([t[0] for t in triplets]), np.concatenate([t[1] for t in triplets]))),
+                         shape=shape)
+
+
+@dataclass
+class _ActiveSet:
+    candidates: list  # (k, j): penalised row j at knot k, under complementarity
+    box: list  # (k, i, bound): u_ki = bound
+    balls: list  # (k, b): ||u_k[ball b]|| = r_b
+
+
+class KktNewton:
+    """Newton's method on the KKT conditions of ``problem`` with the hinge weight ``omega``."""
+
+    def __init__(self, problem: Problem, omega: float, params: NewtonParameters):
+        self.p, self.omega, self.params = problem, float(omega), params
+        sys = problem.system
+        self.K, self.N, self.m = problem.num_knots, sys.state_dim, sys.control_dim
+        K, N, m = self.K, self.N, self.m
+        self.h, self.w, self.R = problem.steps, problem.knot_weights, problem.cost_R
+        self.nx, self.nu = (K - 1) * N, (K - 1) * m
+        self.n = self.nx + self.nu
+        # variable index of x_k (k = 0 is fixed: -1) and of u_k
+        self.xi = np.vstack([np.full((1, N), -1), np.arange(self.nx).reshape(K - 1, N)])
+        self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
+        # the scheme's evaluation points of F: (weight on h_k, d point/d x_k, d point/d x_{k+1})
+        self.points = [(1.0, 0.5, 0.5)] if problem.discretization == "midpoint" else [(0.5, 1.0, 0.0), (0.5, 0.0, 1.0)]
+        offsets = np.cumsum([0] + [int(pen.num_rows) for pen in problem.penalties])
+        self.pen_slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])]
+        self.pen_of_row = (np.concatenate([np.full(int(pen.num_rows), i) for i, pen in enumerate(problem.penalties)])
+                           if problem.penalties else np.zeros(0, dtype=int))
+        self.n_con = sum(c.num_rows(N) for c in problem.constraints)
+
+    def unsupported(self) -> str:
+        c = self.p.cost
+        if c.control_linear is not None or c.state_cost is not None:
+            return "the cost has terms other than ||u||_R^2 (not supported by the Newton finish)"
+        if any(k == 0 for k in self.p.constraint_knots):
+            return "a pointwise constraint at t = 0"
+        return ""
+
+    # -- evaluations ------------------------------------------------------------------------
+    def _penalties(self, X: np.ndarray):
+        if not self.p.penalties:
+            return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, self.N))
+        parts = [pen.evaluate(X) for pen in self.p.penalties]
+        return np.concatenate([q[0] for q in parts], axis=1), np.concatenate([q[1] for q in parts], axis=1)
+
+    def _evaluate(self, X, U, active: _ActiveSet):
+        """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz, grad J, all penalty values."""
+        p, N = self.p, self.N
+        lin = discretization.linearize(p.system, p.discretization, X, U, self.h)
+        K1 = self.K - 1
+        drow = np.arange(K1 * N).reshape(K1, N)
+        blocks = [_scatter(drow, self.xi[:-1], lin.jac_x0), _scatter(drow, self.xi[1:], lin.jac_x1),
+                  _scatter(drow, self.ui, lin.jac_u)]
+        c = [lin.residual.reshape(-1)]
+        row = K1 * N
+        for con, k in zip(p.constraints, p.constraint_knots):
+            g, J = con.evaluate(X[k])
+            blocks.append(_scatter(row + np.arange(g.size)[None, :], self.xi[k][None, :], J[None]))
+            c.append(g)
+            row += g.size
+        if active.box:
+            kk, ii, bb = (np.array(v) for v in zip(*active.box))
+            blocks.append((row + np.arange(kk.size), self.ui[kk, ii], np.ones(kk.size)))
+            c.append(U[kk, ii] - bb)
+            row += kk.size
+        for k, b in active.balls:
+            ball = p.system.control_set.balls[b]
+            idx = list(ball.indices)
+            blocks.append((np.full(len(idx), row), self.ui[k, idx], U[k, idx]))
+            c.append(np.array([0.5 * (U[k, idx] @ U[k, idx] - ball.radius**2)]))
+            row += 1
+        A = _coo(blocks, (row, self.n))
+        G, JG = self._penalties(X)
+        nc = len(active.candidates)
+        if nc:
+            kk, jj = (np.array(v) for v in zip(*active.candidates))
+            gc = G[kk, jj]
+            Gc = _coo([_scatter(np.arange(nc)[:, None], self.xi[kk], JG[kk, jj][:, None, :])], (nc, self.n))
+        else:
+            gc, Gc = np.zeros(0), sp.csr_matrix((0, self.n))
+        grad = np.zeros(self.n)
+        grad[self.nx:] = (2.0 * self.h[:, None] * (U @ self.R.T)).reshape(-1)
+        return np.concatenate(c), A, gc, Gc, grad, G, JG
+
+    def _dynamics_hessian(self, X, U, y_dyn):
+        """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (central differences)."""
+        sys, N, m, eps = self.p.system, self.N, self.m, self.params.fd_step
+        K1 = self.K - 1
+        var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
+        out = []
+        for wt, c0, c1 in self.points:
+            M = c0 * X[:-1] + c1 * X[1:]
+            Wxx = np.zeros((K1, N, N))
+            Wux = np.zeros((K1, m, N))
+            for j in range(N):
+                gx, gu = [], []
+                for s in (1.0, -1.0):
+                    Mp = M.copy()
+                    Mp[:, j] += s * eps
+                    _, A, B = sys.f_and_jacobians(Mp, U)
+                    gx.append(np.einsum("kn,kni->ki", y_dyn, A))
+                    gu.append(np.einsum("kn,kni->ki", y_dyn, B))
+                Wxx[:, :, j] = (gx[0] - gx[1]) / (2.0 * eps)
+                Wux[:, :, j] = (gu[0] - gu[1]) / (2.0 * eps)
+            Wxx = 0.5 * (Wxx + np.transpose(Wxx, (0, 2, 1)))
+            Wxu = np.transpose(Wux, (0, 2, 1))  # control-affine: d^2 F / du^2 = 0
+            # the chain rule through the evaluation point c0 x_k + c1 x_{k+1}
+            blocks = np.zeros((K1, 2 * N + m, 2 * N + m))
+            for a, ca in ((0, c0), (1, c1)):
+                for b, cb in ((0, c0), (1, c1)):
+                    blocks[:, a * N:(a + 1) * N, b * N:(b + 1) * N] = ca * cb * Wxx
+                blocks[:, a * N:(a + 1) * N, 2 * N:] = ca * Wxu
+                blocks[:, 2 * N:, a * N:(a + 1) * N] = ca * Wux
+            blocks *= -(wt * self.h)[:, None, None]
+            out.append(_scatter(var, var, blocks))
+        return out
+
+    def _contact_hessians(self, X, candidates, lam, G, JG) -> np.ndarray:
+        """grad^2 g for every candidate row with lambda != 0 (the others' term lambda grad^2 g
+        vanishes), (nc, N, N), by differences of the penalty's gradient, at every iteration
+        (held over a round, they made Newton converge only linearly).
+
+        The rows of a signed-distance penalty are the nearest pairs in order, so a row is
+        followed to its perturbed value by matching the value (distinct pairs differ far more
+        than one difference step moves them).
+        """
+        N, eps = self.N, self.params.fd_step
+        H = np.zeros((len(candidates), N, N))
+        nonlinear = [i for i, (k, j) in enumerate(candidates)
+                     if lam[i] != 0.0 and not isinstance(self.p.penalties[self.pen_of_row[j]], LinearPenalty)]
+        knots = sorted({candidates[i][0] for i in nonlinear})
+        if not knots:
+            return H
+        Xp = np.repeat(X[knots], N, axis=0)
+        Xp[np.arange(len(knots) * N), np.tile(np.arange(N), len(knots))] += eps
+        Gp, Jp = self._penalties(Xp)
+        pos = {k: i for i, k in enumerate(knots)}
+        for i in nonlinear:
+            k, j = candidates[i]
+            sl = self.pen_slices[self.pen_of_row[j]]
+            rows = slice(pos[k] * N, (pos[k] + 1) * N)
+            match = sl.start + np.argmin(np.abs(Gp[rows, sl] - G[k, j]), axis=1)
+            Hk = (Jp[rows][np.arange(N), match] - JG[k, j][None, :]) / eps  # row e: d grad / d x_e
+            H[i] = 0.5 * (Hk + Hk.T)
+        return H
+
+    def _hessian(self, X, U, y, lam, active, contact_H) -> sp.csr_matrix:
+        y_dyn, y_con, _, y_ball = self._split(y, active)
+        trip = self._dynamics_hessian(X, U, y_dyn)
+        trip.append(_scatter(self.ui, self.ui, 2.0 * self.h[:, None, None] * self.R[None]))
+        for con, k, yc in zip(self.p.constraints, self.p.constraint_knots, y_con):
+            if con.matrix is None:  # a nonlinear pointwise constraint: differences of its Jacobian
+                eps, x = self.params.fd_step, X[k]
+                Hc = np.zeros((self.N, self.N))
+                for e in range(self.N):
+                    d = np.zeros(self.N)
+                    d[e] = eps
+                    Hc[:, e] = (con.evaluate(x + d)[1].T @ yc - con.evaluate(x - d)[1].T @ yc) / (2 * eps)
+                trip.append(_scatter(self.xi[k][None], self.xi[k][None], 0.5 * (Hc + Hc.T)[None]))
+        if active.candidates:
+            kk = np.array([k for k, _ in active.candidates])
+            trip.append(_scatter(self.xi[kk], self.xi[kk], contact_H * lam[:, None, None]))
+        for (k, b), yb in zip(active.balls, y_ball):
+            idx = self.ui[k, list(self.p.system.control_set.balls[b].indices)]
+            trip.append((idx, idx, np.full(idx.size, yb)))
+        return _coo(trip, (self.n, self.n))
+
+    # -- bookkeeping ------------------------------------------------------------------------
+    def _split(self, y: np.ndarray, active: _ActiveSet):
+        K1, N = self.K - 1, self.N
+        y_dyn = y[: K1 * N].reshape(K1, N)
+        row = K1 * N
+        y_con = []
+        for c in self.p.constraints:
+            n = c.num_rows(N)
+            y_con.append(y[row: row + n])
+            row += n
+        nb = len(active.box)
+        return y_dyn, y_con, y[row: row + nb], y[row + nb:]
+
+    def _sigma(self, active: _ActiveSet) -> np.ndarray:
+        """omega w_k per candidate: the hinge's largest multiplier, the scale of lambda."""
+        return np.array([self.omega * self.w[k] for k, _ in active.candidates])
+
+    def _initial_multipliers(self, duals: Optional[Duals], active: _ActiveSet) -> tuple[np.ndarray, np.ndarray]:
+        """y = -Drake's dual of each equality row, lambda = the hinge multiplier (0 for bounds, balls)."""
+        K1, N = self.K - 1, self.N
+        y = np.zeros(K1 * N + self.n_con + len(active.box) + len(active.balls))
+        lam = np.zeros(len(active.candidates))
+        if duals is None:
+            return y, lam
+        y[: K1 * N] = -np.asarray(duals.dynamics).reshape(-1)
+        row = K1 * N
+        for d in duals.constraints:
+            y[row: row + d.size] = -d
+            row += d.size
+        for i, (k, j) in enumerate(active.candidates):
+            lam[i] = max(0.0, duals.penalties[k, j])
+        return y, lam
+
+    def _remap(self, y, lam, old: _ActiveSet, new: _ActiveSet):
+        """Carry the multipliers over to a corrected active set (0 for the rows that join it)."""
+        _, _, y_box, y_ball = self._split(y, old)
+        n_eq = y.size - y_box.size - y_ball.size
+        out = [y[:n_eq]]
+        for rows_old, vals, rows_new in ((old.box, y_box, new.box), (old.balls, y_ball, new.balls)):
+            known = {tuple(r[:2]): v for r, v in zip(rows_old, vals)}
+            out.append(np.array([known.get(tuple(r[:2]), 0.0) for r in rows_new]))
+        known = dict(zip(old.candidates, lam))
+        return np.concatenate(out), np.array([known.get(r, 0.0) for r in new.candidates])
+
+    def initial_active_set(self, X, U, duals: Optional[Duals]) -> _ActiveSet:
+        p, tol = self.p, self.params
+        G, _ = self._penalties(X)
+        near = G > -tol.contact_band
+        if duals is not None and duals.penalties.size:
+            near |= duals.penalties > tol.contact_tolerance * self.omega * self.w[:, None]
+        near[0] = False  # x_0 is fixed
+        candidates = [(int(k), int(j)) for k, j in zip(*np.nonzero(near))]
+        cs = p.system.control_set
+        box = []
+        for bound in (cs.lower, cs.upper):
+            close = np.abs(U - bound[None, :]) <= tol.bound_tolerance * np.maximum(1.0, np.abs(bound))[None, :]
+            box += [(int(k), int(i), float(bound[i])) for k, i in zip(*np.nonzero(close & np.isfinite(bound)[None, :]))]
+        balls = []
+        for b, ball in enumerate(cs.balls):
+            norms = np.linalg.norm(U[:, list(ball.indices)], axis=1)
+            balls += [(int(k), b) for k in np.nonzero(norms >= ball.radius * (1.0 - tol.bound_tolerance))[0]]
+        return _ActiveSet(candidates, box, balls)
+
+    def _unpack(self, z: np.ndarray):
+        X = np.vstack([self.p.x0[None, :], z[: self.nx].reshape(self.K - 1, self.N)])
+        return X, z[self.nx:].reshape(self.K - 1, self.m)
+
+    # -- the method -------------------------------------------------------------------------
+    def _F(self, ev, y, lam, sigma):
+        c, A, gc, Gc, grad, _, _ = ev
+        phi, d_nu, d_g = fischer_burmeister(lam / sigma, gc) if lam.size else (np.zeros(0),) * 3
+        F = np.concatenate([(grad + A.T @ y + Gc.T @ lam) / max(1.0, float(np.max(np.abs(grad)))), c, phi])
+        return F, d_nu, d_g
+
+    def _round(self, X, U, y, lam, active, report: NewtonReport):
+        """Semi-smooth Newton iterations with the bounds and balls held; returns (converged, X, U, y, lam, G, msg)."""
+        sigma = self._sigma(active)
+        z = np.concatenate([X[1:].reshape(-1), U.reshape(-1)])
+        ev = self._evaluate(X, U, active)
+        F, dnu, dg = self._F(ev, y, lam, sigma)
+        res = float(np.max(np.abs(F)))
+        first = res
+        if res > self.params.start_residual and not report.residuals:
+            report.screened = True
+            return False, X, U, y, lam, ev[5], f"residual {res:.1e} at the iterate > start_residual"
+        report.residuals.append(res)
+        n, ne, nc = self.n, y.size, lam.size
+        for it in range(self.params.max_iterations):
+            if res <= self.params.tolerance:
+                return True, X, U, y, lam, ev[5], f"residual {res:.1e}"
+            c, A, gc, Gc, grad, _, _ = ev
+            scale = max(1.0, float(np.max(np.abs(grad))))
+            H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5], ev[6]))
+            J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale],
+                         [A, None, None],
+                         [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma) if nc else None]], format="csc")
+            try:
+                d = spla.splu(J).solve(-F)
+            except RuntimeError as exc:  # a singular Jacobian: dependent rows
+                return False, X, U, y, lam, ev[5], f"singular Newton matrix ({exc})"
+            if not np.isfinite(d).all():
+                return False, X, U, y, lam, ev[5], "non-finite Newton step"
+            dz, dy, dl = d[:n], d[n:n + ne], d[n + ne:]
+            norm0 = float(F @ F)
+            for alpha in (1.0, 0.5, 0.25, 0.125):
+                Xn, Un = self._unpack(z + alpha * dz)
+                evn = self._evaluate(Xn, Un, active)
+                Fn, dnun, dgn = self._F(evn, y + alpha * dy, lam + alpha * dl, sigma)
+                if np.isfinite(Fn).all() and float(Fn @ Fn) <= (1.0 - 1e-4 * alpha) * norm0:
+                    break
+            else:
+                return False, X, U, y, lam, ev[5], f"no decrease of the residual ({res:.1e})"
+            z, y, lam = z + alpha * dz, y + alpha * dy, lam + alpha * dl
+            X, U, ev, F, dnu, dg = Xn, Un, evn, Fn, dnun, dgn
+            res = float(np.max(np.abs(F)))
+            report.iterations += 1
+            report.residuals.append(res)
+            hist = report.residuals
+            if it >= 1 and res > 0.5 * hist[-3]:
+                # not halving over two iterations: outside Newton's fast basin, stop paying for it
+                return False, X, U, y, lam, ev[5], f"residual {first:.1e} -> {res:.1e} in {it + 1} iterations"
+        if res <= self.params.tolerance:
+            return True, X, U, y, lam, ev[5], f"residual {res:.1e}"
+        return False, X, U, y, lam, ev[5], f"residual {res:.1e} after {self.params.max_iterations} iterations"
+
+    def _corrections(self, X, U, y, lam, G, active: _ActiveSet) -> tuple[_ActiveSet, str]:
+        """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""
+        _, _, y_box, y_ball = self._split(y, active)
+        tol = 1e-9
+        sigma = self._sigma(active)
+        if lam.size and np.any(lam > sigma * (1.0 + 1e-6)):
+            i = int(np.argmax(lam / sigma))
+            return active, (f"FAIL:contact multiplier {lam[i]:.3g} > omega w_k = {sigma[i]:.3g} at knot "
+                            f"{active.candidates[i][0]} (the hinge prefers to penetrate)")
+        notes = []
+        candidates = list(active.candidates)
+        known = set(candidates)
+        if G.size:
+            ks, js = np.nonzero(G[1:] > tol)
+            new = [(int(k) + 1, int(j)) for k, j in zip(ks, js) if (int(k) + 1, int(j)) not in known]
+            if new:
+                candidates += new
+                notes.append(f"{len(new)} violated rows became candidates")
+        # bounds (c = u - bound): u = upper has y >= 0, u = lower has y <= 0; balls have y >= 0
+        cs = self.p.system.control_set
+        box = [(k, i, b) for (k, i, b), yb in zip(active.box, y_box) if (yb >= -tol if b == cs.upper[i] else yb <= tol)]
+        if len(box) < len(active.box):
+            notes.append(f"{len(active.box) - len(box)} bounds released")
+        held = {(k, i) for k, i, _ in box}
+        for bound, outside in ((cs.upper, U > cs.upper[None, :] + tol), (cs.lower, U < cs.lower[None, :] - tol)):
+            for k, i in zip(*np.nonzero(outside)):
+                if (int(k), int(i)) not in held:
+                    box.append((int(k), int(i), float(bound[i])))
+                    notes.append("a bound became active")
+        balls = [kb for kb, yb in zip(active.balls, y_ball) if yb >= -tol]
+        if len(balls) < len(active.balls):
+            notes.append(f"{len(active.balls) - len(balls)} balls released")
+        held_b = set(balls)
+        for b, ball in enumerate(cs.balls):
+            norms = np.linalg.norm(U[:, list(ball.indices)], axis=1)
+            for k in np.nonzero(norms > ball.radius * (1.0 + tol))[0]:
+                if (int(k), b) not in held_b:
+                    balls.append((int(k), b))
+                    notes.append("a ball became active")
+        return _ActiveSet(candidates, box, balls), "; ".join(notes)
+
+    def run(self, X: np.ndarray, U: np.ndarray, duals: Optional[Duals], last_step: float, scp_cost: float,
+            scp_iteration: int = 0) -> NewtonReport:
+        start = time.perf_counter()
+        report = NewtonReport(False, "", scp_iteration)
+        why = self.unsupported()
+        if why:
+            report.message = why
+            return report
+        X0, U0 = X, U
+        active = self.initial_active_set(X, U, duals)
+        y, lam = self._initial_multipliers(duals, active)
+        for rnd in range(self.params.rounds):
+            ok, X, U, y, lam, G, msg = self._round(X, U, y, lam, active, report)
+            if not ok:
+                report.message = f"round {rnd + 1}: {msg}"
+                break
+            new_active, note = self._corrections(X, U, y, lam, G, active)
+            if note.startswith("FAIL:"):
+                report.message = note[5:]
+                break
+            if not note:
+                report.message = msg
+                report.success = True
+                break
+            y, lam = self._remap(y, lam, active, new_active)
+            active = new_active
+            report.message = f"active set still changing after {self.params.rounds} rounds ({note})"
+        report.candidates = len(active.candidates)
+        report.contacts = int(np.sum(lam > 0.0)) if lam.size else 0
+        report.wall_time = time.perf_counter() - start
+        if not report.success:
+            return report
+        distance = max(float(np.max(np.abs(X - X0))) / max(1.0, float(np.max(np.abs(X0)))),
+                       float(np.max(np.abs(U - U0))) / max(1.0, float(np.max(np.abs(U0)))))
+        report.cost = float(np.einsum("k,ki,ij,kj->", self.h, U, self.R, U))
+        if distance > self.params.max_distance * max(last_step, 1e-12):
+            report.success = False
+            report.message = (f"moved {distance:.2e} from the iterate, more than {self.params.max_distance:g} x "
+                              f"the last step {last_step:.2e}")
+            return report
+        if report.cost > scp_cost * (1.0 + 1e-4) + 1e-12:
+            report.success = False
+            report.message = f"cost {report.cost:.8g} above the SCP iterate's {scp_cost:.8g}"
+            return report
+        report.states, report.controls = X, U
+        report.duals = self._duals(X, U, y, lam, active)
+        report.wall_time = time.perf_counter() - start
+        return report
+
+    def _duals(self, X, U, y, lam, active) -> Duals:
+        """The KKT multipliers in the LEOCP's convention (Drake's dual of an equality row is -y)."""
+        y_dyn, y_con, _, _ = self._split(y, active)
+        lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h)
+        initial = lin.jac_x0[0].T @ y_dyn[0]  # dJ*/dx0 = -(multiplier of x_0 - x0), from stationarity in x_0
+        pen = np.zeros((self.K, int(sum(int(p.num_rows) for p in self.p.penalties))))
+        for (k, j), v in zip(active.candidates, lam):
+            pen[k, j] = max(0.0, v)
+        return Duals(-y_dyn.copy(), initial, [-c.copy() for c in y_con], pen)
+
+
+def kkt_newton(problem: Problem, X: np.ndarray, U: np.ndarray, duals: Optional[Duals], omega: float,
+               params: Optional[NewtonParameters] = None, last_step: float = 1.0, scp_cost: float = np.inf,
+               scp_iteration: int = 0) -> NewtonReport:
+    """One attempt of the KKT Newton finish from the SCP iterate (X, U) and its LEOCP duals."""
+    return KktNewton(problem, omega, params or NewtonParameters()).run(X, U, duals, last_step, scp_cost, scp_iteration)

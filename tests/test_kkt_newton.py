@@ -1,0 +1,109 @@
+"""The KKT Newton finish: it lands where SCP converges, its derivatives match differences, its duals
+match the LEOCP's, its answers validate in the Simulator, and a failing attempt falls back to SCP."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from escp_drake import GustoParameters, Status, solve
+from escp_drake.examples import attitude_slew, torus_arm
+from escp_drake.kkt_newton import KktNewton, NewtonParameters
+from escp_drake.systems.spacecraft import spacecraft_problem
+from escp_drake.validation import validate
+
+PLAIN = GustoParameters(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail
+
+
+def _spacecraft():
+    return spacecraft_problem(seed=1)[0]
+
+
+@pytest.mark.parametrize("make", [lambda: torus_arm(seed=0), lambda: attitude_slew(seed=0), _spacecraft],
+                         ids=["torus T^7", "attitude S^3 x R^3", "spacecraft among obstacles"])
+def test_newton_lands_where_scp_converges_in_fewer_iterations(make):
+    problem = make()
+    plain = solve(problem, PLAIN)
+    fast = solve(problem)
+    assert plain.converged and fast.converged and fast.finished_by == "newton", fast.message
+    assert fast.iterations < plain.iterations
+    scale = max(1.0, float(np.abs(plain.states).max()))
+    assert np.abs(fast.states - plain.states).max() < 1e-6 * scale
+    assert abs(fast.cost - plain.cost) <= 1e-8 * plain.cost
+    assert fast.dynamics_error < 1e-13 and fast.manifold_error < 1e-11
+    assert max(fast.constraint_errors) < 1e-12
+    assert "newton" in fast.phase_times() and fast.newton[-1].success
+
+
+def test_newton_jacobian_matches_central_differences_among_obstacles():
+    """J_F v against (F(w + eps v) - F(w - eps v)) / 2 eps, with contact candidates and active balls."""
+    problem = _spacecraft()
+    r = solve(problem, GustoParameters(newton=None, max_iterations=6))
+    kn = KktNewton(problem, r.omega, NewtonParameters())
+    act = kn.initial_active_set(r.states, r.controls, r.duals)
+    assert act.candidates  # the instance rides an obstacle
+    y, lam = kn._initial_multipliers(r.duals, act)
+    lam = lam + 1e-3  # every candidate's Hessian term in play
+    sigma = kn._sigma(act)
+    z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
+    ev = kn._evaluate(r.states, r.controls, act)
+    F, dnu, dg = kn._F(ev, y, lam, sigma)
+    c, A, gc, Gc, grad, G, JG = ev
+    scale = max(1.0, float(np.abs(grad).max()))
+    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, G, JG))
+    J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale], [A, None, None],
+                 [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma)]], format="csr")
+    v = np.random.default_rng(0).standard_normal(J.shape[0])
+    n, ny = kn.n, y.size
+
+    def F_at(w):
+        X, U = kn._unpack(z + w[:n])
+        return kn._F(kn._evaluate(X, U, act), y + w[n:n + ny], lam + w[n + ny:], sigma)[0]
+
+    eps = 1e-6
+    fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
+    Jv = J @ v
+    assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
+
+
+def test_newton_duals_match_the_converged_leocp_duals():
+    problem = attitude_slew(seed=0)
+    plain = solve(problem, PLAIN)
+    fast = solve(problem)
+    d0, d1 = plain.duals, fast.duals
+    assert np.abs(d1.dynamics - d0.dynamics).max() < 1e-5 * np.abs(d0.dynamics).max()
+    assert np.abs(d1.initial - d0.initial).max() < 1e-5 * np.abs(d0.initial).max()
+    for a, b in zip(d1.constraints, d0.constraints):
+        assert np.abs(a - b).max() < 1e-5 * np.abs(b).max()
+
+
+def test_newton_answer_among_obstacles_is_a_kkt_point_and_validates():
+    problem, flyer = spacecraft_problem(seed=1)
+    result = solve(problem)
+    assert result.finished_by == "newton", result.message
+    lam = result.duals.penalties
+    assert (lam >= 0).all() and (lam <= result.omega * problem.knot_weights[:, None] * (1 + 1e-6)).all()
+    assert lam.max() > 0  # a contact carries the hinge's multiplier
+    report = validate(problem, result, flyer)
+    assert report.passed, report.failures
+    assert report.min_signed_distance >= 0.0 and result.penalty < 1e-9
+
+
+def test_a_failing_newton_falls_back_to_scp():
+    problem = attitude_slew(seed=0)
+    never = NewtonParameters(tolerance=1e-300, max_iterations=1, max_attempts=1)
+    result = solve(problem, GustoParameters(newton=never))
+    assert result.status is Status.CONVERGED and result.finished_by == "scp"
+    assert len([r for r in result.newton if not r.screened]) == 1 and not any(r.success for r in result.newton)
+    plain = solve(problem, GustoParameters(newton=None))
+    assert abs(result.cost - plain.cost) < 1e-12 * plain.cost and result.iterations == plain.iterations
+
+
+def test_newton_bad_input_is_rejected_before_any_work():
+    with pytest.raises(ValueError, match="newton.trigger_step"):
+        NewtonParameters(trigger_step=0.0)
+    with pytest.raises(ValueError, match="newton.max_iterations"):
+        NewtonParameters(max_iterations=0)
+    with pytest.raises(ValueError, match="newton.settled"):
+        NewtonParameters(settled=-1)
+    with pytest.raises(ValueError, match="parameters.newton"):
+        GustoParameters(newton="yes")
