@@ -217,7 +217,8 @@ class KktNewton:
         return np.concatenate([q[0] for q in parts], axis=1), np.concatenate([q[1] for q in parts], axis=1)
 
     def _evaluate(self, X, U, active: _ActiveSet):
-        """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz, grad J, all penalty values."""
+        """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz, grad J, and the penalty
+        values and gradients at the candidates' knots (-inf and 0 elsewhere)."""
         p, N = self.p, self.N
         lin = discretization.linearize(p.system, p.discretization, X, U, self.h)
         K1 = self.K - 1
@@ -243,7 +244,13 @@ class KktNewton:
             c.append(np.array([0.5 * (U[k, idx] @ U[k, idx] - ball.radius**2)]))
             row += 1
         A = _coo(blocks, (row, self.n))
-        G, JG = self._penalties(X)
+        # the rows that enter F are the candidates': evaluate the penalties at their knots only
+        # (on the arm, signed distances at every knot were a third of an attempt's time)
+        G = np.full((self.K, len(self.pen_of_row)), -np.inf)
+        JG = np.zeros((self.K, len(self.pen_of_row), N))
+        knots = sorted({k for k, _ in active.candidates})
+        if knots:
+            G[knots], JG[knots] = self._penalties(X[knots])
         nc = len(active.candidates)
         if nc:
             kk, jj = (np.array(v) for v in zip(*active.candidates))
@@ -294,8 +301,8 @@ class KktNewton:
         (held over a round, they made Newton converge only linearly).
 
         The rows of a signed-distance penalty are the nearest pairs in order, so a row is
-        followed to its perturbed value by matching the value (distinct pairs differ far more
-        than one difference step moves them).
+        followed to its perturbed self by matching its gradient and value (distinct pairs
+        differ far more than one difference step moves them).
         """
         N, eps = self.N, self.params.fd_step
         H = np.zeros((len(candidates), N, N))
@@ -312,7 +319,10 @@ class KktNewton:
             k, j = candidates[i]
             sl = self.pen_slices[self.pen_of_row[j]]
             rows = slice(pos[k] * N, (pos[k] + 1) * N)
-            match = sl.start + np.argmin(np.abs(Gp[rows, sl] - G[k, j]), axis=1)
+            # the same pair has nearly the same gradient; two pairs in contact at one knot share
+            # the value g = 0, so matching by value alone mixed them up (a Hessian of 1e3 on the arm)
+            match = sl.start + np.argmin(np.abs(Jp[rows, sl] - JG[k, j][None, None, :]).sum(axis=2)
+                                         + np.abs(Gp[rows, sl] - G[k, j]), axis=1)
             Hk = (Jp[rows][np.arange(N), match] - JG[k, j][None, :]) / eps  # row e: d grad / d x_e
             H[i] = 0.5 * (Hk + Hk.T)
         return H
@@ -413,7 +423,7 @@ class KktNewton:
         return F, d_nu, d_g
 
     def _round(self, X, U, y, lam, active, report: NewtonReport):
-        """Semi-smooth Newton iterations with the bounds and balls held; returns (converged, X, U, y, lam, G, msg)."""
+        """Semi-smooth Newton iterations with the bounds and balls held; returns (converged, X, U, y, lam, msg)."""
         sigma = self._sigma(active)
         z = np.concatenate([X[1:].reshape(-1), U.reshape(-1)])
         ev = self._evaluate(X, U, active)
@@ -422,12 +432,12 @@ class KktNewton:
         first = res
         if res > self.params.start_residual and not report.residuals:
             report.screened = True
-            return False, X, U, y, lam, ev[5], f"residual {res:.1e} at the iterate > start_residual"
+            return False, X, U, y, lam, f"residual {res:.1e} at the iterate > start_residual"
         report.residuals.append(res)
         n, ne, nc = self.n, y.size, lam.size
         for it in range(self.params.max_iterations):
             if res <= self.params.tolerance:
-                return True, X, U, y, lam, ev[5], f"residual {res:.1e}"
+                return True, X, U, y, lam, f"residual {res:.1e}"
             c, A, gc, Gc, grad, _, _ = ev
             scale = max(1.0, float(np.max(np.abs(grad))))
             H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5], ev[6]))
@@ -437,9 +447,9 @@ class KktNewton:
             try:
                 d = spla.splu(J).solve(-F)
             except RuntimeError as exc:  # a singular Jacobian: dependent rows
-                return False, X, U, y, lam, ev[5], f"singular Newton matrix ({exc})"
+                return False, X, U, y, lam, f"singular Newton matrix ({exc})"
             if not np.isfinite(d).all():
-                return False, X, U, y, lam, ev[5], "non-finite Newton step"
+                return False, X, U, y, lam, "non-finite Newton step"
             dz, dy, dl = d[:n], d[n:n + ne], d[n + ne:]
             norm0 = float(F @ F)
             for alpha in (1.0, 0.5, 0.25, 0.125):
@@ -449,7 +459,7 @@ class KktNewton:
                 if np.isfinite(Fn).all() and float(Fn @ Fn) <= (1.0 - 1e-4 * alpha) * norm0:
                     break
             else:
-                return False, X, U, y, lam, ev[5], f"no decrease of the residual ({res:.1e})"
+                return False, X, U, y, lam, f"no decrease of the residual ({res:.1e})"
             z, y, lam = z + alpha * dz, y + alpha * dy, lam + alpha * dl
             X, U, ev, F, dnu, dg = Xn, Un, evn, Fn, dnun, dgn
             res = float(np.max(np.abs(F)))
@@ -458,10 +468,10 @@ class KktNewton:
             hist = report.residuals
             if it >= 1 and res > 0.5 * hist[-3]:
                 # not halving over two iterations: outside Newton's fast basin, stop paying for it
-                return False, X, U, y, lam, ev[5], f"residual {first:.1e} -> {res:.1e} in {it + 1} iterations"
+                return False, X, U, y, lam, f"residual {first:.1e} -> {res:.1e} in {it + 1} iterations"
         if res <= self.params.tolerance:
-            return True, X, U, y, lam, ev[5], f"residual {res:.1e}"
-        return False, X, U, y, lam, ev[5], f"residual {res:.1e} after {self.params.max_iterations} iterations"
+            return True, X, U, y, lam, f"residual {res:.1e}"
+        return False, X, U, y, lam, f"residual {res:.1e} after {self.params.max_iterations} iterations"
 
     def _corrections(self, X, U, y, lam, G, active: _ActiveSet) -> tuple[_ActiveSet, str]:
         """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""
@@ -516,11 +526,11 @@ class KktNewton:
         active = self.initial_active_set(X, U, duals)
         y, lam = self._initial_multipliers(duals, active)
         for rnd in range(self.params.rounds):
-            ok, X, U, y, lam, G, msg = self._round(X, U, y, lam, active, report)
+            ok, X, U, y, lam, msg = self._round(X, U, y, lam, active, report)
             if not ok:
                 report.message = f"round {rnd + 1}: {msg}"
                 break
-            new_active, note = self._corrections(X, U, y, lam, G, active)
+            new_active, note = self._corrections(X, U, y, lam, self._penalties(X)[0], active)
             if note.startswith("FAIL:"):
                 report.message = note[5:]
                 break

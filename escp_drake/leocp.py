@@ -4,8 +4,9 @@ Built once per solve; every SCP iteration writes new coefficients into the same 
 (``Binding.evaluator().UpdateCoefficients``) instead of making a new program.
 
 Decision variables: states X (K, N), controls U (K-1, m) held over each interval, slacks S
-(K, P) of the P penalised constraint rows per knot, and (penalty trust region) slacks T
-(K-1,) of the trust-region hinge at knots 1..K-1.
+of the penalised constraint rows that can matter (escp_drake/penalty_rows.py screens the
+K x P rows, exactly), and (penalty trust region) slacks T (K-1,) of the trust-region hinge at
+knots 1..K-1.
 
     minimise   sum_k h_k (u_k' R u_k + linearised u_k . F0u(x_k))
              + sum_k w_k (linearised G_a(x_k) + omega sum_j S_kj)          (ref:Cost_k)
@@ -34,6 +35,7 @@ from pydrake.solvers import MathematicalProgram
 
 from .control_set import add_control_set
 from .discretization import Linearization
+from .penalty_rows import PenaltyRowPool
 from .problem import Problem
 from .solvers import ConvexSolver, failure_message
 
@@ -166,9 +168,8 @@ class LeocpBuilder:
         self.prog = prog
         self.X = prog.NewContinuousVariables(K, N, "x")
         self.U = prog.NewContinuousVariables(K - 1, m, "u")
-        self.S = prog.NewContinuousVariables(K, self.P, "s") if self.P else np.zeros((K, 0), dtype=object)
         self.T = prog.NewContinuousVariables(K - 1, "t") if trust_region == "penalty" else np.zeros(0, dtype=object)
-        self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1), self.S.reshape(-1), self.T])
+        self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1), self.T])
         idx = prog.FindDecisionVariableIndices(self.all_vars)
         nx, nu = K * N, (K - 1) * m
         self._ix, self._iu = np.asarray(idx[:nx]), np.asarray(idx[nx : nx + nu])
@@ -193,21 +194,8 @@ class LeocpBuilder:
         self.linear_cost = self.prog.AddLinearCost(np.zeros(self.all_vars.size), 0.0, self.all_vars)
 
     def _add_penalty_rows(self) -> None:
-        K, N, P = self.K, self.N, self.P
-        if not P:
-            self.penalty_rows = None
-            return
-        self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.S.reshape(-1))
-        r = np.arange(K * P)
-        k_of_row = r // P
-        rows = np.concatenate([np.repeat(r, N), r])
-        cols = np.concatenate([(k_of_row[:, None] * N + np.arange(N)[None, :]).reshape(-1), K * N + r])
-        self._pen_sparse = _BlockSparse(rows, cols, (K * P, K * N + K * P))
-        self._pen_slack_vals = -np.ones(K * P)
-        A0 = self._pen_sparse.matrix(np.concatenate([np.zeros(K * P * N), self._pen_slack_vals]))
-        self.penalty_rows = self.prog.AddLinearConstraint(
-            A0, np.full(K * P, -np.inf), np.zeros(K * P), np.concatenate([self.X.reshape(-1), self.S.reshape(-1)])
-        )
+        self.penalty_rows = PenaltyRowPool(self.prog, self.X, self.P, self.w) if self.P else None
+        self._lin, self._omega = None, 0.0
 
     def _add_trust_region(self) -> None:
         N = self.N
@@ -255,21 +243,17 @@ class LeocpBuilder:
             binding.evaluator().UpdateCoefficients(J, J @ Xr[k] - g)
 
         if self.P:
-            Jp = lin.penalty_jacobians
-            ub = np.einsum("kpn,kn->kp", Jp, Xr) - lin.penalty_values
-            A = self._pen_sparse.matrix(np.concatenate([Jp.reshape(-1), self._pen_slack_vals]))
-            self.penalty_rows.evaluator().UpdateCoefficients(A, np.full(K * self.P, -np.inf), ub.reshape(-1))
+            pool = self.penalty_rows
+            pool.write(lin.penalty_values, lin.penalty_jacobians, Xr, omega, pool.select(lin.penalty_values))
+            self._lin, self._omega = lin, omega
 
         c = np.zeros(self.all_vars.size)
         cx = self.w[:, None] * lin.state_cost_grad
         cx[:-1] += self.h[:, None] * np.einsum("kmn,km->kn", lin.f0u_jac[:-1], Ur)
         c[: K * N] = cx.reshape(-1)
         c[K * N : K * N + (K - 1) * m] = (self.h[:, None] * lin.f0u[:-1]).reshape(-1)
-        off = K * N + (K - 1) * m
-        if self.P:
-            c[off : off + K * self.P] = omega * np.repeat(self.w, self.P)
         if self.trust_region == "penalty":
-            c[off + K * self.P :] = tr_weight * self.w[1:]
+            c[K * N + (K - 1) * m :] = tr_weight * self.w[1:]
         self.linear_cost.evaluator().UpdateCoefficients(c)
 
         self._update_trust_region(Xr, delta)
@@ -289,15 +273,27 @@ class LeocpBuilder:
                 binding.evaluator().UpdateCoefficients(2.0 * c * eye, -2.0 * c * Xr[k], c * float(Xr[k] @ Xr[k]), True)
 
     def solve(self) -> LeocpSolution:
-        result = self.solver.solver.Solve(self.prog, None, self.solver.options)
+        """Solve the LEOCP; with screened penalty rows (penalty_rows.py), again with every
+        left-out row that the solution does not keep strictly negative, until none is left."""
         K, N, m = self.K, self.N, self.m
-        if not result.is_success():
-            return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
-        z = result.get_x_val()
-        X = z[self._ix].reshape(K, N)
-        U = z[self._iu].reshape(K - 1, m)
-        if not (np.isfinite(X).all() and np.isfinite(U).all()):
-            return LeocpSolution(False, "solver returned non-finite values", X, U, np.nan, result)
+        pool, lin = self.penalty_rows, self._lin
+        for screening_round in range(4):
+            result = self.solver.solver.Solve(self.prog, None, self.solver.options)
+            if not result.is_success():
+                return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
+            z = result.get_x_val()
+            X = z[self._ix].reshape(K, N)
+            U = z[self._iu].reshape(K - 1, m)
+            if not (np.isfinite(X).all() and np.isfinite(U).all()):
+                return LeocpSolution(False, "solver returned non-finite values", X, U, np.nan, result)
+            if pool is None or lin is None:
+                break
+            missing = pool.missing(lin.penalty_values, lin.penalty_jacobians, lin.X, X)
+            if not missing.size:
+                break
+            # after three rounds every row goes in, which ends the loop for certain
+            rows = np.arange(K * self.P) if screening_round == 2 else np.concatenate([pool.rows, missing])
+            pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, rows)
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
@@ -305,8 +301,7 @@ class LeocpBuilder:
         ini = np.asarray(result.GetDualSolution(self.initial)).reshape(-1)
         cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in self.constraints]
         if self.P:
-            # Drake's dual of an active upper bound is <= 0; the multiplier of the hinge row is its negative
-            pen = -np.asarray(result.GetDualSolution(self.penalty_rows)).reshape(self.K, self.P)
+            pen = self.penalty_rows.multipliers(result)  # minus Drake's dual of each row's upper bound
         else:
             pen = np.zeros((self.K, 0))
         return dyn, ini, cons, pen

@@ -1,0 +1,33 @@
+"""Screened penalty rows (escp_drake/penalty_rows.py): the LEOCP's solution is the one with every row."""
+
+import numpy as np
+import pytest
+
+from escp_drake import GustoParameters
+from escp_drake.gusto import GustoSolver
+from escp_drake.systems.spacecraft import spacecraft_problem
+
+
+def _run(problem, screen, iterations=4):
+    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=iterations))
+    solver.builder.penalty_rows.screen = screen
+    return solver.solve(), solver.builder.penalty_rows
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return spacecraft_problem(seed=1)[0]
+
+
+@pytest.mark.parametrize("screen", [0.05, 1e-9], ids=["default screen", "nearly every row left out"])
+def test_screened_rows_give_the_solution_with_every_row(problem, screen):
+    full, pool_full = _run(problem, np.inf)
+    assert pool_full.rows.size == problem.num_knots * pool_full.P  # screen inf: every row in the pool
+    screened, pool = _run(problem, screen)
+    assert pool.rows.size < pool_full.rows.size
+    assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
+    assert np.abs(screened.states - full.states).max() < 1e-6
+    for a, b in zip(screened.history, full.history):
+        assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
+    # the hinge multipliers of the rows left out are zero, and those of the rows in agree
+    assert np.abs(screened.duals.penalties - full.duals.penalties).max() < 1e-5 * max(1.0, full.duals.penalties.max())
