@@ -131,18 +131,25 @@ class SignedDistancePenalty:
             raise ValueError(f"penalty {self.name!r}: num_rows must be >= 1, got {self.num_rows!r}")
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.evaluate_labelled(X)[:2]
+
+    def evaluate_labelled(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+        """``evaluate``, and each row's geometry pair per knot (None for an unused row): the
+        rows are the nearest pairs in order, so a row's pair may change between states."""
         K, N = X.shape
         P = self.num_rows
         Q = self.positions(X)
         dQ = self.positions_jacobian(X)
         G = np.full((K, P), self.margin - self.cutoff)
         J = np.zeros((K, P, N))
+        labels = []
         for k in range(K):
-            dist, grad, _ = self.model.signed_distances(Q[k], self.cutoff, nearest=P)
+            dist, grad, pairs = self.model.signed_distances(Q[k], self.cutoff, nearest=P)
             n = dist.size
             G[k, :n] = self.margin - dist
             J[k, :n] = -grad @ dQ[k]
-        return G, J
+            labels.append([(a.get_value(), b.get_value()) for a, b in pairs] + [None] * (P - n))
+        return G, J, labels
 
     def min_distance(self, X: np.ndarray, cutoff: float = 10.0) -> float:
         """The smallest signed distance over the knots of X (any pair, up to ``cutoff``)."""

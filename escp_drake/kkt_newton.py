@@ -195,10 +195,6 @@ class KktNewton:
         self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
         # the scheme's evaluation points of F: (weight on h_k, d point/d x_k, d point/d x_{k+1})
         self.points = [(1.0, 0.5, 0.5)] if problem.discretization == "midpoint" else [(0.5, 1.0, 0.0), (0.5, 0.0, 1.0)]
-        offsets = np.cumsum([0] + [int(pen.num_rows) for pen in problem.penalties])
-        self.pen_slices = [slice(int(a), int(b)) for a, b in zip(offsets[:-1], offsets[1:])]
-        self.pen_of_row = (np.concatenate([np.full(int(pen.num_rows), i) for i, pen in enumerate(problem.penalties)])
-                           if problem.penalties else np.zeros(0, dtype=int))
         self.n_con = sum(c.num_rows(N) for c in problem.constraints)
 
     def unsupported(self) -> str:
@@ -210,15 +206,51 @@ class KktNewton:
         return ""
 
     # -- evaluations ------------------------------------------------------------------------
-    def _penalties(self, X: np.ndarray):
-        if not self.p.penalties:
-            return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, self.N))
-        parts = [pen.evaluate(X) for pen in self.p.penalties]
-        return np.concatenate([q[0] for q in parts], axis=1), np.concatenate([q[1] for q in parts], axis=1)
+    def _penalties(self, X: np.ndarray, labelled: bool = False):
+        """Values (K', P) and gradients (K', P, N) of every penalty row at the states X (K', N);
+        with ``labelled``, also each row's label per state: (penalty index, the penalty's own label
+        of the row, e.g. the geometry pair of a signed distance; None for an unused row).
+
+        A signed-distance penalty orders its rows by distance, so row j is not the same pair
+        from one state to the next: two pairs at the margin at one knot swap rows, and the row's
+        gradient jumps. Newton's residual must be a smooth function of the state, so it follows
+        the contact candidates by their labels, not by their row numbers.
+        """
+        K = X.shape[0]
+        Gs, Js, Ls = [np.zeros((K, 0))], [np.zeros((K, 0, self.N))], []
+        for i, pen in enumerate(self.p.penalties):
+            if labelled and hasattr(pen, "evaluate_labelled"):
+                g, J, lab = pen.evaluate_labelled(X)
+                Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
+            else:
+                g, J = pen.evaluate(X)
+                Ls.append([[(i, j) for j in range(g.shape[1])]] * K)
+            Gs.append(g)
+            Js.append(J)
+        G, J = np.concatenate(Gs, axis=1), np.concatenate(Js, axis=1)
+        if not labelled:
+            return G, J
+        return G, J, [sum((L[k] for L in Ls), []) for k in range(K)]
+
+    def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:
+        """Value and gradient (N,) of each candidate (k, label) at X, from the penalties at the
+        candidates' knots only. A candidate whose pair has left the cut-off gets g = -1, gradient 0."""
+        nc = len(candidates)
+        gc, cg = np.full(nc, -1.0), np.zeros((nc, self.N))
+        knots = sorted({k for k, _ in candidates})
+        if not knots:
+            return gc, cg
+        G, J, L = self._penalties(X[knots], labelled=True)
+        col = [{a: c for c, a in enumerate(row) if a is not None} for row in L]
+        pos = {k: i for i, k in enumerate(knots)}
+        for i, (k, label) in enumerate(candidates):
+            c = col[pos[k]].get(label)
+            if c is not None:
+                gc[i], cg[i] = G[pos[k], c], J[pos[k], c]
+        return gc, cg
 
     def _evaluate(self, X, U, active: _ActiveSet):
-        """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz, grad J, and the penalty
-        values and gradients at the candidates' knots (-inf and 0 elsewhere)."""
+        """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz (and its dense rows), grad J."""
         p, N = self.p, self.N
         lin = discretization.linearize(p.system, p.discretization, X, U, self.h)
         K1 = self.K - 1
@@ -246,21 +278,16 @@ class KktNewton:
         A = _coo(blocks, (row, self.n))
         # the rows that enter F are the candidates': evaluate the penalties at their knots only
         # (on the arm, signed distances at every knot were a third of an attempt's time)
-        G = np.full((self.K, len(self.pen_of_row)), -np.inf)
-        JG = np.zeros((self.K, len(self.pen_of_row), N))
-        knots = sorted({k for k, _ in active.candidates})
-        if knots:
-            G[knots], JG[knots] = self._penalties(X[knots])
         nc = len(active.candidates)
+        gc, cg = self._at_candidates(X, active.candidates)
         if nc:
-            kk, jj = (np.array(v) for v in zip(*active.candidates))
-            gc = G[kk, jj]
-            Gc = _coo([_scatter(np.arange(nc)[:, None], self.xi[kk], JG[kk, jj][:, None, :])], (nc, self.n))
+            kk = np.array([k for k, _ in active.candidates])
+            Gc = _coo([_scatter(np.arange(nc)[:, None], self.xi[kk], cg[:, None, :])], (nc, self.n))
         else:
-            gc, Gc = np.zeros(0), sp.csr_matrix((0, self.n))
+            Gc = sp.csr_matrix((0, self.n))
         grad = np.zeros(self.n)
         grad[self.nx:] = (2.0 * self.h[:, None] * (U @ self.R.T)).reshape(-1)
-        return np.concatenate(c), A, gc, Gc, grad, G, JG
+        return np.concatenate(c), A, gc, Gc, grad, cg
 
     def _dynamics_hessian(self, X, U, y_dyn):
         """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (central differences)."""
@@ -295,35 +322,29 @@ class KktNewton:
             out.append(_scatter(var, var, blocks))
         return out
 
-    def _contact_hessians(self, X, candidates, lam, G, JG) -> np.ndarray:
-        """grad^2 g for every candidate row with lambda != 0 (the others' term lambda grad^2 g
-        vanishes), (nc, N, N), by differences of the penalty's gradient, at every iteration
-        (held over a round, they made Newton converge only linearly).
-
-        The rows of a signed-distance penalty are the nearest pairs in order, so a row is
-        followed to its perturbed self by matching its gradient and value (distinct pairs
-        differ far more than one difference step moves them).
-        """
+    def _contact_hessians(self, X, candidates, lam, cg) -> np.ndarray:
+        """grad^2 g for every candidate with lambda != 0 (the others' term lambda grad^2 g vanishes),
+        (nc, N, N), by one-sided differences of its gradient ``cg``, followed by label, at every
+        iteration (held over a round, they made Newton converge only linearly)."""
         N, eps = self.N, self.params.fd_step
         H = np.zeros((len(candidates), N, N))
-        nonlinear = [i for i, (k, j) in enumerate(candidates)
-                     if lam[i] != 0.0 and not isinstance(self.p.penalties[self.pen_of_row[j]], LinearPenalty)]
+        nonlinear = [i for i, (k, label) in enumerate(candidates)
+                     if lam[i] != 0.0 and not isinstance(self.p.penalties[label[0]], LinearPenalty)]
         knots = sorted({candidates[i][0] for i in nonlinear})
         if not knots:
             return H
         Xp = np.repeat(X[knots], N, axis=0)
         Xp[np.arange(len(knots) * N), np.tile(np.arange(N), len(knots))] += eps
-        Gp, Jp = self._penalties(Xp)
+        _, Jp, Lp = self._penalties(Xp, labelled=True)
         pos = {k: i for i, k in enumerate(knots)}
         for i in nonlinear:
-            k, j = candidates[i]
-            sl = self.pen_slices[self.pen_of_row[j]]
-            rows = slice(pos[k] * N, (pos[k] + 1) * N)
-            # the same pair has nearly the same gradient; two pairs in contact at one knot share
-            # the value g = 0, so matching by value alone mixed them up (a Hessian of 1e3 on the arm)
-            match = sl.start + np.argmin(np.abs(Jp[rows, sl] - JG[k, j][None, None, :]).sum(axis=2)
-                                         + np.abs(Gp[rows, sl] - G[k, j]), axis=1)
-            Hk = (Jp[rows][np.arange(N), match] - JG[k, j][None, :]) / eps  # row e: d grad / d x_e
+            k, label = candidates[i]
+            Hk = np.zeros((N, N))
+            for e in range(N):
+                row = pos[k] * N + e
+                c = Lp[row].index(label) if label in Lp[row] else None
+                if c is not None:
+                    Hk[e] = (Jp[row, c] - cg[i]) / eps  # row e: d grad / d x_e
             H[i] = 0.5 * (Hk + Hk.T)
         return H
 
@@ -377,8 +398,9 @@ class KktNewton:
         for d in duals.constraints:
             y[row: row + d.size] = -d
             row += d.size
-        for i, (k, j) in enumerate(active.candidates):
-            lam[i] = max(0.0, duals.penalties[k, j])
+        for i, cand in enumerate(active.candidates):
+            j = self._start_rows.get(cand)
+            lam[i] = 0.0 if j is None else max(0.0, duals.penalties[cand[0], j])
         return y, lam
 
     def _remap(self, y, lam, old: _ActiveSet, new: _ActiveSet):
@@ -394,12 +416,14 @@ class KktNewton:
 
     def initial_active_set(self, X, U, duals: Optional[Duals]) -> _ActiveSet:
         p, tol = self.p, self.params
-        G, _ = self._penalties(X)
+        G, _, labels = self._penalties(X, labelled=True)
         near = G > -tol.contact_band
         if duals is not None and duals.penalties.size:
             near |= duals.penalties > tol.contact_tolerance * self.omega * self.w[:, None]
         near[0] = False  # x_0 is fixed
-        candidates = [(int(k), int(j)) for k, j in zip(*np.nonzero(near))]
+        # candidates are (knot, label); the LEOCP's duals are by row, at the iterate
+        self._start_rows = {(int(k), labels[k][j]): int(j) for k, j in zip(*np.nonzero(near)) if labels[k][j] is not None}
+        candidates = list(self._start_rows)
         cs = p.system.control_set
         box = []
         for bound in (cs.lower, cs.upper):
@@ -417,7 +441,7 @@ class KktNewton:
 
     # -- the method -------------------------------------------------------------------------
     def _F(self, ev, y, lam, sigma):
-        c, A, gc, Gc, grad, _, _ = ev
+        c, A, gc, Gc, grad, _ = ev
         phi, d_nu, d_g = fischer_burmeister(lam / sigma, gc) if lam.size else (np.zeros(0),) * 3
         F = np.concatenate([(grad + A.T @ y + Gc.T @ lam) / max(1.0, float(np.max(np.abs(grad)))), c, phi])
         return F, d_nu, d_g
@@ -438,9 +462,9 @@ class KktNewton:
         for it in range(self.params.max_iterations):
             if res <= self.params.tolerance:
                 return True, X, U, y, lam, f"residual {res:.1e}"
-            c, A, gc, Gc, grad, _, _ = ev
+            c, A, gc, Gc, grad, _ = ev
             scale = max(1.0, float(np.max(np.abs(grad))))
-            H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5], ev[6]))
+            H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5]))
             J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale],
                          [A, None, None],
                          [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma) if nc else None]], format="csc")
@@ -473,7 +497,7 @@ class KktNewton:
             return True, X, U, y, lam, f"residual {res:.1e}"
         return False, X, U, y, lam, f"residual {res:.1e} after {self.params.max_iterations} iterations"
 
-    def _corrections(self, X, U, y, lam, G, active: _ActiveSet) -> tuple[_ActiveSet, str]:
+    def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet) -> tuple[_ActiveSet, str]:
         """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""
         _, _, y_box, y_ball = self._split(y, active)
         tol = 1e-9
@@ -487,7 +511,8 @@ class KktNewton:
         known = set(candidates)
         if G.size:
             ks, js = np.nonzero(G[1:] > tol)
-            new = [(int(k) + 1, int(j)) for k, j in zip(ks, js) if (int(k) + 1, int(j)) not in known]
+            new = [(int(k) + 1, labels[k + 1][j]) for k, j in zip(ks, js)
+                   if labels[k + 1][j] is not None and (int(k) + 1, labels[k + 1][j]) not in known]
             if new:
                 candidates += new
                 notes.append(f"{len(new)} violated rows became candidates")
@@ -530,7 +555,8 @@ class KktNewton:
             if not ok:
                 report.message = f"round {rnd + 1}: {msg}"
                 break
-            new_active, note = self._corrections(X, U, y, lam, self._penalties(X)[0], active)
+            G, _, labels = self._penalties(X, labelled=True)
+            new_active, note = self._corrections(X, U, y, lam, G, labels, active)
             if note.startswith("FAIL:"):
                 report.message = note[5:]
                 break
@@ -559,18 +585,19 @@ class KktNewton:
             report.message = f"cost {report.cost:.8g} above the SCP iterate's {scp_cost:.8g}"
             return report
         report.states, report.controls = X, U
-        report.duals = self._duals(X, U, y, lam, active)
+        report.duals = self._duals(X, U, y, lam, active, labels)
         report.wall_time = time.perf_counter() - start
         return report
 
-    def _duals(self, X, U, y, lam, active) -> Duals:
+    def _duals(self, X, U, y, lam, active, labels) -> Duals:
         """The KKT multipliers in the LEOCP's convention (Drake's dual of an equality row is -y)."""
         y_dyn, y_con, _, _ = self._split(y, active)
         lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h)
         initial = lin.jac_x0[0].T @ y_dyn[0]  # dJ*/dx0 = -(multiplier of x_0 - x0), from stationarity in x_0
         pen = np.zeros((self.K, int(sum(int(p.num_rows) for p in self.p.penalties))))
-        for (k, j), v in zip(active.candidates, lam):
-            pen[k, j] = max(0.0, v)
+        for (k, label), v in zip(active.candidates, lam):
+            if label in labels[k]:
+                pen[k, labels[k].index(label)] = max(0.0, v)
         return Duals(-y_dyn.copy(), initial, [-c.copy() for c in y_con], pen)
 
 

@@ -28,6 +28,7 @@ Users may add their own Drake costs and constraints to ``builder.prog``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 import scipy.sparse as sp
@@ -198,31 +199,41 @@ class LeocpBuilder:
         self._lin, self._omega = None, 0.0
 
     def _add_trust_region(self) -> None:
+        """The trust region's cones, one per knot after the first, each added only while its knot
+        can reach the region's edge (see ``solve``): the cones took half of Clarabel's time."""
         N = self.N
-        self.tr_bindings = []
-        if self.trust_region == "penalty":
-            self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.T)
-            A = np.zeros((N + 2, N + 1))
-            A[0, 0] = 1.0
-            A[2:, 1:] = np.eye(N)
+        self.tr_bindings: dict = {}
+        self.screen_trust_region = True  # False keeps every cone in (the tests compare the two)
+        self._tr_ref: Optional[np.ndarray] = None
+        self._tr_step_sq: Optional[np.ndarray] = None  # ||x_k - x_k^-||^2 of the last solution
+        if self.trust_region in ("penalty", "hard"):
+            if self.trust_region == "penalty":
+                self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.T)
+            penalty = self.trust_region == "penalty"
+            A = np.zeros((N + 2, N + 1 if penalty else N))
+            if penalty:
+                A[0, 0] = 1.0
+            A[2:, -N:] = np.eye(N)
             self._tr_A = np.asfortranarray(A)
-            for k in range(1, self.K):
-                b = np.concatenate([[1.0, 1.0], np.zeros(N)])
-                self.tr_bindings.append(
-                    self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b, np.concatenate([[self.T[k - 1]], self.X[k]]))
-                )
-        elif self.trust_region == "hard":
-            A = np.zeros((N + 2, N))
-            A[2:, :] = np.eye(N)
-            self._tr_A = np.asfortranarray(A)
-            for k in range(1, self.K):
-                b = np.concatenate([[1.0, 1.0], np.zeros(N)])
-                self.tr_bindings.append(self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b, self.X[k]))
+            self._set_cones(range(1, self.K), np.zeros((self.K, N)), 1.0)
         else:
-            for k in range(1, self.K):
-                self.tr_bindings.append(
-                    self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
-                )
+            self.tr_bindings = {k: self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
+                                for k in range(1, self.K)}
+
+    def _set_cones(self, knots, Xr: np.ndarray, delta: float) -> None:
+        """The trust-region cones ||x_k - Xr_k||^2 <= delta (+ T_k) at exactly ``knots``."""
+        knots = set(int(k) for k in knots)
+        for k in [k for k in self.tr_bindings if k not in knots]:
+            self.prog.RemoveConstraint(self.tr_bindings.pop(k))
+        b = np.zeros(self.N + 2)
+        b[0], b[1] = delta, 1.0
+        for k in sorted(knots):
+            b[2:] = -Xr[k]
+            if k in self.tr_bindings:
+                self.tr_bindings[k].evaluator().UpdateCoefficients(self._tr_A, b)
+            else:
+                v = np.concatenate([[self.T[k - 1]], self.X[k]]) if self.trust_region == "penalty" else self.X[k]
+                self.tr_bindings[k] = self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b.copy(), v)
 
     # -- per-iteration update ---------------------------------------------------------------
     def update(self, lin: Linearized, delta: float, omega: float, tr_weight: float) -> None:
@@ -261,22 +272,34 @@ class LeocpBuilder:
     def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
         N = self.N
         if self.trust_region in ("penalty", "hard"):
-            b = np.zeros(N + 2)
-            b[0], b[1] = delta, 1.0
-            for k, binding in enumerate(self.tr_bindings, start=1):
-                b[2:] = -Xr[k]
-                binding.evaluator().UpdateCoefficients(self._tr_A, b)
+            # cones at the knots whose last step came within half the region's radius (all of
+            # them at the first iteration, or when the reference did not move)
+            if self._tr_step_sq is None or not self.screen_trust_region:
+                knots = range(1, self.K)
+            else:
+                knots = np.flatnonzero(self._tr_step_sq >= 0.25 * delta)
+                knots = knots[knots >= 1]
+            self._tr_ref, self._tr_delta = Xr, delta
+            self._set_cones(knots, Xr, delta)
         else:
             eye = np.eye(N)
-            for k, binding in enumerate(self.tr_bindings, start=1):
+            for k, binding in self.tr_bindings.items():
                 c = self.w[k] / delta
                 binding.evaluator().UpdateCoefficients(2.0 * c * eye, -2.0 * c * Xr[k], c * float(Xr[k] @ Xr[k]), True)
 
     def solve(self) -> LeocpSolution:
-        """Solve the LEOCP; with screened penalty rows (penalty_rows.py), again with every
-        left-out row that the solution does not keep strictly negative, until none is left."""
+        """Solve the LEOCP, screened and exact.
+
+        The penalty rows (penalty_rows.py) and the trust-region cones are in the program only
+        where they can matter. After a solve, any left-out row that is not strictly negative at
+        the solution, and any left-out knot that is not strictly inside the region, joins the
+        program, and the LEOCP is solved again, until none is left. Each left-out term is then
+        zero at the solution, with zero subgradient, and non-negative (or, for a hard region,
+        inactive) everywhere, so the solution is the one with every term.
+        """
         K, N, m = self.K, self.N, self.m
         pool, lin = self.penalty_rows, self._lin
+        cones = self.trust_region in ("penalty", "hard") and self._tr_ref is not None
         for screening_round in range(4):
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
             if not result.is_success():
@@ -286,14 +309,24 @@ class LeocpBuilder:
             U = z[self._iu].reshape(K - 1, m)
             if not (np.isfinite(X).all() and np.isfinite(U).all()):
                 return LeocpSolution(False, "solver returned non-finite values", X, U, np.nan, result)
-            if pool is None or lin is None:
+            last = screening_round == 2  # after three rounds every term goes in, which ends the loop for certain
+            again = False
+            if pool is not None and lin is not None:
+                missing = pool.missing(lin.penalty_values, lin.penalty_jacobians, lin.X, X)
+                if missing.size:
+                    rows = np.arange(K * self.P) if last else np.concatenate([pool.rows, missing])
+                    pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, rows)
+                    again = True
+            if cones:
+                step_sq = np.sum((X - self._tr_ref) ** 2, axis=1)
+                out = [k for k in range(1, K) if k not in self.tr_bindings and step_sq[k] >= self._tr_delta * (1.0 - 1e-6)]
+                if out:
+                    self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, self._tr_ref, self._tr_delta)
+                    again = True
+            if not again:
                 break
-            missing = pool.missing(lin.penalty_values, lin.penalty_jacobians, lin.X, X)
-            if not missing.size:
-                break
-            # after three rounds every row goes in, which ends the loop for certain
-            rows = np.arange(K * self.P) if screening_round == 2 else np.concatenate([pool.rows, missing])
-            pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, rows)
+        if cones:
+            self._tr_step_sq = np.sum((X - self._tr_ref) ** 2, axis=1)
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:

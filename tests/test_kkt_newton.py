@@ -47,9 +47,9 @@ def test_newton_jacobian_matches_central_differences_among_obstacles():
     z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
     ev = kn._evaluate(r.states, r.controls, act)
     F, dnu, dg = kn._F(ev, y, lam, sigma)
-    c, A, gc, Gc, grad, G, JG = ev
+    c, A, gc, Gc, grad, cg = ev
     scale = max(1.0, float(np.abs(grad).max()))
-    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, G, JG))
+    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, cg))
     J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale], [A, None, None],
                  [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma)]], format="csr")
     v = np.random.default_rng(0).standard_normal(J.shape[0])

@@ -1,4 +1,5 @@
-"""Screened penalty rows (escp_drake/penalty_rows.py): the LEOCP's solution is the one with every row."""
+"""Screened LEOCP terms: penalty rows (escp_drake/penalty_rows.py) and trust-region cones (leocp.py).
+The solution with them screened is the one with every term in the program."""
 
 import numpy as np
 import pytest
@@ -8,9 +9,10 @@ from escp_drake.gusto import GustoSolver
 from escp_drake.systems.spacecraft import spacecraft_problem
 
 
-def _run(problem, screen, iterations=4):
+def _run(problem, screen, iterations=4, cones=True):
     solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=iterations))
     solver.builder.penalty_rows.screen = screen
+    solver.builder.screen_trust_region = cones
     return solver.solve(), solver.builder.penalty_rows
 
 
@@ -21,7 +23,7 @@ def problem():
 
 @pytest.mark.parametrize("screen", [0.05, 1e-9], ids=["default screen", "nearly every row left out"])
 def test_screened_rows_give_the_solution_with_every_row(problem, screen):
-    full, pool_full = _run(problem, np.inf)
+    full, pool_full = _run(problem, np.inf, cones=False)
     assert pool_full.rows.size == problem.num_knots * pool_full.P  # screen inf: every row in the pool
     screened, pool = _run(problem, screen)
     assert pool.rows.size < pool_full.rows.size
@@ -31,3 +33,14 @@ def test_screened_rows_give_the_solution_with_every_row(problem, screen):
         assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
     # the hinge multipliers of the rows left out are zero, and those of the rows in agree
     assert np.abs(screened.duals.penalties - full.duals.penalties).max() < 1e-5 * max(1.0, full.duals.penalties.max())
+
+
+def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
+    full, _ = _run(problem, np.inf, iterations=8, cones=False)
+    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=8))
+    screened = solver.solve()
+    assert len(solver.builder.tr_bindings) < problem.num_knots - 1  # cones were left out
+    assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
+    assert np.abs(screened.states - full.states).max() < 1e-6
+    for a, b in zip(screened.history, full.history):
+        assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
