@@ -160,7 +160,7 @@ def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
     R = np.broadcast_to(rows[:, :, None], vals.shape).reshape(-1)
     C = np.broadcast_to(cols[:, None, :], vals.shape).reshape(-1)
     V = vals.reshape(-1)
-    keep = (R >= 0) & (C >= 0)
+    keep = (R >= 0) & (C >= 0) & (V != 0.0)  # structural zeros out: the LU's fill depends on them
     return R[keep], C[keep], V[keep]
 
 
@@ -310,6 +310,11 @@ class KktNewton:
                 Wxx[:, :, j] = (gx[0] - gx[1]) / (2.0 * eps)
                 Wux[:, :, j] = (gu[0] - gu[1]) / (2.0 * eps)
             Wxx = 0.5 * (Wxx + np.transpose(Wxx, (0, 2, 1)))
+            # entries at rounding level are zeros of the exact Hessian (the spacecraft's dynamics are
+            # linear in r, v and u): dropped, they keep the Newton matrix sparse
+            floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)
+            Wxx[np.abs(Wxx) < floor] = 0.0
+            Wux[np.abs(Wux) < floor] = 0.0
             Wxu = np.transpose(Wux, (0, 2, 1))  # control-affine: d^2 F / du^2 = 0
             # the chain rule through the evaluation point c0 x_k + c1 x_{k+1}
             blocks = np.zeros((K1, 2 * N + m, 2 * N + m))
@@ -333,20 +338,31 @@ class KktNewton:
         knots = sorted({candidates[i][0] for i in nonlinear})
         if not knots:
             return H
-        Xp = np.repeat(X[knots], N, axis=0)
-        Xp[np.arange(len(knots) * N), np.tile(np.arange(N), len(knots))] += eps
+        coords = self._coordinates(X[knots], {candidates[i][1][0] for i in nonlinear})
+        ne = coords.size
+        Xp = np.repeat(X[knots], ne, axis=0)
+        Xp[np.arange(len(knots) * ne), np.tile(coords, len(knots))] += eps
         _, Jp, Lp = self._penalties(Xp, labelled=True)
         pos = {k: i for i, k in enumerate(knots)}
         for i in nonlinear:
             k, label = candidates[i]
             Hk = np.zeros((N, N))
-            for e in range(N):
-                row = pos[k] * N + e
+            for r, e in enumerate(coords):
+                row = pos[k] * ne + r
                 c = Lp[row].index(label) if label in Lp[row] else None
                 if c is not None:
                     Hk[e] = (Jp[row, c] - cg[i]) / eps  # row e: d grad / d x_e
             H[i] = 0.5 * (Hk + Hk.T)
         return H
+
+    def _coordinates(self, X: np.ndarray, penalties: set) -> np.ndarray:
+        """The state coordinates the given penalties can depend on: for a signed-distance penalty,
+        those its map to the plant's positions reads (the free-flyer's 3 of 13), else all."""
+        used = np.zeros(self.N, dtype=bool)
+        for i in penalties:
+            jac = getattr(self.p.penalties[i], "positions_jacobian", None)
+            used |= np.ones(self.N, dtype=bool) if jac is None else (np.abs(jac(X)) > 0).any(axis=(0, 1))
+        return np.flatnonzero(used)
 
     def _hessian(self, X, U, y, lam, active, contact_H) -> sp.csr_matrix:
         y_dyn, y_con, _, y_ball = self._split(y, active)

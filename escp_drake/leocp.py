@@ -157,6 +157,7 @@ class LeocpBuilder:
                 )
         self.problem = problem
         self.trust_region = trust_region
+        self.solve_count = 0  # convex solves, screening re-solves included
         self.solver = solver
         sys = problem.system
         K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
@@ -197,6 +198,7 @@ class LeocpBuilder:
     def _add_penalty_rows(self) -> None:
         self.penalty_rows = PenaltyRowPool(self.prog, self.X, self.P, self.w) if self.P else None
         self._lin, self._omega = None, 0.0
+        self._last_step: Optional[np.ndarray] = None  # ||x_k - x_k^-|| of the last solution, per knot
 
     def _add_trust_region(self) -> None:
         """The trust region's cones, one per knot after the first, each added only while its knot
@@ -255,7 +257,9 @@ class LeocpBuilder:
 
         if self.P:
             pool = self.penalty_rows
-            pool.write(lin.penalty_values, lin.penalty_jacobians, Xr, omega, pool.select(lin.penalty_values))
+            reach = None if self._last_step is None else 2.0 * self._last_step
+            required, optional = pool.select(lin.penalty_values, lin.penalty_jacobians, reach)
+            pool.write(lin.penalty_values, lin.penalty_jacobians, Xr, omega, required, optional)
             self._lin, self._omega = lin, omega
 
         c = np.zeros(self.all_vars.size)
@@ -302,6 +306,7 @@ class LeocpBuilder:
         cones = self.trust_region in ("penalty", "hard") and self._tr_ref is not None
         for screening_round in range(4):
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
+            self.solve_count += 1
             if not result.is_success():
                 return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
             z = result.get_x_val()
@@ -325,6 +330,8 @@ class LeocpBuilder:
                     again = True
             if not again:
                 break
+        if lin is not None:
+            self._last_step = np.linalg.norm(X - lin.X, axis=1)
         if cones:
             self._tr_step_sq = np.sum((X - self._tr_ref) ** 2, axis=1)
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)

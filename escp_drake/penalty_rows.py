@@ -55,15 +55,33 @@ class PenaltyRowPool:
         self.binding = self.prog.AddLinearConstraint(A, np.full(cap, -np.inf), np.zeros(cap),
                                                      np.concatenate([self.X.reshape(-1), self.slacks]))
 
-    def select(self, values: np.ndarray) -> np.ndarray:
-        """The rows worth solving with at a reference where the rows take ``values`` (K, P)."""
-        return np.flatnonzero(values.reshape(-1) > -self.screen)
+    def select(self, values: np.ndarray, jacobians: np.ndarray, reach: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """The rows worth solving with at a reference where the rows take ``values`` (K, P).
 
-    def write(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, omega: float, rows: np.ndarray) -> None:
-        """Fill the slots with ``rows`` linearised at Xr (values (K, P), jacobians (K, P, N))."""
+        Returns (required, optional): the rows above ``-screen``, and the rows that a step of
+        ``reach[k]`` at their knot can bring there to first order, most likely first. Early
+        steps are long, and without the reach they left out rows that the solution then
+        touched, which cost up to three solves per iteration on the spacecraft. Optional rows
+        only fill free slots, so that the pool grows only for rows that a solution touched
+        (unused slots cost the solver as much as rows).
+        """
+        required = np.flatnonzero(values.reshape(-1) > -self.screen)
+        if reach is None:
+            return required, np.zeros(0, dtype=int)
+        v = (values + reach[:, None] * np.linalg.norm(jacobians, axis=2)).reshape(-1)
+        optional = np.setdiff1d(np.flatnonzero(v > -self.screen), required, assume_unique=True)
+        return required, optional[np.argsort(-v[optional], kind="stable")]
+
+    def write(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, omega: float, rows: np.ndarray,
+              optional: np.ndarray | None = None) -> None:
+        """Fill the slots with ``rows`` (and as many ``optional`` rows as there are free slots),
+        linearised at Xr (values (K, P), jacobians (K, P, N))."""
         rows = np.unique(rows)
         if rows.size > self.capacity:
             self._grow(rows.size)
+        if optional is not None and optional.size and rows.size < self.capacity:
+            rows = np.union1d(rows, optional[: self.capacity - rows.size])
         n, cap, N = rows.size, self.capacity, self.N
         k, j = rows // self.P, rows % self.P
         Jp = jacobians[k, j]
