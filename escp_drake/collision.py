@@ -79,17 +79,29 @@ class CollisionModel:
         if not with_gradient:
             return dist, grad, names
         inspector = qo.inspector()
-        world = self._world
-        kqdot = JacobianWrtVariable.kQDot
         for i, p in enumerate(pairs):
-            n = p.nhat_BA_W
-            frame, R, t = self._frame_of(p.id_A, inspector)
-            if frame is not None:
-                grad[i] = n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_ACa + t, world, world)
-            frame, R, t = self._frame_of(p.id_B, inspector)
-            if frame is not None:
-                grad[i] -= n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_BCb + t, world, world)
+            grad[i] = self._gradient(p, inspector)
         return dist, grad, names
+
+    def _gradient(self, p, inspector) -> np.ndarray:
+        """d phi / dq of one SignedDistancePair at the plant's current positions (the chain rule above)."""
+        plant, ctx, world, kqdot = self.plant, self.plant_context, self._world, JacobianWrtVariable.kQDot
+        grad = np.zeros(plant.num_positions())
+        n = p.nhat_BA_W
+        frame, R, t = self._frame_of(p.id_A, inspector)
+        if frame is not None:
+            grad += n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_ACa + t, world, world)
+        frame, R, t = self._frame_of(p.id_B, inspector)
+        if frame is not None:
+            grad -= n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_BCb + t, world, world)
+        return grad
+
+    def pair_distance(self, q: np.ndarray, pair: tuple) -> tuple[float, np.ndarray]:
+        """Signed distance and d phi / dq of the geometry pair (id_A, id_B) at positions q."""
+        self.plant.SetPositions(self.plant_context, q)
+        qo = self.query()
+        p = qo.ComputeSignedDistancePairClosestPoints(*pair)
+        return p.distance, self._gradient(p, qo.inspector())
 
     def geometry_name(self, geometry_id) -> str:
         return self.query().inspector().GetName(geometry_id)
@@ -148,8 +160,20 @@ class SignedDistancePenalty:
             n = dist.size
             G[k, :n] = self.margin - dist
             J[k, :n] = -grad @ dQ[k]
-            labels.append([(a.get_value(), b.get_value()) for a, b in pairs] + [None] * (P - n))
+            labels.append(list(pairs) + [None] * (P - n))
         return G, J, labels
+
+    def evaluate_pairs(self, X: np.ndarray, pairs: list) -> tuple[np.ndarray, np.ndarray]:
+        """g = margin - phi and dg/dx of the geometry pair ``pairs[i]`` (a label of
+        ``evaluate_labelled``) at each state X[i]: one pair per query, whatever its rank."""
+        Q = self.positions(X)
+        dQ = self.positions_jacobian(X)
+        g = np.empty(X.shape[0])
+        J = np.empty(X.shape)
+        for i, pair in enumerate(pairs):
+            d, grad = self.model.pair_distance(Q[i], pair)
+            g[i], J[i] = self.margin - d, -grad @ dQ[i]
+        return g, J
 
     def min_distance(self, X: np.ndarray, cutoff: float = 10.0) -> float:
         """The smallest signed distance over the knots of X (any pair, up to ``cutoff``)."""

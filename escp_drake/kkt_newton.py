@@ -233,17 +233,27 @@ class KktNewton:
         return G, J, [sum((L[k] for L in Ls), []) for k in range(K)]
 
     def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:
-        """Value and gradient (N,) of each candidate (k, label) at X, from the penalties at the
-        candidates' knots only. A candidate whose pair has left the cut-off gets g = -1, gradient 0."""
+        """Value and gradient (N,) of each candidate (k, label) at X. A penalty with
+        ``evaluate_pairs`` (signed distances) answers for each candidate's own pair; any other is
+        evaluated at the candidates' knots, where a candidate whose row has gone gets g = -1, 0."""
         nc = len(candidates)
         gc, cg = np.full(nc, -1.0), np.zeros((nc, self.N))
-        knots = sorted({k for k, _ in candidates})
+        rest = []
+        for pen_index, pen in enumerate(self.p.penalties):
+            members = [i for i, (_, label) in enumerate(candidates) if label[0] == pen_index]
+            if members and hasattr(pen, "evaluate_pairs"):
+                gc[members], cg[members] = pen.evaluate_pairs(X[[candidates[i][0] for i in members]],
+                                                              [candidates[i][1][1] for i in members])
+            else:
+                rest += members
+        knots = sorted({candidates[i][0] for i in rest})
         if not knots:
             return gc, cg
         G, J, L = self._penalties(X[knots], labelled=True)
         col = [{a: c for c, a in enumerate(row) if a is not None} for row in L]
         pos = {k: i for i, k in enumerate(knots)}
-        for i, (k, label) in enumerate(candidates):
+        for i in rest:
+            k, label = candidates[i]
             c = col[pos[k]].get(label)
             if c is not None:
                 gc[i], cg[i] = G[pos[k], c], J[pos[k], c]
@@ -340,19 +350,30 @@ class KktNewton:
             return H
         coords = self._coordinates(X[knots], {candidates[i][1][0] for i in nonlinear})
         ne = coords.size
-        Xp = np.repeat(X[knots], ne, axis=0)
-        Xp[np.arange(len(knots) * ne), np.tile(coords, len(knots))] += eps
-        _, Jp, Lp = self._penalties(Xp, labelled=True)
-        pos = {k: i for i, k in enumerate(knots)}
+        by_penalty: dict = {}
         for i in nonlinear:
-            k, label = candidates[i]
-            Hk = np.zeros((N, N))
-            for r, e in enumerate(coords):
-                row = pos[k] * ne + r
-                c = Lp[row].index(label) if label in Lp[row] else None
-                if c is not None:
-                    Hk[e] = (Jp[row, c] - cg[i]) / eps  # row e: d grad / d x_e
-            H[i] = 0.5 * (Hk + Hk.T)
+            by_penalty.setdefault(candidates[i][1][0], []).append(i)
+        for pen_index, members in by_penalty.items():
+            pen = self.p.penalties[pen_index]
+            # every candidate's own row at its knot, perturbed along each coordinate it can depend on
+            Xp = np.repeat(X[[candidates[i][0] for i in members]], ne, axis=0)
+            Xp[np.arange(len(members) * ne), np.tile(coords, len(members))] += eps
+            if hasattr(pen, "evaluate_pairs"):  # one pair per query: no broad phase, no sort
+                _, Jp = pen.evaluate_pairs(Xp, [candidates[i][1][1] for i in members for _ in range(ne)])
+                found = np.ones(Jp.shape[0], dtype=bool)
+            else:
+                _, Jall, Lp = self._penalties(Xp, labelled=True)
+                Jp = np.zeros((Xp.shape[0], N))
+                found = np.zeros(Xp.shape[0], dtype=bool)
+                for r in range(Xp.shape[0]):
+                    label = candidates[members[r // ne]][1]
+                    if label in Lp[r]:
+                        Jp[r], found[r] = Jall[r, Lp[r].index(label)], True
+            for m, i in enumerate(members):
+                Hk = np.zeros((N, N))
+                rows = slice(m * ne, (m + 1) * ne)
+                Hk[coords] = np.where(found[rows, None], (Jp[rows] - cg[i][None, :]) / eps, 0.0)  # row e: d grad / d x_e
+                H[i] = 0.5 * (Hk + Hk.T)
         return H
 
     def _coordinates(self, X: np.ndarray, penalties: set) -> np.ndarray:
