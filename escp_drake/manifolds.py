@@ -102,3 +102,17 @@ def quat_angle_between(q0: np.ndarray, q1: np.ndarray) -> float:
     q0 = np.asarray(q0, dtype=float) / np.linalg.norm(q0)
     q1 = np.asarray(q1, dtype=float) / np.linalg.norm(q1)
     return float(2.0 * np.arccos(min(1.0, abs(float(q0 @ q1)))))
+
+
+def quat_to_mrp(q: np.ndarray) -> np.ndarray:
+    """Modified Rodrigues parameters sigma = q_v / (1 + q_w) of unit quaternions (..., 4) -> (..., 3):
+    a chart of S^3 / +-1 everywhere except rotations by 2 pi (q_w = -1)."""
+    q = np.asarray(q, dtype=float)
+    return q[..., 1:] / (1.0 + q[..., :1])
+
+
+def mrp_to_quat(s: np.ndarray) -> np.ndarray:
+    """The unit quaternion ((1 - |s|^2), 2 s) / (1 + |s|^2) of MRPs (..., 3) -> (..., 4)."""
+    s = np.asarray(s, dtype=float)
+    n = np.sum(s * s, axis=-1, keepdims=True)
+    return np.concatenate([1.0 - n, 2.0 * s], axis=-1) / (1.0 + n)

@@ -104,3 +104,14 @@ def test_bad_arguments():
         run_benchmark("manipulator", 1, 0, ["nope"], progress=False)
     with pytest.raises(ValueError, match=r"--trials must be >= 1"):
         run_benchmark("manipulator", 0, 0, ["escp"], progress=False)
+
+
+def test_scp_chart_on_the_spacecraft_validates_against_the_quaternion_simulator():
+    from escp_drake.benchmark.harness import run_trial
+
+    chart = run_trial("spacecraft", "scp-chart", 0, 2, None, 60.0, 100)
+    escp = run_trial("spacecraft", "escp", 0, 2, None, 60.0, 100)
+    assert chart["success"] and escp["success"], (chart["message"], escp["message"])
+    # the MRP chart's midpoint rule is another discretisation of the same problem: nearly the same optimum
+    assert abs(chart["cost"] - escp["cost"]) < 1e-3 * escp["cost"]
+    assert chart["sim_manifold_error"] < 1e-8

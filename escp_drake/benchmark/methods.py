@@ -9,7 +9,10 @@
 - ``scp-penalty``: the paper's "SCP": the same engine with the manifold constraint E(x) = 0
   linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
 - ``scp-chart``: the same engine in local coordinates, the usual Euclidean route: joint angles
-  in R^7 for the arm (a global chart of the joints' range, which never crosses +-pi here).
+  in R^7 for the arm (a global chart of the joints' range, which never crosses +-pi here),
+  modified Rodrigues parameters for the spacecraft's attitude (systems/spacecraft_mrp.py), as
+  the authors' code has its SE(3) free flyer. Its answers are mapped back to the embedding
+  (cos/sin, quaternions) for the same metrics and the same Simulator validation.
 
 TrajOpt and TrajOpt-P (trajopt.py) and Drake's NLP route (drake_nlp.py) are registered below.
 """
@@ -22,7 +25,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..gusto import solve
-from ..manifolds import torus_angles, torus_embed
+from ..manifolds import mrp_to_quat, quat_to_mrp, torus_angles, torus_embed
 from ..parameters import GustoParameters
 from ..penalty import LinearPenalty
 from ..pointwise import euclidean_rows, linear_constraint
@@ -127,11 +130,55 @@ def _joint_chart_problem(instance) -> Problem:
                    penalties=[collisions, limits], initial_guess=guess)
 
 
+def _mrp_chart_problem(instance) -> Problem:
+    """The spacecraft with its attitude in modified Rodrigues parameters (systems/spacecraft_mrp.py):
+    the same collision penalty on r, the goal attitude as the MRP the initial guess's path ends at."""
+    from ..collision import SignedDistancePenalty
+    from ..systems.spacecraft_mrp import free_flyer_mrp, to_mrp_states
+
+    p = instance.problem
+    sd = p.penalties[0]
+
+    def positions(Y):
+        Q = np.zeros((Y.shape[0], 7))
+        Q[:, 0] = 1.0
+        Q[:, 4:7] = Y[:, 0:3]
+        return Q
+
+    def positions_jacobian(Y):
+        J = np.zeros((Y.shape[0], 7, 12))
+        J[:, 4:7, 0:3] = np.eye(3)
+        return J
+
+    collisions = SignedDistancePenalty(sd.model, positions, positions_jacobian, sd.margin, sd.cutoff, sd.num_rows,
+                                       "free-flyer collisions (chart)")
+    X, U = p.initial_guess
+    Y = to_mrp_states(np.vstack([p.x0[None], X[1:]]))  # the path from x0, signs continuous along it
+    goal_state = getattr(p, "goal_state", None)
+    if goal_state is None:
+        raise ValueError("scp-chart on the spacecraft needs problem.goal_state")
+    # the goal's MRP on the same sheet as the guess's last knot: q_f or -q_f, whichever is nearer
+    qf = np.asarray(goal_state[6:10], dtype=float)
+    q_end = mrp_to_quat(Y[-1, 6:9])
+    qf = qf if qf @ q_end >= 0 else -qf
+    sigma_f = quat_to_mrp(qf)
+    goal = linear_constraint(p.horizon, euclidean_rows(np.concatenate([goal_state[0:6], sigma_f, goal_state[10:13]]), 12),
+                             name="goal state (chart)")
+    return Problem(free_flyer_mrp(), p.horizon, p.num_knots, Y[0], [goal], cost=p.cost, penalties=[collisions],
+                   initial_guess=(Y, U))
+
+
 def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:
-    if instance.robot_kind != "manipulator":
-        raise NotImplementedError("scp-chart is implemented for the manipulator (joint angles) only")
-    result = solve(_joint_chart_problem(instance), params)
-    return _from_result(result, states=torus_embed(result.states))
+    if instance.robot_kind == "manipulator":
+        result = solve(_joint_chart_problem(instance), params)
+        return _from_result(result, states=torus_embed(result.states))
+    from ..systems.spacecraft_mrp import to_quaternion_states
+
+    result = solve(_mrp_chart_problem(instance), params)
+    X = to_quaternion_states(result.states)
+    if X[0, 6:10] @ instance.problem.x0[6:10] < 0:  # the chart started from -q0: the same attitude, the other sign
+        X[:, 6:10] *= -1.0
+    return _from_result(result, states=X)
 
 
 METHODS: dict[str, Callable] = {
