@@ -23,6 +23,7 @@ from pydrake.solvers import MathematicalProgram
 from .. import discretization
 from ..control_set import add_control_set
 from ..leocp import DynamicsRows
+from ..penalty_rows import PenaltyRowPool
 from ..problem import Problem
 from ..solvers import failure_message, make_solver
 from .output import MethodOutput
@@ -62,9 +63,11 @@ class TrajOpt:
         self.G_rows = [c.num_rows(N) for c in problem.constraints]
         self.Tg = prog.NewContinuousVariables(int(sum(self.G_rows)), "tg")
         self.P = int(sum(int(q.num_rows) for q in problem.penalties))
-        self.S = prog.NewContinuousVariables(K * self.P, "s") if self.P else np.zeros(0, dtype=object)
+        # the penalised rows screened exactly, as for E-SCP (penalty_rows.py; TrajOpt itself only
+        # takes the collision pairs within a contact distance), each at cost mu
+        self.pool = PenaltyRowPool(prog, self.X, self.P, np.ones(K)) if self.P else None
         self.Tm = prog.NewContinuousVariables(K * len(self.groups), "tm") if self.groups else np.zeros(0, dtype=object)
-        slacks = np.concatenate([self.Td, self.Tg, self.S, self.Tm])
+        slacks = np.concatenate([self.Td, self.Tg, self.Tm])
         prog.AddBoundingBoxConstraint(0.0, np.inf, slacks)
         self.slack_cost = prog.AddLinearCost(np.ones(slacks.size), 0.0, slacks)
         R = problem.cost_R
@@ -116,12 +119,9 @@ class TrajOpt:
             self.bindings.append(self.prog.AddLinearConstraint(np.hstack([J, np.eye(n)]), rhs, np.full(n, np.inf), np.concatenate([self.X[k], t])))
         if self.P:
             vals, jacs = zip(*[q.evaluate(X) for q in p.penalties])
-            G, J = np.concatenate(vals, axis=1), np.concatenate(jacs, axis=1)
-            rows = sp.block_diag([J[k] for k in range(K)], format="csc")
-            M = sp.hstack([rows, -sp.identity(K * self.P, format="csc")], format="csc")
-            ub = (np.einsum("kpn,kn->kp", J, X) - G).reshape(-1)
-            self.bindings.append(self.prog.AddLinearConstraint(M, np.full(ub.size, -np.inf), ub,
-                                                               np.concatenate([self.X.reshape(-1), self.S])))
+            self._G, self._J = np.concatenate(vals, axis=1), np.concatenate(jacs, axis=1)
+            required, _ = self.pool.select(self._G, self._J)
+            self.pool.write(self._G, self._J, X, mu, required)
         for gi_idx, gi in enumerate(self.groups):
             # E_lin = E + 2 x_ref . (x - x_ref) = 2 x_ref . x - (|x_ref|^2 + 1)
             t = self.Tm[gi_idx * K:(gi_idx + 1) * K]
@@ -149,11 +149,17 @@ class TrajOpt:
                     break
                 it += 1
                 self._write(X, U, delta, mu)
-                res = self.solver.solver.Solve(self.prog, None, self.solver.options)
-                if not res.is_success():
-                    return self._out("solver_failure", False, it, X, U, start, failure_message(res))
-                zval = res.get_x_val()[idx]
-                Xn, Un = zval[: self.K * self.N].reshape(self.K, self.N), zval[self.K * self.N:].reshape(self.K - 1, self.m)
+                for screening_round in range(4):
+                    res = self.solver.solver.Solve(self.prog, None, self.solver.options)
+                    if not res.is_success():
+                        return self._out("solver_failure", False, it, X, U, start, failure_message(res))
+                    zval = res.get_x_val()[idx]
+                    Xn, Un = zval[: self.K * self.N].reshape(self.K, self.N), zval[self.K * self.N:].reshape(self.K - 1, self.m)
+                    missing = self.pool.missing(self._G, self._J, X, Xn) if self.pool is not None else np.zeros(0)
+                    if not missing.size:
+                        break
+                    rows = np.arange(self.K * self.P) if screening_round == 2 else np.concatenate([self.pool.rows, missing])
+                    self.pool.write(self._G, self._J, X, mu, rows)
                 merit_ref = self.merit(X, U, mu)
                 approx = merit_ref - float(res.get_optimal_cost())
                 if approx < prm.min_approx_improve:
