@@ -304,9 +304,19 @@ class LeocpBuilder:
         K, N, m = self.K, self.N, self.m
         pool, lin = self.penalty_rows, self._lin
         cones = self.trust_region in ("penalty", "hard") and self._tr_ref is not None
-        for screening_round in range(4):
+        full = False
+        for screening_round in range(5):
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
             self.solve_count += 1
+            if not result.is_success() and not full:
+                # a screened LEOCP the solver failed on (Clarabel's NumericalError, seen on the
+                # spacecraft with the manifold rows penalised): once more with every term in
+                full = True
+                if pool is not None and lin is not None:
+                    pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
+                if cones:
+                    self._set_cones(range(1, K), self._tr_ref, self._tr_delta)
+                continue
             if not result.is_success():
                 return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
             z = result.get_x_val()

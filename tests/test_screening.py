@@ -44,3 +44,19 @@ def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     assert np.abs(screened.states - full.states).max() < 1e-6
     for a, b in zip(screened.history, full.history):
         assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
+
+
+def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
+    """With the quaternion norm penalised (scp-penalty) Clarabel failed on the screened LEOCP at
+    iteration 2 (NumericalError) and solved the full one."""
+    from escp_drake import Problem, Status
+    from escp_drake.benchmark.methods import ManifoldPenalty, manifold_groups
+
+    p = spacecraft_problem(seed=0)[0]
+    pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
+    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost,
+                penalties=list(p.penalties) + [pen], initial_guess=p.initial_guess)
+    solver = GustoSolver(q, GustoParameters(newton=None, max_iterations=4))
+    result = solver.solve()
+    assert result.status is not Status.SOLVER_FAILURE, result.message
+    assert result.iterations == 4 and solver.builder.solve_count > 4
