@@ -23,10 +23,15 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
 - termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
   step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
   stationary point; max_iterations or time_limit.
+- the KKT Newton finish (on by default, ``newton=NewtonParameters()``; ``None`` is GuSTO
+  alone): once the step is small and the LEOCP's contact set has settled, Newton's method on
+  the discrete problem's KKT conditions finishes the solve (escp_drake/kkt_newton.py); GuSTO's
+  own tail is linear (0.77 per iteration on the arm, 46-52 iterations to a step of 1e-6).
 - shooting (Section IV, off by default): with ``shooting=ShootingParameters()``, after an
   accepted iteration whose relative step is at most ``shooting.trigger_step``, a shooting
   method warm-started from the duals tries to finish the solve (escp_drake/shooting.py);
-  the result's ``finished_by`` says which one did.
+  use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
+  The result's ``finished_by`` says which one finished.
 
 Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
 T^7 rest-to-rest, attitude slews, a point on S^2):
@@ -40,7 +45,9 @@ T^7 rest-to-rest, attitude slews, a point on S^2):
   (R^2 x S^1), where the ball-shaped regions cycled between two iterates.
 - step_tolerance = 1e-6: the dynamics residual after a step of size s is O(s^2), so this
   leaves dynamics errors near 1e-14 and manifold errors near 1e-13 on T^7.
-- Clarabel: 9-20 ms per arm-sized LEOCP against 16-165 ms for Drake's OSQP (solvers.py).
+- Clarabel: about 16 ms per arm-sized LEOCP with the penalty rows and trust-region cones
+  screened (leocp.py, penalty_rows.py; 54.6 ms with every row and cone), against 16-165 ms for
+  Drake's OSQP (solvers.py).
 """
 
 from __future__ import annotations

@@ -115,8 +115,10 @@ class ScpResult:
             f"dynamics error    {self.dynamics_error:.3e}",
             f"manifold error    {self.manifold_error:.3e}",
             f"goal error        {max(self.constraint_errors, default=0.0):.3e}",
-            *([f"finished by       {self.finished_by} ({sum(not s.success for s in self.newton)} failed Newton, "
-               f"{sum(not s.success for s in self.shooting)} failed shooting attempts)"]
+            *([f"finished by       {self.finished_by} ("
+               + ", ".join(f"{sum(not a.success for a in attempts)} failed {name} attempts"
+                           for name, attempts in (("Newton", [a for a in self.newton if not a.screened]),
+                                                  ("shooting", self.shooting)) if attempts) + ")"]
               if self.shooting or self.newton else []),
             f"wall time         {self.wall_time:.3f} s  "
             + "  ".join(f"{k} {v * 1e3:.1f} ms" for k, v in phases.items()),
