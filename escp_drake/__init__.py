@@ -7,6 +7,7 @@ Theoretically-Guaranteed Embedded Sequential Convex Programming Approach", RSS 2
 from .control_set import Ball, ControlSet
 from .cost import Cost
 from .gusto import GustoSolver, solve
+from .kkt_newton import NewtonParameters, NewtonReport, kkt_newton
 from .parameters import GustoParameters
 from .penalty import FunctionPenalty, StateConstraintPenalty
 from .pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
@@ -19,7 +20,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Ball", "ControlSet", "Cost", "Duals", "EmbeddedSystem", "FunctionPenalty", "GustoParameters",
-    "GustoSolver", "IterationRecord", "PointwiseConstraint", "Problem", "ScpResult", "ShootingParameters",
+    "GustoSolver", "IterationRecord", "NewtonParameters", "NewtonReport", "PointwiseConstraint", "Problem", "ScpResult", "ShootingParameters",
     "ShootingReport", "StateConstraintPenalty", "Status", "euclidean_rows", "linear_constraint", "quaternion_rows",
-    "shoot", "solve", "torus_rows",
+    "kkt_newton", "shoot", "solve", "torus_rows",
 ]

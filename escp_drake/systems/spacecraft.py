@@ -34,13 +34,20 @@ ACCEL_MAX = 0.1  # m/s^2
 ANG_ACCEL_MAX = np.deg2rad(50.0)  # rad/s^2
 
 
-def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
-               ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
+def flyer_inertia_and_controls(mass: float, inertia, accel_max: float,
+                               ang_accel_max: float) -> tuple[np.ndarray, np.ndarray, ControlSet]:
+    """(J, J^-1, U) of the free flyer: U is the force ball |u1 / m| <= accel_max and the torque
+    ball |J^-1 u2| <= ang_accel_max, the same in every attitude coordinate (spacecraft_mrp.py too)."""
     J = inertia_matrix(inertia)
-    Jinv = np.linalg.inv(J)
     force_max = mass * accel_max
     # |J^-1 u2| <= a for J = j I is |u2| <= j a; for a general J this ball is the inner one
     torque_max = float(np.linalg.eigvalsh(J).min()) * ang_accel_max
+    return J, np.linalg.inv(J), ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)])
+
+
+def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
+               ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
+    J, Jinv, control_set = flyer_inertia_and_controls(mass, inertia, accel_max, ang_accel_max)
 
     def dynamics(x, u):
         v, q, w = x[3:6], x[6:10], x[10:13]
@@ -66,7 +73,7 @@ def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX
         control_dim=6,
         dynamics=dynamics,
         manifold_residual=lambda X: np.sum(np.asarray(X)[..., 6:10] ** 2, axis=-1, keepdims=True) - 1.0,
-        control_set=ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)]),
+        control_set=control_set,
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 13, 6),

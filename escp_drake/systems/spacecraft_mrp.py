@@ -14,19 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control_set import Ball, ControlSet
 from ..system import EmbeddedSystem, constant_input_matrix
-from .attitude import inertia_matrix
-from .spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS
-
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    """[w x] over knots, (K, 3) -> (K, 3, 3)."""
-    S = np.zeros(w.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
-    return S
+from .attitude import _skew_batch
+from .spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_and_controls
 
 
 def mrp_rates(s: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -37,10 +27,7 @@ def mrp_rates(s: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
                    ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
-    J = inertia_matrix(inertia)
-    Jinv = np.linalg.inv(J)
-    force_max = mass * accel_max
-    torque_max = float(np.linalg.eigvalsh(J).min()) * ang_accel_max
+    J, Jinv, control_set = flyer_inertia_and_controls(mass, inertia, accel_max, ang_accel_max)
     eye = np.eye(3)
 
     def dynamics(x, u):
@@ -61,12 +48,12 @@ def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL
         A = np.zeros((K, 12, 12))
         A[:, 0:3, 3:6] = eye
         # d sigma'/d sigma = 1/4 (-2 w sigma' - 2 [w x] + 2 (sigma'w) I + 2 sigma w')
-        A[:, 6:9, 6:9] = 0.25 * (-2.0 * w[:, :, None] * s[:, None, :] - 2.0 * _skew(w) + 2.0 * sw * eye
+        A[:, 6:9, 6:9] = 0.25 * (-2.0 * w[:, :, None] * s[:, None, :] - 2.0 * _skew_batch(w) + 2.0 * sw * eye
                                  + 2.0 * s[:, :, None] * w[:, None, :])
         ss = np.sum(s * s, axis=1)[:, None, None]
-        A[:, 6:9, 9:12] = 0.25 * ((1.0 - ss) * eye + 2.0 * _skew(s) + 2.0 * s[:, :, None] * s[:, None, :])
+        A[:, 6:9, 9:12] = 0.25 * ((1.0 - ss) * eye + 2.0 * _skew_batch(s) + 2.0 * s[:, :, None] * s[:, None, :])
         # d(w x Jw)/dw = [w]x J - [Jw]x
-        A[:, 9:12, 9:12] = -np.einsum("ij,kjl->kil", Jinv, _skew(w) @ J - _skew(w @ J.T))
+        A[:, 9:12, 9:12] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(w @ J.T))
         B = np.zeros((K, 12, 6))
         B[:, 3:6, 0:3] = eye / mass
         B[:, 9:12, 3:6] = Jinv
@@ -78,7 +65,7 @@ def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL
         control_dim=6,
         dynamics=dynamics,
         manifold_residual=lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
-        control_set=ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)]),
+        control_set=control_set,
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 12, 6),
