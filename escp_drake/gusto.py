@@ -17,12 +17,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import discretization
+from .kkt_newton import contact_set, kkt_newton
 from .leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
 from .penalty import hinge_total
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
-from .kkt_newton import contact_set, kkt_newton
 from .shooting import shoot
 from .solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
