@@ -103,6 +103,18 @@ class PenaltyRowPool:
         out = np.flatnonzero(lin.reshape(-1) > -self.tolerance)
         return np.setdiff1d(out, self.rows, assume_unique=True)
 
+    def refill(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, X: np.ndarray, omega: float,
+               everything: bool = False) -> bool:
+        """After a solve at X: put the left-out rows that X touches into the pool (every row when
+        ``everything``, which ends any re-solve loop for certain). True when the pool changed and
+        the program must be solved again."""
+        missing = self.missing(values, jacobians, Xr, X)
+        if not missing.size:
+            return False
+        rows = np.arange(self.K * self.P) if everything else np.concatenate([self.rows, missing])
+        self.write(values, jacobians, Xr, omega, rows)
+        return True
+
     def multipliers(self, result) -> np.ndarray:
         """(K, P): each filled row's hinge multiplier (minus Drake's dual of its upper bound), 0 elsewhere."""
         lam = np.zeros(self.K * self.P)

@@ -155,11 +155,8 @@ class TrajOpt:
                         return self._out("solver_failure", False, it, X, U, start, failure_message(res))
                     zval = res.get_x_val()[idx]
                     Xn, Un = zval[: self.K * self.N].reshape(self.K, self.N), zval[self.K * self.N:].reshape(self.K - 1, self.m)
-                    missing = self.pool.missing(self._G, self._J, X, Xn) if self.pool is not None else np.zeros(0)
-                    if not missing.size:
+                    if self.pool is None or not self.pool.refill(self._G, self._J, X, Xn, mu, everything=screening_round == 2):
                         break
-                    rows = np.arange(self.K * self.P) if screening_round == 2 else np.concatenate([self.pool.rows, missing])
-                    self.pool.write(self._G, self._J, X, mu, rows)
                 merit_ref = self.merit(X, U, mu)
                 approx = merit_ref - float(res.get_optimal_cost())
                 if approx < prm.min_approx_improve:
