@@ -158,6 +158,11 @@ class LeocpBuilder:
         self.problem = problem
         self.trust_region = trust_region
         self.solve_count = 0  # convex solves, screening re-solves included
+        # the reference of the last update and the last solution's step per knot, which screen
+        # the penalty rows and the trust-region cones (see solve)
+        self._lin: Optional[Linearized] = None
+        self._omega = 0.0
+        self._last_step: Optional[np.ndarray] = None
         self.solver = solver
         sys = problem.system
         K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
@@ -197,8 +202,6 @@ class LeocpBuilder:
 
     def _add_penalty_rows(self) -> None:
         self.penalty_rows = PenaltyRowPool(self.prog, self.X, self.P, self.w) if self.P else None
-        self._lin, self._omega = None, 0.0
-        self._last_step: Optional[np.ndarray] = None  # ||x_k - x_k^-|| of the last solution, per knot
 
     def _add_trust_region(self) -> None:
         """The trust region's cones, one per knot after the first, each added only while its knot
@@ -206,8 +209,7 @@ class LeocpBuilder:
         N = self.N
         self.tr_bindings: dict = {}
         self.screen_trust_region = True  # False keeps every cone in (the tests compare the two)
-        self._tr_ref: Optional[np.ndarray] = None
-        self._tr_step_sq: Optional[np.ndarray] = None  # ||x_k - x_k^-||^2 of the last solution
+        self._tr_delta = 1.0
         if self.trust_region in ("penalty", "hard"):
             if self.trust_region == "penalty":
                 self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.T)
@@ -255,12 +257,12 @@ class LeocpBuilder:
         for binding, k, g, J in zip(self.constraints, self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians):
             binding.evaluator().UpdateCoefficients(J, J @ Xr[k] - g)
 
+        self._lin, self._omega = lin, omega  # the reference the screened terms are checked against
         if self.P:
             pool = self.penalty_rows
             reach = None if self._last_step is None else 2.0 * self._last_step
             required, optional = pool.select(lin.penalty_values, lin.penalty_jacobians, reach)
             pool.write(lin.penalty_values, lin.penalty_jacobians, Xr, omega, required, optional)
-            self._lin, self._omega = lin, omega
 
         c = np.zeros(self.all_vars.size)
         cx = self.w[:, None] * lin.state_cost_grad
@@ -278,12 +280,12 @@ class LeocpBuilder:
         if self.trust_region in ("penalty", "hard"):
             # cones at the knots whose last step came within half the region's radius (all of
             # them at the first iteration, or when the reference did not move)
-            if self._tr_step_sq is None or not self.screen_trust_region:
+            if self._last_step is None or not self.screen_trust_region:
                 knots = range(1, self.K)
             else:
-                knots = np.flatnonzero(self._tr_step_sq >= 0.25 * delta)
+                knots = np.flatnonzero(self._last_step**2 >= 0.25 * delta)
                 knots = knots[knots >= 1]
-            self._tr_ref, self._tr_delta = Xr, delta
+            self._tr_delta = delta
             self._set_cones(knots, Xr, delta)
         else:
             eye = np.eye(N)
@@ -303,7 +305,7 @@ class LeocpBuilder:
         """
         K, N, m = self.K, self.N, self.m
         pool, lin = self.penalty_rows, self._lin
-        cones = self.trust_region in ("penalty", "hard") and self._tr_ref is not None
+        cones = self.trust_region in ("penalty", "hard") and lin is not None  # the region is centred at lin.X
         full = False
         for screening_round in range(5):
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
@@ -315,7 +317,7 @@ class LeocpBuilder:
                 if pool is not None and lin is not None:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
                 if cones:
-                    self._set_cones(range(1, K), self._tr_ref, self._tr_delta)
+                    self._set_cones(range(1, K), lin.X, self._tr_delta)
                 continue
             if not result.is_success():
                 return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
@@ -327,23 +329,17 @@ class LeocpBuilder:
             last = screening_round == 2  # after three rounds every term goes in, which ends the loop for certain
             again = False
             if pool is not None and lin is not None:
-                missing = pool.missing(lin.penalty_values, lin.penalty_jacobians, lin.X, X)
-                if missing.size:
-                    rows = np.arange(K * self.P) if last else np.concatenate([pool.rows, missing])
-                    pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, rows)
-                    again = True
+                again = pool.refill(lin.penalty_values, lin.penalty_jacobians, lin.X, X, self._omega, everything=last)
             if cones:
-                step_sq = np.sum((X - self._tr_ref) ** 2, axis=1)
+                step_sq = np.sum((X - lin.X) ** 2, axis=1)
                 out = [k for k in range(1, K) if k not in self.tr_bindings and step_sq[k] >= self._tr_delta * (1.0 - 1e-6)]
                 if out:
-                    self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, self._tr_ref, self._tr_delta)
+                    self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, lin.X, self._tr_delta)
                     again = True
             if not again:
                 break
         if lin is not None:
-            self._last_step = np.linalg.norm(X - lin.X, axis=1)
-        if cones:
-            self._tr_step_sq = np.sum((X - self._tr_ref) ** 2, axis=1)
+            self._last_step = np.linalg.norm(X - lin.X, axis=1)  # for the next screening of rows and cones
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
