@@ -232,31 +232,38 @@ class KktNewton:
             return G, J
         return G, J, [sum((L[k] for L in Ls), []) for k in range(K)]
 
+    def _rows_at(self, pen_index: int, states: np.ndarray, labels: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(values, gradients (n, N), found) of row ``labels[i]`` of penalty ``pen_index`` at each
+        ``states[i]``: one pair query each for a penalty with ``evaluate_pairs`` (signed distances),
+        else a labelled evaluation, where a row that has gone (beyond a cut-off) is not found."""
+        pen, n = self.p.penalties[pen_index], states.shape[0]
+        if hasattr(pen, "evaluate_pairs"):  # one pair per query: no broad phase, no sort
+            g, J = pen.evaluate_pairs(states, [label[1] for label in labels])
+            return g, J, np.ones(n, dtype=bool)
+        if hasattr(pen, "evaluate_labelled"):
+            G, J, L = pen.evaluate_labelled(states)
+            L = [[None if a is None else (pen_index, a) for a in row] for row in L]
+        else:
+            G, J = pen.evaluate(states)
+            L = [[(pen_index, j) for j in range(G.shape[1])]] * n
+        g, Jo, found = np.full(n, -1.0), np.zeros((n, self.N)), np.zeros(n, dtype=bool)
+        for r in range(n):
+            if labels[r] in L[r]:
+                c = L[r].index(labels[r])
+                g[r], Jo[r], found[r] = G[r, c], J[r, c], True
+        return g, Jo, found
+
     def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:
-        """Value and gradient (N,) of each candidate (k, label) at X. A penalty with
-        ``evaluate_pairs`` (signed distances) answers for each candidate's own pair; any other is
-        evaluated at the candidates' knots, where a candidate whose row has gone gets g = -1, 0."""
+        """Value and gradient (N,) of each candidate (k, label) at X; a candidate whose row has
+        gone gets g = -1 and a zero gradient."""
         nc = len(candidates)
         gc, cg = np.full(nc, -1.0), np.zeros((nc, self.N))
-        rest = []
-        for pen_index, pen in enumerate(self.p.penalties):
+        for pen_index in range(len(self.p.penalties)):
             members = [i for i, (_, label) in enumerate(candidates) if label[0] == pen_index]
-            if members and hasattr(pen, "evaluate_pairs"):
-                gc[members], cg[members] = pen.evaluate_pairs(X[[candidates[i][0] for i in members]],
-                                                              [candidates[i][1][1] for i in members])
-            else:
-                rest += members
-        knots = sorted({candidates[i][0] for i in rest})
-        if not knots:
-            return gc, cg
-        G, J, L = self._penalties(X[knots], labelled=True)
-        col = [{a: c for c, a in enumerate(row) if a is not None} for row in L]
-        pos = {k: i for i, k in enumerate(knots)}
-        for i in rest:
-            k, label = candidates[i]
-            c = col[pos[k]].get(label)
-            if c is not None:
-                gc[i], cg[i] = G[pos[k], c], J[pos[k], c]
+            if members:
+                g, J, _ = self._rows_at(pen_index, X[[candidates[i][0] for i in members]],
+                                        [candidates[i][1] for i in members])
+                gc[members], cg[members] = g, J
         return gc, cg
 
     def _evaluate(self, X, U, active: _ActiveSet):
@@ -354,21 +361,10 @@ class KktNewton:
         for i in nonlinear:
             by_penalty.setdefault(candidates[i][1][0], []).append(i)
         for pen_index, members in by_penalty.items():
-            pen = self.p.penalties[pen_index]
             # every candidate's own row at its knot, perturbed along each coordinate it can depend on
             Xp = np.repeat(X[[candidates[i][0] for i in members]], ne, axis=0)
             Xp[np.arange(len(members) * ne), np.tile(coords, len(members))] += eps
-            if hasattr(pen, "evaluate_pairs"):  # one pair per query: no broad phase, no sort
-                _, Jp = pen.evaluate_pairs(Xp, [candidates[i][1][1] for i in members for _ in range(ne)])
-                found = np.ones(Jp.shape[0], dtype=bool)
-            else:
-                _, Jall, Lp = self._penalties(Xp, labelled=True)
-                Jp = np.zeros((Xp.shape[0], N))
-                found = np.zeros(Xp.shape[0], dtype=bool)
-                for r in range(Xp.shape[0]):
-                    label = candidates[members[r // ne]][1]
-                    if label in Lp[r]:
-                        Jp[r], found[r] = Jall[r, Lp[r].index(label)], True
+            _, Jp, found = self._rows_at(pen_index, Xp, [candidates[i][1] for i in members for _ in range(ne)])
             for m, i in enumerate(members):
                 Hk = np.zeros((N, N))
                 rows = slice(m * ne, (m + 1) * ne)
