@@ -12,7 +12,7 @@ the embedding is the linear row cos(L) - (cos c, sin c) . (x_i, y_i) <= 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -129,12 +129,27 @@ def polyline_speeds(Q: np.ndarray, horizon: float) -> np.ndarray:
     return 2.0 / h * np.tan(0.5 * np.diff(Q, axis=0))
 
 
+# (nodes, neighbours) of the roadmaps tried in turn; the later ones only where the first finds no
+# route (5 of the benchmark's first 50 arm instances), so the instances it solves keep their guess
+ROADMAP_SCHEDULE = ((400, 8), (1000, 16), (2000, 16), (4000, 16))
+
+
 def joint_roadmap_route(arm: ArmModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
-                        nodes: int = 400, clearance: float = 0.01) -> Optional[np.ndarray]:
-    """A collision-free polyline of joint angles from a to b, within the limits, or None."""
+                        schedule: Sequence[tuple[int, int]] = ROADMAP_SCHEDULE, clearance: float = 0.01) -> Optional[np.ndarray]:
+    """A collision-free polyline of joint angles from a to b, within the limits, or None.
+
+    Each (nodes, neighbours) of ``schedule`` is a fresh roadmap from the same ``rng``, tried
+    until one finds a route. In 7 dimensions a sparse roadmap is often disconnected; the straight
+    line that is left then runs through an obstacle, and the local methods converge from it to
+    trajectories whose knots are clear but that pass through a thin obstacle between two knots.
+    """
     sd = lambda q: arm.collision.min_distance(q, cutoff=margin + clearance + 0.05)
-    return lazy_prm(a, b, lambda: rng.uniform(arm.lower, arm.upper), lambda q: sd(q) >= margin + clearance,
-                    lambda q: sd(q) >= margin + 0.5 * clearance, step=0.05, nodes=nodes)
+    for nodes, neighbours in schedule:
+        route = lazy_prm(a, b, lambda: rng.uniform(arm.lower, arm.upper), lambda q: sd(q) >= margin + clearance,
+                         lambda q: sd(q) >= margin + 0.5 * clearance, step=0.05, nodes=nodes, neighbours=neighbours)
+        if route is not None:
+            return route
+    return None
 
 
 def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:
