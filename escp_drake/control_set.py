@@ -2,8 +2,9 @@
 
 U = { u in R^m : lower <= u <= upper, ||u[g]||_2 <= r_g for every ball (g, r_g) }.
 
-Boxes become bounding-box constraints of the convex subproblem; each ball becomes one
-Lorentz cone per control interval, so a ball needs a conic solver (Clarabel).
+Boxes become one bounding-box constraint of the convex subproblem (``ControlBox``, whose
+bounds the LEOCP leaves out while they cannot bind); each ball becomes one Lorentz cone per
+control interval, so a ball needs a conic solver (Clarabel).
 """
 
 from __future__ import annotations
@@ -102,16 +103,83 @@ class ControlSet:
         return v
 
 
-def add_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> None:
-    """Add u_k in U for every row u_k of the decision variables U: bounding boxes, and one
-    Lorentz cone per interval and ball."""
+class ControlBox:
+    """The box lower <= u_k <= upper of U in a program, as one bounding-box binding whose
+    entries can be left out (written as -inf / +inf) while they cannot bind.
+
+    Left-out entries cost the solver nothing; on the arm, whose joint speeds stay below 4 % of
+    their limits, the 2 x 840 bounds took half of Clarabel's time. A program solved without
+    some bounds has the full program's solution whenever that solution keeps every left-out
+    bound strictly (``refill`` checks, and the caller solves again if not): the full program's
+    feasible set is smaller and contains it.
+    """
+
+    def __init__(self, prog, U: np.ndarray, control_set: "ControlSet", band: float = 0.25, tolerance: float = 1e-9):
+        K1 = U.shape[0]
+        self.lower = np.tile(control_set.lower, (K1, 1))
+        self.upper = np.tile(control_set.upper, (K1, 1))
+        span = control_set.upper - control_set.lower
+        finite = np.concatenate([np.abs(control_set.lower[np.isfinite(control_set.lower)]),
+                                 np.abs(control_set.upper[np.isfinite(control_set.upper)]), [1.0]])
+        # "near a bound": within band of the box's width (of max(1, the largest finite bound) for a
+        # one-sided input)
+        self.band = band * np.where(np.isfinite(span), span, finite.max())[None, :]
+        self.tolerance = tolerance
+        self.binding = prog.AddBoundingBoxConstraint(self.lower.reshape(-1), self.upper.reshape(-1), U.reshape(-1))
+        self.in_lower, self.in_upper = np.isfinite(self.lower), np.isfinite(self.upper)
+
+    @property
+    def left_out(self) -> int:
+        """How many finite bounds are not in the program."""
+        return int((np.isfinite(self.lower) & ~self.in_lower).sum() + (np.isfinite(self.upper) & ~self.in_upper).sum())
+
+    def select(self, *controls: np.ndarray) -> None:
+        """Keep in only the bounds that one of ``controls`` (the reference, the last solution)
+        comes within the band of."""
+        near_lo, near_hi = np.zeros(self.lower.shape, dtype=bool), np.zeros(self.upper.shape, dtype=bool)
+        for U in controls:
+            if U is not None:
+                near_lo |= U - self.lower <= self.band
+                near_hi |= self.upper - U <= self.band
+        self.in_lower, self.in_upper = np.isfinite(self.lower) & near_lo, np.isfinite(self.upper) & near_hi
+        self._write()
+
+    def everything(self) -> None:
+        self.in_lower, self.in_upper = np.isfinite(self.lower), np.isfinite(self.upper)
+        self._write()
+
+    def refill(self, U: np.ndarray, everything: bool = False) -> bool:
+        """After a solve at U: put back the left-out bounds that U does not keep strictly (every
+        bound when ``everything``). True when the program changed and must be solved again."""
+        scale = self.tolerance * np.maximum(1.0, np.abs(U))
+        add_lo = np.isfinite(self.lower) & ~self.in_lower & (U <= self.lower + scale)
+        add_hi = np.isfinite(self.upper) & ~self.in_upper & (U >= self.upper - scale)
+        if not (add_lo.any() or add_hi.any()):
+            return False
+        if everything:
+            self.everything()
+        else:
+            self.in_lower, self.in_upper = self.in_lower | add_lo, self.in_upper | add_hi
+            self._write()
+        return True
+
+    def _write(self) -> None:
+        self.binding.evaluator().set_bounds(np.where(self.in_lower, self.lower, -np.inf).reshape(-1),
+                                            np.where(self.in_upper, self.upper, np.inf).reshape(-1))
+
+
+def add_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> "ControlBox | None":
+    """Add u_k in U for every row u_k of the decision variables U: one bounding box (returned,
+    with every bound in; None when U has no finite bound), and one Lorentz cone per interval and
+    ball."""
     K1 = U.shape[0]
-    lo, hi = np.tile(control_set.lower, K1), np.tile(control_set.upper, K1)
-    if np.isfinite(lo).any() or np.isfinite(hi).any():
-        prog.AddBoundingBoxConstraint(lo, hi, U.reshape(-1))
+    box = None
+    if np.isfinite(control_set.lower).any() or np.isfinite(control_set.upper).any():
+        box = ControlBox(prog, U, control_set)
     for ball in control_set.balls:
         n = len(ball.indices)
         A = np.vstack([np.zeros((1, n)), np.eye(n)])
         b = np.concatenate([[ball.radius], np.zeros(n)])
         for k in range(K1):
             prog.AddLorentzConeConstraint(A, b, U[k, list(ball.indices)])
+    return box

@@ -43,7 +43,8 @@ Hessian. Its parts:
 The steps are damped by a backtracking line search on |F|.
 
 **Acceptance.** An answer is accepted only when it is a KKT point of the penalised problem:
-- the scaled residual is at most ``tolerance``;
+- the scaled residual is at most ``tolerance``, or at most ``floor_tolerance`` where no step
+  decreases it any more (rounding: the gradient rows are sums of about 10^3 terms);
 - every contact multiplier is at most omega w_k (above it, the hinge would prefer to penetrate);
 - every row that is not a candidate is <= 0;
 - U holds, with the multipliers of the active bounds and balls of the right sign;
@@ -89,6 +90,10 @@ class NewtonParameters:
         tolerance: convergence bound on the infinity norm of F, its gradient rows divided by
             max(1, |grad J|). Tight, because every dynamics residual left adds to the manifold
             error along the knots (the SCP's own answers carry about 1e-14).
+        floor_tolerance: a residual at most this is accepted where Newton stops decreasing it.
+            On spacecraft instance 11 it stalled at 3.7e-12 with dynamics errors of 8e-16, and
+            four attempts failed on ``tolerance`` alone (0.37 s) before SCP finished five
+            iterations later.
         start_residual: an attempt whose |F| at the iterate exceeds this stops there (one
             evaluation, a few ms): Newton was measured to converge from below about 3e-3.
         contact_band: rows with g > -contact_band at the iterate are contact candidates
@@ -107,6 +112,7 @@ class NewtonParameters:
     max_attempts: int = 4
     max_iterations: int = 10
     tolerance: float = 1e-13
+    floor_tolerance: float = 1e-10
     start_residual: float = 5e-3
     contact_band: float = 5e-3
     contact_tolerance: float = 1e-6
@@ -122,11 +128,13 @@ class NewtonParameters:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"newton.{name} must be a positive integer, got {v!r}")
-        for name in ("trigger_step", "tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
+        for name in ("trigger_step", "tolerance", "floor_tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
                      "max_distance", "fd_step"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"newton.{name} must be a finite number > 0, got {v!r}")
+        if self.floor_tolerance < self.tolerance:
+            raise ValueError(f"newton.floor_tolerance must be >= newton.tolerance = {self.tolerance!r}, got {self.floor_tolerance!r}")
 
 
 @dataclass
@@ -516,6 +524,8 @@ class KktNewton:
                 if np.isfinite(Fn).all() and float(Fn @ Fn) <= (1.0 - 1e-4 * alpha) * norm0:
                     break
             else:
+                if res <= self.params.floor_tolerance:
+                    return True, X, U, y, lam, f"residual {res:.1e}, at its rounding floor"
                 return False, X, U, y, lam, f"no decrease of the residual ({res:.1e})"
             z, y, lam = z + alpha * dz, y + alpha * dy, lam + alpha * dl
             X, U, ev, F, dnu, dg = Xn, Un, evn, Fn, dnun, dgn
@@ -524,10 +534,12 @@ class KktNewton:
             report.residuals.append(res)
             hist = report.residuals
             if it >= 1 and res > 0.5 * hist[-3]:
+                if res <= self.params.floor_tolerance:
+                    return True, X, U, y, lam, f"residual {res:.1e}, at its rounding floor"
                 # not halving over two iterations: outside Newton's fast basin, stop paying for it
                 return False, X, U, y, lam, f"residual {first:.1e} -> {res:.1e} in {it + 1} iterations"
-        if res <= self.params.tolerance:
-            return True, X, U, y, lam, f"residual {res:.1e}"
+        if res <= self.params.floor_tolerance:
+            return True, X, U, y, lam, f"residual {res:.1e}" + ("" if res <= self.params.tolerance else ", at its rounding floor")
         return False, X, U, y, lam, f"residual {res:.1e} after {self.params.max_iterations} iterations"
 
     def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet) -> tuple[_ActiveSet, str]:

@@ -163,6 +163,7 @@ class LeocpBuilder:
         self._lin: Optional[Linearized] = None
         self._omega = 0.0
         self._last_step: Optional[np.ndarray] = None
+        self._last_U: Optional[np.ndarray] = None
         self.solver = solver
         sys = problem.system
         K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
@@ -188,7 +189,8 @@ class LeocpBuilder:
         for c, k in zip(problem.constraints, problem.constraint_knots):
             g, J = c.evaluate(problem.x0)
             self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
-        add_control_set(prog, self.U, problem.system.control_set)
+        self.control_box = add_control_set(prog, self.U, problem.system.control_set)
+        self.screen_controls = True  # False keeps every bound of U in (the tests compare the two)
         self._add_costs()
         self._add_penalty_rows()
         self._add_trust_region()
@@ -274,6 +276,11 @@ class LeocpBuilder:
         self.linear_cost.evaluator().UpdateCoefficients(c)
 
         self._update_trust_region(Xr, delta)
+        if self.control_box is not None:
+            if self.screen_controls:
+                self.control_box.select(Ur, self._last_U)  # a rejected step's bounds stay for the retry
+            else:
+                self.control_box.everything()
 
     def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
         N = self.N
@@ -296,10 +303,11 @@ class LeocpBuilder:
     def solve(self) -> LeocpSolution:
         """Solve the LEOCP, screened and exact.
 
-        The penalty rows (penalty_rows.py) and the trust-region cones are in the program only
-        where they can matter. After a solve, any left-out row that is not strictly negative at
-        the solution, and any left-out knot that is not strictly inside the region, joins the
-        program, and the LEOCP is solved again, until none is left. Each left-out term is then
+        The penalty rows (penalty_rows.py), the trust-region cones and the bounds of U
+        (control_set.ControlBox) are in the program only where they can matter. After a solve,
+        any left-out row that is not strictly negative at the solution, any left-out knot that is
+        not strictly inside the region, and any left-out bound that the solution does not keep
+        strictly, joins the program, and the LEOCP is solved again, until none is left. Each left-out term is then
         zero at the solution, with zero subgradient, and non-negative (or, for a hard region,
         inactive) everywhere, so the solution is the one with every term.
         """
@@ -318,6 +326,8 @@ class LeocpBuilder:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
                 if cones:
                     self._set_cones(range(1, K), lin.X, self._tr_delta)
+                if self.control_box is not None:
+                    self.control_box.everything()
                 continue
             if not result.is_success():
                 return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
@@ -336,10 +346,13 @@ class LeocpBuilder:
                 if out:
                     self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, lin.X, self._tr_delta)
                     again = True
+            if self.control_box is not None and self.control_box.refill(U, everything=last):
+                again = True
             if not again:
                 break
         if lin is not None:
             self._last_step = np.linalg.norm(X - lin.X, axis=1)  # for the next screening of rows and cones
+        self._last_U = U
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:

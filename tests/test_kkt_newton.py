@@ -88,9 +88,24 @@ def test_newton_answer_among_obstacles_is_a_kkt_point_and_validates():
     assert report.min_signed_distance >= 0.0 and result.penalty < 1e-9
 
 
+def test_a_residual_stuck_at_its_rounding_floor_is_accepted():
+    """A tolerance no float can meet: Newton stops decreasing |F| near 1e-15 and the answer is
+    taken there, with the errors and the cost of a converged solve."""
+    problem = attitude_slew(seed=0)
+    result = solve(problem, GustoParameters(newton=NewtonParameters(tolerance=1e-300, floor_tolerance=1e-10)))
+    assert result.finished_by == "newton", [r.message for r in result.newton]
+    assert "rounding floor" in result.newton[-1].message
+    assert result.newton[-1].residuals[-1] <= 1e-10
+    assert result.dynamics_error < 1e-13 and result.manifold_error < 1e-11
+    plain = solve(problem, GustoParameters(newton=None))
+    assert abs(result.cost - plain.cost) < 1e-8 * plain.cost
+    with pytest.raises(ValueError, match="newton.floor_tolerance"):
+        NewtonParameters(tolerance=1e-8, floor_tolerance=1e-9)
+
+
 def test_a_failing_newton_falls_back_to_scp():
     problem = attitude_slew(seed=0)
-    never = NewtonParameters(tolerance=1e-300, max_iterations=1, max_attempts=1)
+    never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
     result = solve(problem, GustoParameters(newton=never))
     assert result.status is Status.CONVERGED and result.finished_by == "scp"
     assert len([r for r in result.newton if not r.screened]) == 1 and not any(r.success for r in result.newton)

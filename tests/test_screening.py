@@ -1,4 +1,5 @@
-"""Screened LEOCP terms: penalty rows (escp_drake/penalty_rows.py) and trust-region cones (leocp.py).
+"""Screened LEOCP terms: penalty rows (escp_drake/penalty_rows.py), trust-region cones (leocp.py)
+and the bounds of U (control_set.ControlBox).
 The solution with them screened is the one with every term in the program."""
 
 import numpy as np
@@ -60,3 +61,43 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message
     assert result.iterations == 4 and solver.builder.solve_count > 4
+
+
+def _box_run(problem, screen, iterations=6):
+    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=iterations))
+    builder = solver.builder
+    builder.screen_controls = screen
+    left_out, peaks, solve = [], [], builder.solve
+
+    def recorded():
+        left_out.append(builder.control_box.left_out)
+        out = solve()
+        peaks.append(float(np.abs(out.U).max()))
+        return out
+
+    builder.solve = recorded
+    return solver.solve(), left_out, peaks, builder.solve_count
+
+
+def test_screened_control_bounds_give_the_solution_with_every_bound():
+    """T^2 with a speed limit of 0.3 rad/s from a guess that swings by 2 rad: the LEOCP's
+    controls sit on the limit, so the left-out bounds must come back, and the answers agree."""
+    from escp_drake import Problem
+    from escp_drake.examples import torus_arm
+    from escp_drake.manifolds import torus_angles, torus_embed
+    from escp_drake.systems import torus_kinematics
+
+    base = torus_arm(seed=3, n=2, num_knots=40, horizon=30.0)
+    s = np.linspace(0.0, 1.0, 40)[:, None]
+    Q = torus_angles(base.initial_guess[0]) + 2.0 * np.sin(6.0 * np.pi * s)
+    problem = Problem(torus_kinematics(2, velocity_limit=0.3), base.horizon, base.num_knots, base.x0, base.constraints,
+                      initial_guess=(torus_embed(Q), np.zeros((39, 2))))
+    full, left_full, peaks_full, _ = _box_run(problem, False)
+    screened, left, peaks, solves = _box_run(problem, True)
+    assert max(left_full) == 0 and min(peaks_full) > 0.3 * (1.0 - 1e-6)  # every bound in, and they bind
+    assert min(left) > 0 and solves > len(screened.history)  # bounds were left out and had to come back
+    assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
+    assert np.abs(screened.states - full.states).max() < 1e-8
+    assert np.abs(screened.controls - full.controls).max() < 1e-8
+    for a, b in zip(screened.history, full.history):
+        assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
