@@ -1,9 +1,15 @@
 """Discrete dynamics with the control held over each interval, and their joint linearisation.
 
-Residual of interval k (h_k = t_{k+1} - t_k), for the two schemes:
+Residual of interval k (h_k = t_{k+1} - t_k), for the three schemes:
 
 - implicit midpoint:  r_k = x_{k+1} - x_k - h_k F((x_k + x_{k+1}) / 2, u_k)
 - trapezoidal (ZOH):  r_k = x_{k+1} - x_k - h_k/2 (F(x_k, u_k) + F(x_{k+1}, u_k))
+- Gauss-Legendre, two stages ("gauss2"):  r_k = x_{k+1} - x_k - h_k/2 (K_1 + K_2), with the
+  stage slopes K_i = F(x_k + h_k sum_j a_ij K_j, u_k) solved by Newton's method for each
+  interval (a = [[1/4, 1/4 - sqrt(3)/6], [1/4 + sqrt(3)/6, 1/4]]). Fourth order where the
+  midpoint rule is second, and, like every Gauss method, it keeps the quadratic invariants
+  exactly. Its Jacobians follow from the implicit function theorem:
+  dK/dv = M^-1 [A_1; A_2] dv-terms, M = I - h [a_ij A_i] with A_i = dF/dx at stage i.
 
 The LEOCP enforces the first-order expansion of r_k around the previous iterate, jointly in
 (x_k, x_{k+1}, u_k): the discrete counterpart of (ref:AffineDynamics_k). For a control-affine
@@ -24,6 +30,10 @@ import numpy as np
 
 from .system import EmbeddedSystem
 
+SCHEMES = ("midpoint", "trapezoidal", "gauss2")
+_S3 = np.sqrt(3.0) / 6.0
+GAUSS2_A = np.array([[0.25, 0.25 - _S3], [0.25 + _S3, 0.25]])  # the Butcher matrix; b = (1/2, 1/2)
+
 
 @dataclass
 class Linearization:
@@ -40,6 +50,8 @@ def residual(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, 
     dX = X[1:] - X[:-1]
     if scheme == "midpoint":
         return dX - h[:, None] * system.f(0.5 * (X[:-1] + X[1:]), U)
+    if scheme == "gauss2":
+        return dX - 0.5 * h[:, None] * gauss2_stages(system, X[:-1], U, h).slopes.sum(axis=1)
     return dX - 0.5 * h[:, None] * (system.f(X[:-1], U) + system.f(X[1:], U))
 
 
@@ -53,7 +65,124 @@ def linearize(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray,
         F, A, B = system.f_and_jacobians(0.5 * (X[:-1] + X[1:]), U)
         r = dX - h[:, None] * F
         return Linearization(r, -eye - 0.5 * hh * A, eye - 0.5 * hh * A, -hh * B)
+    if scheme == "gauss2":
+        st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
+        r = dX - 0.5 * h[:, None] * st.slopes.sum(axis=1)
+        Kx, Ku = st.dK_dx.sum(axis=1), st.dK_du.sum(axis=1)  # (K-1, N, N), (K-1, N, m)
+        return Linearization(r, -eye - 0.5 * hh * Kx, np.broadcast_to(eye, Kx.shape).copy(), -0.5 * hh * Ku)
     F0, A0, B0 = system.f_and_jacobians(X[:-1], U)
     F1, A1, B1 = system.f_and_jacobians(X[1:], U)
     r = dX - 0.5 * h[:, None] * (F0 + F1)
     return Linearization(r, -eye - 0.5 * hh * A0, eye - 0.5 * hh * A1, -0.5 * hh * (B0 + B1))
+
+
+@dataclass
+class Gauss2Stages:
+    """The two stages of the Gauss-Legendre step on every interval (K' intervals)."""
+
+    slopes: np.ndarray  # K_i, (K', 2, N)
+    points: np.ndarray  # Z_i = x_k + h sum_j a_ij K_j, (K', 2, N)
+    A: np.ndarray | None = None  # dF/dx at Z_i, (K', 2, N, N)
+    B: np.ndarray | None = None  # dF/du at Z_i, (K', 2, N, m)
+    M: np.ndarray | None = None  # dG/dK of the stage equations G = K - F(Z(K), u), (K', 2N, 2N)
+    dK_dx: np.ndarray | None = None  # (K', 2, N, N)
+    dK_du: np.ndarray | None = None  # (K', 2, N, m)
+
+
+def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """M = I - h [a_ij A_i] (block row i, block column j), (K', 2N, 2N)."""
+    K1, _, N, _ = A.shape
+    M = np.zeros((K1, 2 * N, 2 * N))
+    for i in range(2):
+        for j in range(2):
+            M[:, i * N:(i + 1) * N, j * N:(j + 1) * N] = -h[:, None, None] * GAUSS2_A[i, j] * A[:, i]
+    M[:, np.arange(2 * N), np.arange(2 * N)] += 1.0
+    return M
+
+
+def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
+                  tolerance: float = 1e-15, max_iterations: int = 30) -> Gauss2Stages:
+    """Solve the stage equations K_i = F(x + h sum_j a_ij K_j, u) of every interval at once by
+    Newton's method from K_i = F(x, u); with ``jacobians``, also dK/dx and dK/du.
+
+    The last two calls are remembered: the SCP, the KKT Newton and its Hessian ask for the same
+    intervals in turn. Raises RuntimeError if the iteration does not converge (a step with
+    h |dF/dx| far beyond 1).
+    """
+    key = (id(system), X0.shape, X0.tobytes(), U.tobytes(), h.tobytes())
+    for k, st in _STAGES:
+        if k == key and (st.dK_dx is not None or not jacobians):
+            return st
+    K1, N = X0.shape
+    m = U.shape[1]
+    Ks = np.stack([system.f(X0, U)] * 2, axis=1)
+    Uu = np.repeat(U, 2, axis=0)
+    hh = h[:, None, None]
+    step = np.inf
+    for it in range(max_iterations + 1):
+        Z = X0[:, None, :] + hh * np.einsum("ij,kjn->kin", GAUSS2_A, Ks)
+        F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
+        G = Ks - F.reshape(K1, 2, N)
+        scale = tolerance * max(1.0, float(np.max(np.abs(Ks), initial=0.0)))
+        # converged: the equations hold to rounding (for F linear in x, after one step), or
+        # the last step was at rounding level; A and B are then those of the final points
+        if float(np.max(np.abs(G), initial=0.0)) <= scale or step <= scale:
+            break
+        if it == max_iterations:
+            raise RuntimeError(f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations")
+        A = A.reshape(K1, 2, N, N)
+        d = np.linalg.solve(_stage_matrix(A, h), G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
+        Ks = Ks - d.reshape(K1, 2, N)
+        step = float(np.max(np.abs(d), initial=0.0))
+    st = Gauss2Stages(Ks, Z)
+    if jacobians:
+        A, B = A.reshape(K1, 2, N, N), B.reshape(K1, 2, N, m)
+        M = _stage_matrix(A, h)
+        # G(K, x, u) = 0: dG/dK dK/dx = [A_1; A_2], dG/dK dK/du = [B_1; B_2]
+        rhs = np.concatenate([A.reshape(K1, 2 * N, N), B.reshape(K1, 2 * N, m)], axis=2)
+        sol = np.linalg.solve(M, rhs)
+        st = Gauss2Stages(Ks, Z, A, B, M, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
+    _STAGES.insert(0, (key, st))
+    del _STAGES[2:]
+    return st
+
+
+_STAGES: list = []  # the last two (key, Gauss2Stages) of gauss2_stages
+
+
+def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray,
+                   y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Where the second derivative of sum_k y_k' r_k(x_k, x_{k+1}, u_k) reads F.
+
+    Returns triples (Z, T, c), one per evaluation point of F on each interval: the points Z
+    (K-1, N), T = d(Z, u)/d(x_k, x_{k+1}, u_k) (K-1, N + m, 2N + m) and weights c (K-1, N), with
+
+        d^2 (sum_k y_k' r_k) = - sum_points T' [d^2 (c' F)(Z, u) / d(z, u)^2] T     (per interval).
+
+    For the Gauss method (c = mu_i, the adjoint of the stage equations, M' mu = h/2 [y; y]) this
+    is the second-order adjoint: the terms in d^2 K vanish because the Lagrangian is stationary
+    in K at mu.
+    """
+    K1, N = X.shape[0] - 1, X.shape[1]
+    m = U.shape[1]
+    hy = h[:, None] * y
+
+    def T_of(dz_dx0, dz_dx1, dz_du):
+        T = np.zeros((K1, N + m, 2 * N + m))
+        T[:, :N, :N], T[:, :N, N:2 * N], T[:, :N, 2 * N:] = dz_dx0, dz_dx1, dz_du
+        T[:, N:, 2 * N:] = np.eye(m)
+        return T
+
+    eye, zx, zu = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, N)), np.zeros((K1, N, m))
+    if scheme == "midpoint":
+        return [(0.5 * (X[:-1] + X[1:]), T_of(0.5 * eye, 0.5 * eye, zu), hy)]
+    if scheme == "trapezoidal":
+        return [(X[:-1], T_of(eye, zx, zu), 0.5 * hy), (X[1:], T_of(zx, eye, zu), 0.5 * hy)]
+    st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
+    mu = np.linalg.solve(np.transpose(st.M, (0, 2, 1)), np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None])[:, :, 0]
+    out = []
+    for i in range(2):
+        dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)
+        dz_du = h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_du)
+        out.append((st.points[:, i], T_of(dz_dx, zx, dz_du), mu[:, i * N:(i + 1) * N]))
+    return out

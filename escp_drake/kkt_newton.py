@@ -201,8 +201,6 @@ class KktNewton:
         # variable index of x_k (k = 0 is fixed: -1) and of u_k
         self.xi = np.vstack([np.full((1, N), -1), np.arange(self.nx).reshape(K - 1, N)])
         self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
-        # the scheme's evaluation points of F: (weight on h_k, d point/d x_k, d point/d x_{k+1})
-        self.points = [(1.0, 0.5, 0.5)] if problem.discretization == "midpoint" else [(0.5, 1.0, 0.0), (0.5, 0.0, 1.0)]
         self.n_con = sum(c.num_rows(N) for c in problem.constraints)
 
     def unsupported(self) -> str:
@@ -315,23 +313,24 @@ class KktNewton:
         return np.concatenate(c), A, gc, Gc, grad, cg
 
     def _dynamics_hessian(self, X, U, y_dyn):
-        """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (central differences)."""
+        """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets: the weighted Hessians
+        of F at the scheme's evaluation points (central differences of its Jacobians), through
+        the chain rule of discretization.hessian_points."""
         sys, N, m, eps = self.p.system, self.N, self.m, self.params.fd_step
         K1 = self.K - 1
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
         out = []
-        for wt, c0, c1 in self.points:
-            M = c0 * X[:-1] + c1 * X[1:]
+        for Z, T, c in discretization.hessian_points(sys, self.p.discretization, X, U, self.h, y_dyn):
             Wxx = np.zeros((K1, N, N))
             Wux = np.zeros((K1, m, N))
             for j in range(N):
                 gx, gu = [], []
                 for s in (1.0, -1.0):
-                    Mp = M.copy()
-                    Mp[:, j] += s * eps
-                    _, A, B = sys.f_and_jacobians(Mp, U)
-                    gx.append(np.einsum("kn,kni->ki", y_dyn, A))
-                    gu.append(np.einsum("kn,kni->ki", y_dyn, B))
+                    Zp = Z.copy()
+                    Zp[:, j] += s * eps
+                    _, A, B = sys.f_and_jacobians(Zp, U)
+                    gx.append(np.einsum("kn,kni->ki", c, A))
+                    gu.append(np.einsum("kn,kni->ki", c, B))
                 Wxx[:, :, j] = (gx[0] - gx[1]) / (2.0 * eps)
                 Wux[:, :, j] = (gu[0] - gu[1]) / (2.0 * eps)
             Wxx = 0.5 * (Wxx + np.transpose(Wxx, (0, 2, 1)))
@@ -340,15 +339,9 @@ class KktNewton:
             floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)
             Wxx[np.abs(Wxx) < floor] = 0.0
             Wux[np.abs(Wux) < floor] = 0.0
-            Wxu = np.transpose(Wux, (0, 2, 1))  # control-affine: d^2 F / du^2 = 0
-            # the chain rule through the evaluation point c0 x_k + c1 x_{k+1}
-            blocks = np.zeros((K1, 2 * N + m, 2 * N + m))
-            for a, ca in ((0, c0), (1, c1)):
-                for b, cb in ((0, c0), (1, c1)):
-                    blocks[:, a * N:(a + 1) * N, b * N:(b + 1) * N] = ca * cb * Wxx
-                blocks[:, a * N:(a + 1) * N, 2 * N:] = ca * Wxu
-                blocks[:, 2 * N:, a * N:(a + 1) * N] = ca * Wux
-            blocks *= -(wt * self.h)[:, None, None]
+            W = np.zeros((K1, N + m, N + m))  # control-affine: d^2 F / du^2 = 0
+            W[:, :N, :N], W[:, N:, :N], W[:, :N, N:] = Wxx, Wux, np.transpose(Wux, (0, 2, 1))
+            blocks = -(np.transpose(T, (0, 2, 1)) @ W @ T)
             out.append(_scatter(var, var, blocks))
         return out
 

@@ -12,11 +12,10 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .cost import Cost
+from .discretization import SCHEMES as DISCRETIZATIONS
 from .penalty import StateConstraintPenalty
 from .pointwise import PointwiseConstraint
 from .system import EmbeddedSystem
-
-DISCRETIZATIONS = ("midpoint", "trapezoidal")
 
 
 def _finite_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
@@ -49,7 +48,9 @@ class Problem:
             keeps every quadratic invariant of the flow, so the discrete iterate stays on
             circles, spheres and unit quaternions exactly once the dynamics hold) or
             "trapezoidal" (the paper's rule, x_{k+1} = x_k + h/2 (F(x_k, u_k) + F(x_{k+1}, u_k)),
-            whose quaternion norm drifts by about h^2 |w|^2 / 16 between knots).
+            whose quaternion norm drifts by about h^2 |w|^2 / 16 between knots), or "gauss2"
+            (two-stage Gauss-Legendre collocation, condensed: fourth order, and it keeps the
+            quadratic invariants exactly like the midpoint rule; see discretization.py).
         initial_guess: (X (K, N), U (K-1, m)); by default x0 at every knot and zero controls.
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
     """
