@@ -101,7 +101,7 @@ def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 
 def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
-                  tolerance: float = 1e-15, max_iterations: int = 30) -> Gauss2Stages:
+                  tolerance: float = 1e-14, max_iterations: int = 30) -> Gauss2Stages:
     """Solve the stage equations K_i = F(x + h sum_j a_ij K_j, u) of every interval at once by
     Newton's method from K_i = F(x, u); with ``jacobians``, also dK/dx and dK/du.
 

@@ -53,6 +53,38 @@ def test_trapezoidal_drift_matches_the_estimate():
     assert 0.5 * estimate < drift < 1.5 * estimate
 
 
+def test_gauss2_keeps_the_unit_quaternion_and_is_fourth_order():
+    from escp_drake import discretization
+
+    problem = attitude_slew(seed=2, discretization="gauss2")
+    result = solve(problem)
+    assert result.status is Status.CONVERGED, result.message
+    assert result.manifold_error <= 1e-10 and result.dynamics_error < 1e-12
+    # one step from a state with |w| = 0.8 rad/s against a fine RK4 reference: the local error
+    # falls as h^5 (32 times per halving), the midpoint rule's as h^3 (8 times)
+    system = problem.system
+    x = np.concatenate([[1.0, 0.0, 0.0, 0.0], [0.5, -0.4, 0.5]])[None]
+    u = np.array([[0.01, 0.02, -0.01]])
+
+    def exact(H, n=4000):
+        y, dt = x.copy(), H / n
+        for _ in range(n):
+            k1 = system.f(y, u)
+            k2 = system.f(y + dt / 2 * k1, u)
+            k3 = system.f(y + dt / 2 * k2, u)
+            k4 = system.f(y + dt * k3, u)
+            y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y
+
+    errors = []
+    for H in (0.5, 0.25):
+        st = discretization.gauss2_stages(system, x, u, np.array([H]))
+        step = x + H / 2 * st.slopes.sum(axis=1)
+        errors.append(float(np.abs(step - exact(H)).max()))
+        assert abs(np.linalg.norm(step[0, :4]) - 1.0) < 1e-15
+    assert 25.0 < errors[0] / errors[1] < 40.0, errors
+
+
 def test_mrp_chart_flow_is_the_quaternion_flow():
     """The free flyer in MRPs (the benchmark's scp-chart) integrates to the same attitude as in quaternions."""
     from scipy.integrate import solve_ivp

@@ -14,12 +14,13 @@ from escp_drake.validation import validate
 PLAIN = GustoParameters(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail
 
 
-def _spacecraft():
-    return spacecraft_problem(seed=1)[0]
+def _spacecraft(scheme="midpoint"):
+    return spacecraft_problem(seed=1, discretization=scheme)[0]
 
 
-@pytest.mark.parametrize("make", [lambda: torus_arm(seed=0), lambda: attitude_slew(seed=0), _spacecraft],
-                         ids=["torus T^7", "attitude S^3 x R^3", "spacecraft among obstacles"])
+@pytest.mark.parametrize("make", [lambda: torus_arm(seed=0), lambda: attitude_slew(seed=0), _spacecraft,
+                                  lambda: torus_arm(seed=0, discretization="gauss2")],
+                         ids=["torus T^7", "attitude S^3 x R^3", "spacecraft among obstacles", "torus T^7, gauss2"])
 def test_newton_lands_where_scp_converges_in_fewer_iterations(make):
     problem = make()
     plain = solve(problem, PLAIN)
@@ -34,9 +35,11 @@ def test_newton_lands_where_scp_converges_in_fewer_iterations(make):
     assert "newton" in fast.phase_times() and fast.newton[-1].success
 
 
-def test_newton_jacobian_matches_central_differences_among_obstacles():
-    """J_F v against (F(w + eps v) - F(w - eps v)) / 2 eps, with contact candidates and active balls."""
-    problem = _spacecraft()
+@pytest.mark.parametrize("scheme", ["midpoint", "gauss2"])
+def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
+    """J_F v against (F(w + eps v) - F(w - eps v)) / 2 eps, with contact candidates and active balls
+    (for gauss2 the dynamics Hessian is the stage equations' second-order adjoint)."""
+    problem = _spacecraft(scheme)
     r = solve(problem, GustoParameters(newton=None, max_iterations=6))
     kn = KktNewton(problem, r.omega, NewtonParameters())
     act = kn.initial_active_set(r.states, r.controls, r.duals)

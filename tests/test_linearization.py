@@ -43,7 +43,7 @@ def test_autodiff_jacobians_match_finite_differences(name):
         assert np.allclose(fd, B[0, :, j], atol=1e-8)
 
 
-@pytest.mark.parametrize("scheme", ["midpoint", "trapezoidal"])
+@pytest.mark.parametrize("scheme", ["midpoint", "trapezoidal", "gauss2"])
 @pytest.mark.parametrize("make", [torus_arm, attitude_slew, point_mass], ids=["torus", "attitude", "point_mass"])
 def test_leocp_dynamics_rows_match_finite_differences(make, scheme):
     problem = make(seed=4, num_knots=12, discretization=scheme)

@@ -1,7 +1,8 @@
 """What a Drake user would do without this project: one nonlinear program for SNOPT or IPOPT.
 
 The same discretised dynamics as E-SCP as nonlinear equality constraints (one per interval,
-the system's own function evaluated on AutoDiffXd), the manifold imposed explicitly as
+the system's own function evaluated on AutoDiffXd; for the Gauss step, its condensed residual
+with the gradient of discretization.linearize), the manifold imposed explicitly as
 equality constraints (|x_g|^2 = 1 for every unit-norm group at every knot), the same goal
 rows, the control set, and the same obstacle penalty in the cost (omega times the hinge sum,
 written as a Python cost with its gradient), all from the same straight-line initial guess.
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import time
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
 
 from ..control_set import add_control_set
@@ -37,13 +38,30 @@ def _trapezoidal_residual(system, h):
     return residual
 
 
+def _gauss2_residual(system, h):
+    """The condensed Gauss step's residual x_{k+1} - Phi(x_k, u_k), its gradient from
+    discretization.linearize (the stage equations are solved inside, as E-SCP does)."""
+    from .. import discretization
+
+    def residual(z):
+        N, ad = system.state_dim, z.dtype == object
+        v = ExtractValue(z).reshape(-1) if ad else np.asarray(z, dtype=float)
+        X, U = np.vstack([v[:N], v[N:2 * N]]), v[None, 2 * N:]
+        if not ad:
+            return discretization.residual(system, "gauss2", X, U, np.array([h]))[0]
+        lin = discretization.linearize(system, "gauss2", X, U, np.array([h]))
+        J = np.hstack([lin.jac_x0[0], lin.jac_x1[0], lin.jac_u[0]])
+        return InitializeAutoDiff(lin.residual[0], J @ ExtractGradient(z))[:, 0]
+    return residual
+
+
 def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: float = 60.0) -> MethodOutput:
     sys = problem.system
     K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
     prog = MathematicalProgram()
     X = prog.NewContinuousVariables(K, N, "x")
     U = prog.NewContinuousVariables(K - 1, m, "u")
-    make = _midpoint_residual if problem.discretization == "midpoint" else _trapezoidal_residual
+    make = {"midpoint": _midpoint_residual, "trapezoidal": _trapezoidal_residual, "gauss2": _gauss2_residual}[problem.discretization]
     for k in range(K - 1):
         prog.AddConstraint(make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N),
                            np.concatenate([X[k], X[k + 1], U[k]]))
@@ -97,5 +115,8 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
 
     r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
+    message = str(res.get_solution_result())
+    if not res.is_success():
+        message += f" (solver status {getattr(res.get_solver_details(), 'status', getattr(res.get_solver_details(), 'info', '?'))})"
     return MethodOutput(status, bool(res.is_success()), -1, problem.times, Xs, Us_, wall, float(np.max(np.abs(r))),
-                        str(res.get_solution_result()))
+                        message)

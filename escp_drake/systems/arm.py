@@ -118,15 +118,20 @@ def sample_configuration(arm: ArmModel, rng: np.random.Generator, clearance: flo
     raise RuntimeError(f"no collision-free configuration in {max_tries} samples of scene {arm.scene.name!r}")
 
 
-def polyline_speeds(Q: np.ndarray, horizon: float) -> np.ndarray:
+def polyline_speeds(Q: np.ndarray, horizon: float, scheme: str = "midpoint") -> np.ndarray:
     """Joint speeds that make the knot angles Q (K, n) an exact solution of the discrete dynamics.
 
-    With the control held over an interval, both rules turn a circle by 2 atan(h u / 2) per step,
-    so u_k = (2 / h) tan(dq_k / 2) with dq_k the step from knot k to k + 1. A guess whose
-    controls agree with its states starts E-SCP with zero dynamics residual.
+    With the control held over an interval, the midpoint and trapezoidal rules turn a circle by
+    2 atan(h u / 2) per step, so u_k = (2 / h) tan(dq_k / 2) with dq_k the step from knot k to
+    k + 1; the two-stage Gauss step turns it by 2 atan2(h u / 2, 1 - (h u)^2 / 12), so with
+    t = tan(dq_k / 2), h u_k = 2 t / (1/2 + sqrt(1/4 + t^2 / 3)). A guess whose controls agree
+    with its states starts E-SCP with zero dynamics residual.
     """
     h = horizon / (Q.shape[0] - 1)
-    return 2.0 / h * np.tan(0.5 * np.diff(Q, axis=0))
+    t = np.tan(0.5 * np.diff(Q, axis=0))
+    if scheme == "gauss2":
+        return 2.0 * t / (0.5 + np.sqrt(0.25 + t**2 / 3.0)) / h
+    return 2.0 * t / h
 
 
 # (nodes, neighbours) of the roadmaps tried in turn; the later ones only where the first finds no
@@ -168,6 +173,7 @@ def arm_problem(
     arm: Optional[ArmModel] = None,
     require_collision: bool = True,
     initialization: str = "roadmap",
+    discretization: str = "gauss2",
     **problem_kwargs,
 ) -> tuple[Problem, ArmModel]:
     """The paper's arm instance: rest-to-rest between two collision-free configurations.
@@ -180,6 +186,12 @@ def arm_problem(
     from :func:`escp_drake.roadmap.lazy_prm` (seeded from ``seed``; the straight line when none
     is found), "straight" the straight line in the angles; either way the controls are the
     exact speeds of the discrete dynamics along it (:func:`polyline_speeds`).
+
+    ``discretization``: "gauss2" by default. On a circle the midpoint rule turns by
+    2 atan(h u / 2) where the joint turns by h u, so its controls, and its cost, are too large by
+    about (h u)^2 / 12 relative (1e-4 of the cost on the benchmark's instances, more than the
+    joint-angle chart's exact discretisation); the fourth-order Gauss step's error is about
+    (h u)^4 / 720.
     """
     if initialization not in ("roadmap", "straight"):
         raise ValueError(f"initialization must be 'roadmap' or 'straight', got {initialization!r}")
@@ -205,10 +217,10 @@ def arm_problem(
     system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
     route = joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7])) if initialization == "roadmap" else None
     Q = polyline_at(route if route is not None else np.array([a, b]), np.linspace(0.0, 1.0, num_knots))
-    guess = (torus_embed(Q), polyline_speeds(Q, horizon))
+    guess = (torus_embed(Q), polyline_speeds(Q, horizon, discretization))
     penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
     goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
     problem = Problem(system, horizon, num_knots, torus_embed(a), [goal], penalties=penalties,
-                      initial_guess=guess, **problem_kwargs)
+                      initial_guess=guess, discretization=discretization, **problem_kwargs)
     problem.start_angles, problem.goal_angles = a, b
     return problem, arm
