@@ -34,12 +34,19 @@ def lazy_prm(a: np.ndarray, b: np.ndarray, sample: Callable[[], np.ndarray], poi
         if point_free(p):
             pts.append(p)
     P = np.array(pts)
-    D = np.linalg.norm(P[:, None] - P[None], axis=2)
-    near = np.argsort(D, axis=1)[:, 1 : neighbours + 1]
-    adj = [set(int(j) for j in row) for row in near]
-    for i, row in enumerate(near):
-        for j in row:
-            adj[int(j)].add(i)
+    # nearest neighbours a block of rows at a time: the whole distance matrix of a 4000-node
+    # roadmap took 0.9 GB in its temporaries
+    adj = [set() for _ in range(len(P))]
+    length: dict = {}  # (i, j) -> |P_i - P_j|, both ways
+    for i0 in range(0, len(P), 256):
+        D = np.linalg.norm(P[i0 : i0 + 256, None] - P[None], axis=2)
+        for r, row in enumerate(np.argsort(D, axis=1)[:, 1 : neighbours + 1]):
+            i = i0 + r
+            for j in row:
+                j = int(j)
+                adj[i].add(j)
+                adj[j].add(i)
+                length[(i, j)] = length[(j, i)] = float(D[r, j])
     checked: dict = {}
 
     def free(i: int, j: int) -> bool:
@@ -62,7 +69,7 @@ def lazy_prm(a: np.ndarray, b: np.ndarray, sample: Callable[[], np.ndarray], poi
                     path.append(prev[path[-1]])
                 return path[::-1]
             for j in adj[i]:
-                nd = d + D[i, j]
+                nd = d + length[(i, j)]
                 if j not in done and nd < dist.get(j, np.inf):
                     dist[j], prev[j] = nd, i
                     heapq.heappush(heap, (nd, j))
