@@ -50,17 +50,22 @@ class GustoSolver:
             raise ValueError(f"parameters must be GustoParameters, got {type(self.params).__name__}")
         self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
         self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
+        self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
 
     @property
     def prog(self):
         """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to."""
         return self.builder.prog
 
+    def _end_warmup(self, record: IterationRecord) -> None:
+        self.scheme = self.problem.discretization
+        record.note += f"; on in {self.scheme}"
+
     # -- nonlinear evaluations --------------------------------------------------------------
     def _evaluate(self, X: np.ndarray, U: np.ndarray) -> tuple[Linearized, float, float]:
         p = self.problem
         t0 = time.perf_counter()
-        dyn = discretization.linearize(p.system, p.discretization, X, U, p.steps)
+        dyn = discretization.linearize(p.system, self.scheme, X, U, p.steps)
         t1 = time.perf_counter()
         gvals, gjacs = [], []
         for c, k in zip(p.constraints, p.constraint_knots):
@@ -104,6 +109,11 @@ class GustoSolver:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
         X, U = p.default_guess()
+        # the warm-up: with the Newton finish on, the SCP iterates in a cheaper scheme (the midpoint
+        # rule for gauss2) until Newton, which works in the problem's own, is first tried for real
+        nw = params.newton
+        warm = nw.warmup_discretization if nw is not None else None
+        self.scheme = warm if warm is not None and p.discretization == "gauss2" else p.discretization
         lin, _, _ = self._evaluate(X, U)
         if not self._finite(lin):
             raise ValueError("problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess")
@@ -197,9 +207,12 @@ class GustoSolver:
                 status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
                 break
             if stationary and not pen_violated:
+                if self.scheme != p.discretization:  # converged in the warm-up scheme: on in the problem's
+                    self._end_warmup(rec)
+                    lin, _, _ = self._evaluate(X, U)
+                    continue
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
-            nw = params.newton
             # the Newton finish: once the step is small, the iterate keeps every penalised row and
             # the contact set has settled; after a failed attempt, wait for the step to halve
             if (nw is not None and accepted and step <= nw.trigger_step and settled >= nw.settled and step <= 0.5 * newton_step
@@ -217,6 +230,9 @@ class GustoSolver:
                     break
                 if not report.screened:  # a real attempt failed, not just the start residual's screen
                     newton_step = step
+                    if self.scheme != p.discretization:
+                        self._end_warmup(rec)
+                        lin, _, _ = self._evaluate(X, U)
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
@@ -233,6 +249,9 @@ class GustoSolver:
                     status, message = Status.CONVERGED, f"shooting after SCP iteration {it}: {report.message}"
                     break
 
+        if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
+            self.scheme = p.discretization
+            lin, _, _ = self._evaluate(X, U)
         return ScpResult(
             status=status,
             message=message,

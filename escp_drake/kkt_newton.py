@@ -95,7 +95,9 @@ class NewtonParameters:
             four attempts failed on ``tolerance`` alone (0.37 s) before SCP finished five
             iterations later.
         start_residual: an attempt whose |F| at the iterate exceeds this stops there (one
-            evaluation, a few ms): Newton was measured to converge from below about 3e-3.
+            evaluation, a few ms). On the arm attempts converged from 5.8e-3 and 6.8e-3
+            (instances 3 and 1: the SCP had needed 42 and 20 iterations); 2e-2 left the
+            spacecraft's figures as they were.
         contact_band: rows with g > -contact_band at the iterate are contact candidates
             (in the penalty's units: metres for signed distances).
         contact_tolerance: so are rows whose LEOCP hinge multiplier exceeds this fraction of
@@ -105,6 +107,12 @@ class NewtonParameters:
         max_distance: the answer must lie within this many last SCP steps of the iterate
             (relative, like the step).
         fd_step: the difference step of the Hessians.
+        warmup_discretization: for a problem in the Gauss step ("gauss2"), the scheme the SCP
+            iterates in until the first Newton attempt that is not screened out, Newton itself
+            working in the problem's scheme (from there on, or once the SCP has converged, the
+            SCP too). On the arm the Gauss linearisation cost 3.8 ms per iteration against
+            0.4 ms, and the two answers differ by 1e-4 in cost. None: the problem's scheme
+            throughout.
     """
 
     trigger_step: float = 3e-2
@@ -113,13 +121,14 @@ class NewtonParameters:
     max_iterations: int = 10
     tolerance: float = 1e-13
     floor_tolerance: float = 1e-10
-    start_residual: float = 5e-3
+    start_residual: float = 2e-2
     contact_band: float = 5e-3
     contact_tolerance: float = 1e-6
     bound_tolerance: float = 1e-6
     rounds: int = 3
     max_distance: float = 20.0
     fd_step: float = 1e-6
+    warmup_discretization: Optional[str] = "midpoint"
 
     def __post_init__(self) -> None:
         if isinstance(self.settled, bool) or not isinstance(self.settled, (int, np.integer)) or self.settled < 0:
@@ -133,6 +142,9 @@ class NewtonParameters:
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"newton.{name} must be a finite number > 0, got {v!r}")
+        if self.warmup_discretization is not None and self.warmup_discretization not in ("midpoint", "trapezoidal"):
+            raise ValueError(f"newton.warmup_discretization must be 'midpoint', 'trapezoidal' or None, "
+                             f"got {self.warmup_discretization!r}")
         if self.floor_tolerance < self.tolerance:
             raise ValueError(f"newton.floor_tolerance must be >= newton.tolerance = {self.tolerance!r}, got {self.floor_tolerance!r}")
 

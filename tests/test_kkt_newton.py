@@ -106,6 +106,24 @@ def test_a_residual_stuck_at_its_rounding_floor_is_accepted():
         NewtonParameters(tolerance=1e-8, floor_tolerance=1e-9)
 
 
+def test_the_warmup_scheme_hands_over_to_the_problems_scheme():
+    """gauss2 with the SCP warming up in the midpoint rule: the answer is gauss2's, whether
+    Newton finishes it or (never converging) the SCP goes on in gauss2 after the first attempt."""
+    problem = torus_arm(seed=1, discretization="gauss2")
+    plain = solve(problem, GustoParameters(newton=None, step_tolerance=1e-9))
+    fast = solve(problem)
+    assert fast.finished_by == "newton" and fast.dynamics_error < 1e-13
+    assert abs(fast.cost - plain.cost) <= 1e-8 * plain.cost
+    never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
+    slow = solve(problem, GustoParameters(newton=never, step_tolerance=1e-9))
+    assert slow.finished_by == "scp" and slow.converged
+    assert any("on in gauss2" in r.note for r in slow.history)
+    assert abs(slow.cost - plain.cost) <= 1e-8 * plain.cost and slow.dynamics_error < 1e-12
+    # the midpoint answer is measurably another one: the scheme did hand over
+    midpoint = solve(torus_arm(seed=1), GustoParameters(newton=None))
+    assert abs(midpoint.cost - plain.cost) > 1e-6 * plain.cost
+
+
 def test_a_failing_newton_falls_back_to_scp():
     problem = attitude_slew(seed=0)
     never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
@@ -121,6 +139,8 @@ def test_newton_bad_input_is_rejected_before_any_work():
         NewtonParameters(trigger_step=0.0)
     with pytest.raises(ValueError, match="newton.max_iterations"):
         NewtonParameters(max_iterations=0)
+    with pytest.raises(ValueError, match="newton.warmup_discretization"):
+        NewtonParameters(warmup_discretization="gauss2")
     with pytest.raises(ValueError, match="newton.settled"):
         NewtonParameters(settled=-1)
     with pytest.raises(ValueError, match="parameters.newton"):
