@@ -11,6 +11,9 @@ import numpy as np
 SCENE_DEMOS = ("manipulator", "spacecraft")
 
 
+
+SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", "gauss2": "two-stage Gauss step"}
+
 def _build(example: str, seed: int, scene: str | None):
     """(problem, robot model or None) of a demo."""
     if example == "manipulator":
@@ -56,7 +59,7 @@ def _demo(args: argparse.Namespace) -> int:
     scene = f", scene {robot.scene.name}" if robot is not None else ""
     print(f"example           {args.example} ({problem.system.name}, N = {problem.system.state_dim}, "
           f"m = {problem.system.control_dim}, {problem.num_knots} knots, T = {problem.horizon:g} s, "
-          f"{problem.discretization} rule{scene}, seed {args.seed})")
+          f"{SCHEME_NAMES.get(problem.discretization, problem.discretization)}{scene}, seed {args.seed})")
     print(result.summary())
     if robot is not None:
         collisions = problem.penalties[0]
