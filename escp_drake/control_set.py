@@ -108,7 +108,8 @@ class ControlBox:
     entries can be left out (written as -inf / +inf) while they cannot bind.
 
     Left-out entries cost the solver nothing; on the arm, whose joint speeds stay below 4 % of
-    their limits, the 2 x 840 bounds took half of Clarabel's time. A program solved without
+    their limits, leaving out its 2 x 833 bounds took Clarabel's time per interior-point
+    iteration from 1.53 to 1.32 ms. A program solved without
     some bounds has the full program's solution whenever that solution keeps every left-out
     bound strictly (``refill`` checks, and the caller solves again if not): the full program's
     feasible set is smaller and contains it.
