@@ -9,10 +9,8 @@ import time
 import numpy as np
 
 SCENE_DEMOS = ("manipulator", "spacecraft")
-
-
-
 SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", "gauss2": "two-stage Gauss step"}
+
 
 def _build(example: str, seed: int, scene: str | None):
     """(problem, robot model or None) of a demo."""

@@ -82,8 +82,6 @@ class Gauss2Stages:
 
     slopes: np.ndarray  # K_i, (K', 2, N)
     points: np.ndarray  # Z_i = x_k + h sum_j a_ij K_j, (K', 2, N)
-    A: np.ndarray | None = None  # dF/dx at Z_i, (K', 2, N, N)
-    B: np.ndarray | None = None  # dF/du at Z_i, (K', 2, N, m)
     M: np.ndarray | None = None  # dG/dK of the stage equations G = K - F(Z(K), u), (K', 2N, 2N)
     dK_dx: np.ndarray | None = None  # (K', 2, N, N)
     dK_du: np.ndarray | None = None  # (K', 2, N, m)
@@ -141,7 +139,7 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
         # G(K, x, u) = 0: dG/dK dK/dx = [A_1; A_2], dG/dK dK/du = [B_1; B_2]
         rhs = np.concatenate([A.reshape(K1, 2 * N, N), B.reshape(K1, 2 * N, m)], axis=2)
         sol = np.linalg.solve(M, rhs)
-        st = Gauss2Stages(Ks, Z, A, B, M, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
+        st = Gauss2Stages(Ks, Z, M, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
     _STAGES.insert(0, (key, st))
     del _STAGES[2:]
     return st

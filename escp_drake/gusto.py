@@ -57,9 +57,12 @@ class GustoSolver:
         """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to."""
         return self.builder.prog
 
-    def _end_warmup(self, record: IterationRecord) -> None:
+    def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None) -> Linearized:
+        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it."""
         self.scheme = self.problem.discretization
-        record.note += f"; on in {self.scheme}"
+        if record is not None:
+            record.note += f"; on in {self.scheme}"
+        return self._evaluate(X, U)[0]
 
     # -- nonlinear evaluations --------------------------------------------------------------
     def _evaluate(self, X: np.ndarray, U: np.ndarray) -> tuple[Linearized, float, float]:
@@ -208,8 +211,7 @@ class GustoSolver:
                 break
             if stationary and not pen_violated:
                 if self.scheme != p.discretization:  # converged in the warm-up scheme: on in the problem's
-                    self._end_warmup(rec)
-                    lin, _, _ = self._evaluate(X, U)
+                    lin = self._end_warmup(X, U, rec)
                     continue
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
@@ -222,17 +224,16 @@ class GustoSolver:
                 if params.verbose:
                     print(f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
                           f"{report.wall_time * 1e3:.0f} ms)", flush=True)
-                if report.success:
+                if report.success:  # Newton's answer is in the problem's scheme, warm-up or not
                     X, U, duals = report.states, report.controls, report.duals
-                    lin, _, _ = self._evaluate(X, U)
+                    lin = self._end_warmup(X, U)
                     finished_by = "newton"
                     status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
                     break
                 if not report.screened:  # a real attempt failed, not just the start residual's screen
                     newton_step = step
                     if self.scheme != p.discretization:
-                        self._end_warmup(rec)
-                        lin, _, _ = self._evaluate(X, U)
+                        lin = self._end_warmup(X, U, rec)
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
@@ -250,8 +251,7 @@ class GustoSolver:
                     break
 
         if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
-            self.scheme = p.discretization
-            lin, _, _ = self._evaluate(X, U)
+            lin = self._end_warmup(X, U)
         return ScpResult(
             status=status,
             message=message,

@@ -17,6 +17,7 @@ from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, Solve
 
 from ..control_set import add_control_set
 from ..problem import Problem
+from ..solvers import failure_message
 from .output import MethodOutput
 
 OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on these instances)
@@ -115,8 +116,6 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
 
     r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
-    message = str(res.get_solution_result())
-    if not res.is_success():
-        message += f" (solver status {getattr(res.get_solver_details(), 'status', getattr(res.get_solver_details(), 'info', '?'))})"
+    message = str(res.get_solution_result()) if res.is_success() else failure_message(res)
     return MethodOutput(status, bool(res.is_success()), -1, problem.times, Xs, Us_, wall, float(np.max(np.abs(r))),
                         message)
