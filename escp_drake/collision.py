@@ -175,6 +175,50 @@ class SignedDistancePenalty:
             g[i], J[i] = self.margin - d, -grad @ dQ[i]
         return g, J
 
+    @property
+    def num_positions(self) -> int:
+        return self.model.plant.num_positions()
+
+    @property
+    def positions_are_coordinates(self) -> bool:
+        """True when any q is a configuration (no unit quaternion among the positions), so that
+        ``pair_hessians`` may perturb them one by one."""
+        return self.model.plant.num_positions() == self.model.plant.num_velocities()
+
+    def pair_hessians(self, X: np.ndarray, pairs: list, eps: float) -> np.ndarray:
+        """d^2 g / dx^2 (n, N, N) of the geometry pair ``pairs[i]`` at each state X[i], through the
+        plant's positions q = q(x):
+
+            d^2 g / dx^2 = -(dq/dx)' (d^2 phi / dq^2) (dq/dx) - sum_j (d phi / dq_j) d^2 q_j / dx^2
+
+        d^2 phi / dq^2 by one-sided differences of the pair's gradient in q (one query per
+        position: 7 for the arm's 14 state coordinates, which halves the queries of differences
+        in x), d^2 q_j / dx^2 by central differences of ``positions_jacobian`` (no query).
+        The positions are perturbed one by one: for plain coordinates only (joint angles; see
+        ``positions_are_coordinates``).
+        """
+        n, N = X.shape
+        Q, dQ = self.positions(X), self.positions_jacobian(X)  # (n, nq), (n, nq, N)
+        nq = Q.shape[1]
+        Hq = np.empty((n, nq, nq))
+        grad = np.empty((n, nq))
+        for i, pair in enumerate(pairs):
+            _, grad[i] = self.model.pair_distance(Q[i], pair)
+            for j in range(nq):
+                q = Q[i].copy()
+                q[j] += eps
+                Hq[i, j] = (self.model.pair_distance(q, pair)[1] - grad[i]) / eps
+        Hq = 0.5 * (Hq + np.transpose(Hq, (0, 2, 1)))
+        # d^2 q_j / dx_a dx_b: row b of the difference of dq_j/dx_a along x_b
+        h = 1e-6
+        Xp = np.repeat(X, 2 * N, axis=0)
+        e = np.tile(np.concatenate([np.arange(N), np.arange(N)]), n)
+        Xp[np.arange(2 * n * N), e] += np.tile(np.concatenate([np.full(N, h), np.full(N, -h)]), n)
+        dQp = self.positions_jacobian(Xp).reshape(n, 2, N, nq, N)
+        d2q = (dQp[:, 0] - dQp[:, 1]) / (2.0 * h)  # (n, b, j, a)
+        H = -np.einsum("nja,njk,nkb->nab", dQ, Hq, dQ) - np.einsum("nj,nbja->nab", grad, d2q)
+        return 0.5 * (H + np.transpose(H, (0, 2, 1)))
+
     def min_distance(self, X: np.ndarray, cutoff: float = 10.0) -> float:
         """The smallest signed distance over the knots of X (any pair, up to ``cutoff``)."""
         Q = self.positions(X)

@@ -82,20 +82,49 @@ class Gauss2Stages:
 
     slopes: np.ndarray  # K_i, (K', 2, N)
     points: np.ndarray  # Z_i = x_k + h sum_j a_ij K_j, (K', 2, N)
-    M: np.ndarray | None = None  # dG/dK of the stage equations G = K - F(Z(K), u), (K', 2N, 2N)
+    stage_jacobians: np.ndarray | None = None  # A_i = dF/dx at Z_i, (K', 2, N, N): M of _stage_solve
     dK_dx: np.ndarray | None = None  # (K', 2, N, N)
     dK_du: np.ndarray | None = None  # (K', 2, N, m)
 
 
-def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """M = I - h [a_ij A_i] (block row i, block column j), (K', 2N, 2N)."""
+def _coupled_groups(A: np.ndarray) -> list[np.ndarray]:
+    """The coordinates that the stage equations couple, as index arrays (groups, size) by size:
+    the connected components of the non-zero pattern of dF/dx over every interval and stage."""
+    P = (A != 0).any(axis=(0, 1))
+    C = P | P.T | np.eye(P.shape[0], dtype=bool)
+    while True:  # the transitive closure, by squaring (scipy's connected_components cost 0.5 ms)
+        C2 = (C.astype(np.int64) @ C.astype(np.int64)) > 0
+        if (C2 == C).all():
+            break
+        C = C2
+    comps = [np.flatnonzero(row) for row in np.unique(C, axis=0)]
+    sizes = sorted({c.size for c in comps})
+    return [np.array([c for c in comps if c.size == s]) for s in sizes]
+
+
+def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """Y with M Y = R (M' Y = R with ``transpose``) on every interval, M = dG/dK = I - h [a_ij A_i]
+    (block row i, block column j), A (K', 2, N, N) and R (K', 2N, c).
+
+    M is block-diagonal up to a permutation, one block per group of coordinates that dF/dx
+    couples, and is solved block by block: on the arm, seven 4 x 4 blocks per interval for one
+    28 x 28 matrix (the Jacobians' solve, 3.5 ms as one, was most of the Gauss linearisation).
+    """
     K1, _, N, _ = A.shape
-    M = np.zeros((K1, 2 * N, 2 * N))
-    for i in range(2):
-        for j in range(2):
-            M[:, i * N:(i + 1) * N, j * N:(j + 1) * N] = -h[:, None, None] * GAUSS2_A[i, j] * A[:, i]
-    M[:, np.arange(2 * N), np.arange(2 * N)] += 1.0
-    return M
+    Y = np.empty(R.shape)
+    for idx in _coupled_groups(A):
+        s = idx.shape[1]
+        Ab = A[:, :, idx[:, :, None], idx[:, None, :]]  # (K', 2, groups, s, s)
+        M = np.zeros((K1, idx.shape[0], 2 * s, 2 * s))
+        for i in range(2):
+            for j in range(2):
+                M[:, :, i * s:(i + 1) * s, j * s:(j + 1) * s] = -h[:, None, None, None] * GAUSS2_A[i, j] * Ab[:, i]
+        M[:, :, np.arange(2 * s), np.arange(2 * s)] += 1.0
+        if transpose:
+            M = np.swapaxes(M, -1, -2)
+        rows = np.concatenate([idx, idx + N], axis=1)  # both stages' rows of each group
+        Y[:, rows, :] = np.linalg.solve(M, R[:, rows, :])
+    return Y
 
 
 def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
@@ -129,17 +158,16 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
         if it == max_iterations:
             raise RuntimeError(f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations")
         A = A.reshape(K1, 2, N, N)
-        d = np.linalg.solve(_stage_matrix(A, h), G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
+        d = _stage_solve(A, h, G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
         Ks = Ks - d.reshape(K1, 2, N)
         step = float(np.max(np.abs(d), initial=0.0))
     st = Gauss2Stages(Ks, Z)
     if jacobians:
         A, B = A.reshape(K1, 2, N, N), B.reshape(K1, 2, N, m)
-        M = _stage_matrix(A, h)
         # G(K, x, u) = 0: dG/dK dK/dx = [A_1; A_2], dG/dK dK/du = [B_1; B_2]
         rhs = np.concatenate([A.reshape(K1, 2 * N, N), B.reshape(K1, 2 * N, m)], axis=2)
-        sol = np.linalg.solve(M, rhs)
-        st = Gauss2Stages(Ks, Z, M, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
+        sol = _stage_solve(A, h, rhs)
+        st = Gauss2Stages(Ks, Z, A, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
     _STAGES.insert(0, (key, st))
     del _STAGES[2:]
     return st
@@ -157,7 +185,7 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
 
         d^2 (sum_k y_k' r_k) = - sum_points T' [d^2 (c' F)(Z, u) / d(z, u)^2] T     (per interval).
 
-    For the Gauss method (c = mu_i, the adjoint of the stage equations, M' mu = h/2 [y; y]) this
+    For the Gauss method (c = mu_i, the adjoint of the stage equations, M' mu = h/2 [y; y] with M of _stage_solve) this
     is the second-order adjoint: the terms in d^2 K vanish because the Lagrangian is stationary
     in K at mu.
     """
@@ -177,7 +205,7 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
     if scheme == "trapezoidal":
         return [(X[:-1], T_of(eye, zx, zu), 0.5 * hy), (X[1:], T_of(zx, eye, zu), 0.5 * hy)]
     st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
-    mu = np.linalg.solve(np.transpose(st.M, (0, 2, 1)), np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None])[:, :, 0]
+    mu = _stage_solve(st.stage_jacobians, h, np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None], transpose=True)[:, :, 0]
     out = []
     for i in range(2):
         dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)

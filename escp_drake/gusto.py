@@ -123,6 +123,13 @@ class GustoSolver:
         state = TrustRegionState(params.delta0, params.omega0, params.omega0)
         history: list[IterationRecord] = []
         duals: Optional[Duals] = None
+        pending = None  # the accepted iterate's duals, still to be read (LeocpBuilder.deferred_duals)
+
+        def iterate_duals() -> Optional[Duals]:
+            nonlocal duals, pending
+            if pending is not None:
+                duals, pending = Duals(*pending()), None
+            return duals
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
         w = p.knot_weights
@@ -201,9 +208,9 @@ class GustoSolver:
             if accepted:
                 X_prev = X
                 X, U, lin = sol.X, sol.U, cand
-                duals = Duals(*builder.duals(sol.result))
+                duals, pending = None, builder.deferred_duals(sol.result)
                 if params.newton is not None:
-                    now = contact_set(duals, omega_used, w, params.newton.contact_tolerance)
+                    now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance)
                     settled = settled + 1 if now == contacts else 0
                     contacts = now
             if state.omega > params.omega_max:
@@ -219,13 +226,13 @@ class GustoSolver:
             # the contact set has settled; after a failed attempt, wait for the step to halve
             if (nw is not None and accepted and step <= nw.trigger_step and settled >= nw.settled and step <= 0.5 * newton_step
                     and not pen_violated and sum(not r.screened for r in newtons) < nw.max_attempts):
-                report = kkt_newton(p, X, U, duals, state.omega, nw, step, self.true_cost(X, U), it)
+                report = kkt_newton(p, X, U, iterate_duals(), state.omega, nw, step, self.true_cost(X, U), it)
                 newtons.append(report)
                 if params.verbose:
                     print(f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
                           f"{report.wall_time * 1e3:.0f} ms)", flush=True)
                 if report.success:  # Newton's answer is in the problem's scheme, warm-up or not
-                    X, U, duals = report.states, report.controls, report.duals
+                    X, U, duals, pending = report.states, report.controls, report.duals, None
                     lin = self._end_warmup(X, U)
                     finished_by = "newton"
                     status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
@@ -239,7 +246,7 @@ class GustoSolver:
             # duals have settled (attempts from iterates violating rows were measured to fail)
             if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated
                     and len(shots) < sp.max_attempts):
-                report = shoot(p, duals, X, state.omega, sp, U)
+                report = shoot(p, iterate_duals(), X, state.omega, sp, U)
                 shots.append(report)
                 if params.verbose:
                     print(f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)", flush=True)
@@ -265,7 +272,7 @@ class GustoSolver:
             manifold_error=p.system.manifold_error(X),
             constraint_errors=[float(np.max(np.abs(g))) for g in lin.constraint_values],
             history=history,
-            duals=duals,
+            duals=iterate_duals(),
             wall_time=time.perf_counter() - start,
             omega=state.omega,
             delta=state.delta,

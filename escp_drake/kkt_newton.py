@@ -35,9 +35,12 @@ Each step solves J_F d = -F with the sparse LU of
 
 where H = grad^2 J + sum_i y_i grad^2 c_i + sum_c lambda_c grad^2 g_c is the Lagrangian's
 Hessian. Its parts:
-- the dynamics' second derivatives, by central differences of the system's Jacobians (for a
-  control-affine F, d^2F/du^2 = 0); the residual F itself stays exact, only the step is approximate;
-- the contacts' second derivatives, by one-sided differences of the penalty's gradients;
+- the dynamics' second derivatives, the system's own (``batch_weighted_hessian``: the torus) or by
+  central differences of its Jacobians (for a control-affine F, d^2F/du^2 = 0); the residual F
+  itself stays exact, only the step is approximate;
+- the contacts' second derivatives, by one-sided differences of the penalty's gradients (for signed
+  distances of a plant with fewer positions than state coordinates, in the positions:
+  ``SignedDistancePenalty.pair_hessians``);
 - y I for each active ball.
 
 The steps are damped by a backtracking line search on |F|.
@@ -168,11 +171,12 @@ class NewtonReport:
     wall_time: float = 0.0
 
 
-def contact_set(duals: Optional[Duals], omega: float, weights: np.ndarray, tolerance: float) -> frozenset:
-    """The hinge rows (k, j) whose LEOCP multiplier exceeds ``tolerance * omega * w_k``."""
-    if duals is None or not duals.penalties.size:
+def contact_set(penalties: Optional[np.ndarray], omega: float, weights: np.ndarray, tolerance: float) -> frozenset:
+    """The hinge rows (k, j) whose LEOCP multiplier (``penalties`` (K, P), as ``Duals.penalties``)
+    exceeds ``tolerance * omega * w_k``."""
+    if penalties is None or not penalties.size:
         return frozenset()
-    return frozenset((int(k), int(j)) for k, j in zip(*np.nonzero(duals.penalties > tolerance * omega * weights[:, None])))
+    return frozenset((int(k), int(j)) for k, j in zip(*np.nonzero(penalties > tolerance * omega * weights[:, None])))
 
 
 def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
@@ -326,26 +330,14 @@ class KktNewton:
 
     def _dynamics_hessian(self, X, U, y_dyn):
         """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets: the weighted Hessians
-        of F at the scheme's evaluation points (central differences of its Jacobians), through
-        the chain rule of discretization.hessian_points."""
+        of F at the scheme's evaluation points (EmbeddedSystem.weighted_hessians: the system's own,
+        or central differences of its Jacobians), through the chain rule of discretization.hessian_points."""
         sys, N, m, eps = self.p.system, self.N, self.m, self.params.fd_step
         K1 = self.K - 1
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
         out = []
         for Z, T, c in discretization.hessian_points(sys, self.p.discretization, X, U, self.h, y_dyn):
-            Wxx = np.zeros((K1, N, N))
-            Wux = np.zeros((K1, m, N))
-            for j in range(N):
-                gx, gu = [], []
-                for s in (1.0, -1.0):
-                    Zp = Z.copy()
-                    Zp[:, j] += s * eps
-                    _, A, B = sys.f_and_jacobians(Zp, U)
-                    gx.append(np.einsum("kn,kni->ki", c, A))
-                    gu.append(np.einsum("kn,kni->ki", c, B))
-                Wxx[:, :, j] = (gx[0] - gx[1]) / (2.0 * eps)
-                Wux[:, :, j] = (gu[0] - gu[1]) / (2.0 * eps)
-            Wxx = 0.5 * (Wxx + np.transpose(Wxx, (0, 2, 1)))
+            Wxx, Wux = sys.weighted_hessians(Z, U, c, eps)
             # entries at rounding level are zeros of the exact Hessian (the spacecraft's dynamics are
             # linear in r, v and u): dropped, they keep the Newton matrix sparse
             floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)
@@ -374,6 +366,13 @@ class KktNewton:
         for i in nonlinear:
             by_penalty.setdefault(candidates[i][1][0], []).append(i)
         for pen_index, members in by_penalty.items():
+            pen = self.p.penalties[pen_index]
+            if hasattr(pen, "pair_hessians") and pen.num_positions < ne and pen.positions_are_coordinates:
+                # signed distances of a plant with fewer positions than state coordinates (the arm's
+                # 7 angles against 14): differences in the positions, through the chain rule
+                H[members] = pen.pair_hessians(X[[candidates[i][0] for i in members]],
+                                               [candidates[i][1][1] for i in members], eps)
+                continue
             # every candidate's own row at its knot, perturbed along each coordinate it can depend on
             Xp = np.repeat(X[[candidates[i][0] for i in members]], ne, axis=0)
             Xp[np.arange(len(members) * ne), np.tile(coords, len(members))] += eps

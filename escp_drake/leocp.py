@@ -28,7 +28,7 @@ Users may add their own Drake costs and constraints to ``builder.prog``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import scipy.sparse as sp
@@ -356,11 +356,28 @@ class LeocpBuilder:
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
-        dyn = np.asarray(result.GetDualSolution(self.dynamics)).reshape(self.K - 1, self.N)
-        ini = np.asarray(result.GetDualSolution(self.initial)).reshape(-1)
-        cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in self.constraints]
-        if self.P:
-            pen = self.penalty_rows.multipliers(result)  # minus Drake's dual of each row's upper bound
-        else:
-            pen = np.zeros((self.K, 0))
-        return dyn, ini, cons, pen
+        """(dynamics, initial, constraints, penalties): the duals of ``result``, the last solve."""
+        return self.deferred_duals(result)()
+
+    def deferred_duals(self, result) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]]:
+        """The duals of ``result`` as a call for later: the bindings of this solve are kept, so the
+        call stays right after the program has changed (a re-added dynamics binding, a grown pool).
+        The dynamics' duals cost 2 ms per arm LEOCP, and the SCP needs them only when it hands an
+        iterate to the KKT Newton finish or the shooting, or returns it."""
+        dynamics, initial, constraints = self.dynamics, self.initial, list(self.constraints)
+        pool = self.penalty_rows
+        pool_binding, pool_rows = (pool.binding, pool.rows.copy()) if pool is not None else (None, None)
+        K, N = self.K, self.N
+
+        def materialise():
+            dyn = np.asarray(result.GetDualSolution(dynamics)).reshape(K - 1, N)
+            ini = np.asarray(result.GetDualSolution(initial)).reshape(-1)
+            cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in constraints]
+            pen = pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
+            return dyn, ini, cons, pen
+
+        return materialise
+
+    def penalty_multipliers(self, result) -> np.ndarray:
+        """(K, P): the hinge multipliers of ``result``, the last solve (see PenaltyRowPool.multipliers)."""
+        return self.penalty_rows.multipliers(result) if self.P else np.zeros((self.K, 0))

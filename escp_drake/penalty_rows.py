@@ -115,9 +115,13 @@ class PenaltyRowPool:
         self.write(values, jacobians, Xr, omega, rows)
         return True
 
-    def multipliers(self, result) -> np.ndarray:
-        """(K, P): each filled row's hinge multiplier (minus Drake's dual of its upper bound), 0 elsewhere."""
+    def multipliers(self, result, binding=None, rows: np.ndarray | None = None) -> np.ndarray:
+        """(K, P): each filled row's hinge multiplier (minus Drake's dual of its upper bound), 0 elsewhere.
+
+        ``binding`` and ``rows`` are the pool's at the solve of ``result`` (default: now)."""
+        binding = self.binding if binding is None else binding
+        rows = self.rows if rows is None else rows
         lam = np.zeros(self.K * self.P)
-        dual = -np.asarray(result.GetDualSolution(self.binding)).reshape(-1)
-        lam[self.rows] = dual[: self.rows.size]
+        dual = -np.asarray(result.GetDualSolution(binding)).reshape(-1)
+        lam[rows] = dual[: rows.size]
         return lam.reshape(self.K, self.P)

@@ -22,6 +22,7 @@ DynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchDynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchJacobianFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 BatchInputMatrixFn = Callable[[np.ndarray], np.ndarray]
+BatchWeightedHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 ResidualFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -47,6 +48,11 @@ class EmbeddedSystem:
         batch_input_matrix: optional [F_1(x) ... F_m(x)] over all knots, (K, N) -> (K, N, m):
             dF/du alone, which the shooting method's maximality condition needs at every
             integration stage (also checked by :meth:`jacobian_mismatch`).
+        batch_weighted_hessian: optional second derivatives of c' F over all knots, (K, N),
+            (K, m), weights c (K, N) -> (d^2 (c'F) / dx^2 (K, N, N), d^2 (c'F) / du dx (K, m, N));
+            d^2 F / du^2 = 0 for a control-affine F. The KKT Newton finish takes them by
+            differences of ``batch_jacobian`` without it (:meth:`weighted_hessians`; the test
+            suite checks the two agree).
     """
 
     name: str
@@ -58,6 +64,7 @@ class EmbeddedSystem:
     batch_dynamics: Optional[BatchDynamicsFn] = None
     batch_jacobian: Optional[BatchJacobianFn] = None
     batch_input_matrix: Optional[BatchInputMatrixFn] = None
+    batch_weighted_hessian: Optional[BatchWeightedHessianFn] = None
 
     def __post_init__(self) -> None:
         for field_name in ("state_dim", "control_dim"):
@@ -97,6 +104,27 @@ class EmbeddedSystem:
         if self.batch_jacobian is not None:
             return np.asarray(self.batch_jacobian(X, U0)[1], dtype=float)
         return self.autodiff_jacobians(X, U0)[2]
+
+    def weighted_hessians(self, X: np.ndarray, U: np.ndarray, C: np.ndarray, eps: float = 1e-6
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """(d^2 (c_k'F) / dx^2 (K, N, N), d^2 (c_k'F) / du dx (K, m, N)) at each row of (X, U):
+        analytic when given, else central differences of the Jacobians (step ``eps``)."""
+        if self.batch_weighted_hessian is not None:
+            Wxx, Wux = self.batch_weighted_hessian(X, U, C)
+            return np.asarray(Wxx, dtype=float), np.asarray(Wux, dtype=float)
+        K, N, m = X.shape[0], self.state_dim, self.control_dim
+        Wxx, Wux = np.zeros((K, N, N)), np.zeros((K, m, N))
+        for j in range(N):
+            gx, gu = [], []
+            for s in (1.0, -1.0):
+                Xp = X.copy()
+                Xp[:, j] += s * eps
+                _, A, B = self.f_and_jacobians(Xp, U)
+                gx.append(np.einsum("kn,kni->ki", C, A))
+                gu.append(np.einsum("kn,kni->ki", C, B))
+            Wxx[:, :, j] = (gx[0] - gx[1]) / (2.0 * eps)
+            Wux[:, :, j] = (gu[0] - gu[1]) / (2.0 * eps)
+        return 0.5 * (Wxx + np.transpose(Wxx, (0, 2, 1))), Wux
 
     def autodiff_jacobians(self, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         K, N, m = X.shape[0], self.state_dim, self.control_dim

@@ -69,3 +69,25 @@ def test_duals_are_sensitivities_of_the_optimal_cost():
             ev.UpdateCoefficients(C, g)
             vals.append(_value(b))
         assert abs((vals[0] - vals[1]) / (2 * eps) - cons[0][j]) < 1e-4 * max(1.0, abs(cons[0][j]))
+
+
+def test_deferred_duals_are_those_of_their_solve_after_the_program_changed():
+    """LeocpBuilder.deferred_duals read after further updates and solves (the dynamics binding
+    re-added when its pattern widens, the penalty pool grown) gives the duals of its own solve."""
+    problem, b, sol, now = _converged_leocp()
+    later = b.deferred_duals(sol.result)
+    rng = np.random.default_rng(3)
+    X = sol.X + 0.05 * rng.standard_normal(sol.X.shape)
+    U = sol.U + 0.05 * rng.standard_normal(sol.U.shape)
+    solver_lin = b._lin
+    from escp_drake import discretization
+    lin = type(solver_lin)(X, U, discretization.linearize(problem.system, problem.discretization, X, U, problem.steps),
+                           solver_lin.constraint_values, solver_lin.constraint_jacobians, solver_lin.penalty_values,
+                           solver_lin.penalty_jacobians, solver_lin.state_cost_grad, solver_lin.f0u, solver_lin.f0u_jac)
+    b.dynamics_rows._pattern_A[:] = False  # force the dynamics binding to be removed and re-added
+    b.update(lin, 1.0, 10.0, 10.0)
+    assert b.dynamics_rows.changed
+    assert b.solve().success
+    for a, c in zip(later()[:2], now[:2]):
+        assert np.array_equal(a, c)
+    assert all(np.array_equal(a, c) for a, c in zip(later()[2], now[2]))

@@ -1,5 +1,7 @@
 """The LEOCP's rows against finite differences of the nonlinear problem, and analytic against autodiff Jacobians."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -73,3 +75,38 @@ def test_leocp_dynamics_rows_match_finite_differences(make, scheme):
         dz[j] = eps
         J[:, j] = (r(z + dz) - r(z - dz)) / (2 * eps)
     assert np.max(np.abs(A - J)) < 1e-7
+
+
+@pytest.mark.parametrize("name", sorted(n for n, make in SYSTEMS.items() if make().batch_weighted_hessian is not None))
+def test_weighted_hessians_match_differences_of_the_jacobians(name):
+    """A system's own d^2 (c'F) (batch_weighted_hessian) against central differences of its Jacobians."""
+    system = SYSTEMS[name]()
+    rng = np.random.default_rng(6)
+    X, U = _random_point(system, rng)
+    C = rng.standard_normal(X.shape)
+    Wxx, Wux = system.weighted_hessians(X, U, C)
+    Dxx, Dux = dataclasses.replace(system, batch_weighted_hessian=None).weighted_hessians(X, U, C)
+    assert np.abs(Wxx - Dxx).max() < 1e-7 and np.abs(Wux - Dux).max() < 1e-7
+    assert max(np.abs(Dxx).max(), np.abs(Dux).max()) > 1e-2  # not trivially zero
+
+
+def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve():
+    """M Y = R and M' Y = R solved block by block (coordinates grouped by the coupling of dF/dx)
+    against one dense solve per interval, for a pattern with groups of sizes 1, 2 and 3."""
+    rng = np.random.default_rng(9)
+    K1, N = 5, 6
+    A = np.zeros((K1, 2, N, N))
+    for group in ([0, 3], [1, 4, 5], [2]):
+        g = np.array(group)
+        A[:, :, g[:, None], g[None, :]] = rng.standard_normal((K1, 2, g.size, g.size))
+    h = rng.uniform(0.1, 0.5, K1)
+    R = rng.standard_normal((K1, 2 * N, 3))
+    M = np.zeros((K1, 2 * N, 2 * N))
+    for i in range(2):
+        for j in range(2):
+            M[:, i * N:(i + 1) * N, j * N:(j + 1) * N] = -h[:, None, None] * discretization.GAUSS2_A[i, j] * A[:, i]
+    M += np.eye(2 * N)
+    assert [g.shape for g in discretization._coupled_groups(A)] == [(1, 1), (1, 2), (1, 3)]
+    assert np.allclose(discretization._stage_solve(A, h, R), np.linalg.solve(M, R), atol=1e-12)
+    assert np.allclose(discretization._stage_solve(A, h, R, transpose=True),
+                       np.linalg.solve(np.transpose(M, (0, 2, 1)), R), atol=1e-12)

@@ -213,3 +213,30 @@ def test_arm_roadmap_guess_is_collision_free_and_exact_in_the_dynamics(arm):
     assert np.abs(r).max() < 1e-12
     with pytest.raises(ValueError, match="initialization"):
         arm_problem(seed=ARM_SEED, arm=arm, initialization="rrt")
+
+
+def test_arm_pair_hessians_in_the_positions_match_differences_in_the_embedding(arm):
+    """SignedDistancePenalty.pair_hessians (differences in the 7 angles, through q = atan2(y, x))
+    against central differences in R^14 of the pair's gradient, off the torus too."""
+    pen = collision_penalty(arm, num_rows=4)
+    assert pen.positions_are_coordinates and pen.num_positions == 7
+    rng = np.random.default_rng(8)
+    states, pairs = [], []
+    while len(states) < 4:
+        q = sample_configuration(arm, rng, clearance=-1.0)
+        x = torus_embed(q) * rng.uniform(0.9, 1.1, 14)
+        _, _, labels = pen.evaluate_labelled(x[None, :])
+        if labels[0][0] is not None:
+            states.append(x)
+            pairs.append(labels[0][0])
+    X = np.array(states)
+    H = pen.pair_hessians(X, pairs, 1e-6)
+    ref = np.zeros_like(H)
+    eps = 1e-5
+    for j in range(14):
+        dx = np.zeros(14)
+        dx[j] = eps
+        ref[:, :, j] = (pen.evaluate_pairs(X + dx, pairs)[1] - pen.evaluate_pairs(X - dx, pairs)[1]) / (2 * eps)
+    ref = 0.5 * (ref + np.transpose(ref, (0, 2, 1)))
+    assert np.abs(ref).max() > 1e-2  # curved: not trivially zero
+    assert np.abs(H - ref).max() < 1e-4 * np.abs(ref).max()

@@ -47,6 +47,14 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         B[:, 2 * i + 1, i] = X[:, 0::2]
         return B
 
+    def batch_weighted_hessian(X, U, C):
+        # c'F = sum_i u_i (c_{x_i} (-y_i) + c_{y_i} x_i): linear in x for a given u
+        K = X.shape[0]
+        Wux = np.zeros((K, n, 2 * n))
+        Wux[:, i, 2 * i] = C[:, 1::2]
+        Wux[:, i, 2 * i + 1] = -C[:, 0::2]
+        return np.zeros((K, 2 * n, 2 * n)), Wux
+
     return EmbeddedSystem(
         name=name or f"torus T^{n}",
         state_dim=2 * n,
@@ -57,4 +65,5 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,
+        batch_weighted_hessian=batch_weighted_hessian,
     )
