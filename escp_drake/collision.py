@@ -145,18 +145,27 @@ class SignedDistancePenalty:
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.evaluate_labelled(X)[:2]
 
-    def evaluate_labelled(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
-        """``evaluate``, and each row's geometry pair per knot (None for an unused row): the
-        rows are the nearest pairs in order, so a row's pair may change between states."""
+    def evaluate_within(self, X: np.ndarray, within: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``evaluate``, where a row whose value at knot k is below -within[k] may read as unused:
+        only the pairs closer than margin + within[k] (and the cut-off) are queried. The SCP
+        asks for the rows its next LEOCP can use, which late in a solve are those within a few
+        centimetres (pairs per arm knot: 3.9 within the 12 cm cut-off, 1.2 within 8 cm)."""
+        return self.evaluate_labelled(X, within)[:2]
+
+    def evaluate_labelled(self, X: np.ndarray, within: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+        """``evaluate`` (``evaluate_within`` with ``within``), and each row's geometry pair per knot
+        (None for an unused row): the rows are the nearest pairs in order, so a row's pair may
+        change between states."""
         K, N = X.shape
         P = self.num_rows
         Q = self.positions(X)
         dQ = self.positions_jacobian(X)
         G = np.full((K, P), self.margin - self.cutoff)
         J = np.zeros((K, P, N))
+        cutoff = np.full(K, self.cutoff) if within is None else np.minimum(self.cutoff, self.margin + np.broadcast_to(within, (K,)))
         labels = []
         for k in range(K):
-            dist, grad, pairs = self.model.signed_distances(Q[k], self.cutoff, nearest=P)
+            dist, grad, pairs = self.model.signed_distances(Q[k], float(cutoff[k]), nearest=P)
             n = dist.size
             G[k, :n] = self.margin - dist
             J[k, :n] = -grad @ dQ[k]

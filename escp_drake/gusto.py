@@ -51,6 +51,7 @@ class GustoSolver:
         self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
         self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
         self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
+        self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve
 
     @property
     def prog(self):
@@ -65,7 +66,21 @@ class GustoSolver:
         return self._evaluate(X, U)[0]
 
     # -- nonlinear evaluations --------------------------------------------------------------
-    def _evaluate(self, X: np.ndarray, U: np.ndarray) -> tuple[Linearized, float, float]:
+    def _penalty_within(self, X_new: np.ndarray, X_ref: np.ndarray) -> Optional[np.ndarray]:
+        """How far below its kink a penalty row at each knot of the candidate X_new can matter to
+        the next LEOCP, linearised there: the row pool's screen, plus the reach it gives its
+        optional rows (twice this step, PenaltyRowPool.select) times 1.5 x the largest row
+        gradient seen (for the gradients' change along the step). Rows deeper than that are left
+        out of the LEOCP either way; their hinge is zero. None (every row) before any gradient."""
+        pool = self.builder.penalty_rows
+        if pool is None or self._gradient_bound <= 0.0:
+            return None
+        step = np.linalg.norm(X_new - X_ref, axis=1)
+        return pool.screen + 2.0 * step * 1.5 * self._gradient_bound
+
+    def _evaluate(self, X: np.ndarray, U: np.ndarray, within: Optional[np.ndarray] = None) -> tuple[Linearized, float, float]:
+        """The linearisation at (X, U); ``within`` (per knot) lets penalties leave out the rows
+        deeper than that below their kink (see _penalty_within and StateConstraintPenalty)."""
         p = self.problem
         t0 = time.perf_counter()
         dyn = discretization.linearize(p.system, self.scheme, X, U, p.steps)
@@ -76,9 +91,12 @@ class GustoSolver:
             gvals.append(g)
             gjacs.append(J)
         if p.penalties:
-            parts = [pen.evaluate(X) for pen in p.penalties]
+            parts = [pen.evaluate_within(X, within) if within is not None and hasattr(pen, "evaluate_within")
+                     else pen.evaluate(X) for pen in p.penalties]
             pv = np.concatenate([q[0] for q in parts], axis=1)
             pj = np.concatenate([q[1] for q in parts], axis=1)
+            if pj.size:
+                self._gradient_bound = max(self._gradient_bound, float(np.max(np.linalg.norm(pj, axis=2))))
         else:
             pv, pj = np.zeros((p.num_knots, 0)), np.zeros((p.num_knots, 0, p.system.state_dim))
         _, ga_grad = p.cost.state_terms(X)
@@ -155,7 +173,7 @@ class GustoSolver:
                 status, message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
                 break
 
-            cand, t_lin, t_con = self._evaluate(sol.X, sol.U)
+            cand, t_lin, t_con = self._evaluate(sol.X, sol.U, self._penalty_within(sol.X, X))
             finite = self._finite(cand)
             dX = sol.X - X
             pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)

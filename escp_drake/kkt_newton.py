@@ -76,6 +76,9 @@ from .result import Duals
 from .shooting import fischer_burmeister
 
 
+_ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (KktNewton._penalties)
+
+
 @dataclass
 class NewtonParameters:
     """Settings of the KKT Newton finish (on by default in :class:`GustoParameters`).
@@ -240,9 +243,12 @@ class KktNewton:
         """
         K = X.shape[0]
         Gs, Js, Ls = [np.zeros((K, 0))], [np.zeros((K, 0, self.N))], []
+        # the rows that matter here are the candidates (g > -contact_band), the violated rows, and
+        # the LEOCP's contacts (g ~ 0 at the iterate): the deeper ones may read as unused
+        within = np.full(K, max(_ROWS_WITHIN, 2.0 * self.params.contact_band))
         for i, pen in enumerate(self.p.penalties):
             if labelled and hasattr(pen, "evaluate_labelled"):
-                g, J, lab = pen.evaluate_labelled(X)
+                g, J, lab = pen.evaluate_labelled(X, within)
                 Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
             else:
                 g, J = pen.evaluate(X)

@@ -33,6 +33,11 @@ class StateConstraintPenalty(Protocol):
 
         Unused rows (e.g. obstacle pairs beyond a cut-off) may be returned as a very negative
         value with a zero gradient: their hinge stays inactive.
+
+        A penalty may also have ``evaluate_within(X, within)``, the same where any row whose
+        value at knot k is below -within[k] may read as unused (within[k] >= 0). The SCP calls
+        it with the depth its next LEOCP can use (GustoSolver._penalty_within); signed
+        distances use it to query fewer pairs.
         """
         ...
 

@@ -240,3 +240,19 @@ def test_arm_pair_hessians_in_the_positions_match_differences_in_the_embedding(a
     ref = 0.5 * (ref + np.transpose(ref, (0, 2, 1)))
     assert np.abs(ref).max() > 1e-2  # curved: not trivially zero
     assert np.abs(H - ref).max() < 1e-4 * np.abs(ref).max()
+
+
+def test_signed_distance_rows_within_a_depth_are_those_of_the_full_evaluation(arm):
+    """evaluate_within: every row whose value is at least -within[k] is the full evaluation's, in
+    the same place with the same gradient; the others read as unused (value margin - cutoff)."""
+    pen = collision_penalty(arm)
+    rng = np.random.default_rng(12)
+    X = np.array([torus_embed(sample_configuration(arm, rng, clearance=-1.0)) for _ in range(12)])
+    G, J = pen.evaluate(X)
+    within = rng.uniform(0.0, 0.08, X.shape[0])
+    Gw, Jw = pen.evaluate_within(X, within)
+    keep = G >= -within[:, None]
+    assert keep.any() and (~keep & (G > pen.margin - pen.cutoff)).any()  # both kinds of rows occur
+    assert np.array_equal(Gw[keep], G[keep]) and np.array_equal(Jw[keep], J[keep])
+    assert np.all((Gw[~keep] == G[~keep]) | (Gw[~keep] == pen.margin - pen.cutoff))
+    assert np.all(Jw[Gw == pen.margin - pen.cutoff] == 0.0)
