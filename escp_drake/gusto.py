@@ -58,12 +58,14 @@ class GustoSolver:
         """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to."""
         return self.builder.prog
 
-    def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None) -> Linearized:
-        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it."""
+    def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None,
+                    final: bool = False) -> Linearized:
+        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it. ``final``: for
+        the result's figures only, which read the penalty rows above their kink (its hinge)."""
         self.scheme = self.problem.discretization
         if record is not None:
             record.note += f"; on in {self.scheme}"
-        return self._evaluate(X, U)[0]
+        return self._evaluate(X, U, np.zeros(self.problem.num_knots) if final else None)[0]
 
     # -- nonlinear evaluations --------------------------------------------------------------
     def _penalty_within(self, X_new: np.ndarray, X_ref: np.ndarray) -> Optional[np.ndarray]:
@@ -251,7 +253,7 @@ class GustoSolver:
                           f"{report.wall_time * 1e3:.0f} ms)", flush=True)
                 if report.success:  # Newton's answer is in the problem's scheme, warm-up or not
                     X, U, duals, pending = report.states, report.controls, report.duals, None
-                    lin = self._end_warmup(X, U)
+                    lin = self._end_warmup(X, U, final=True)
                     finished_by = "newton"
                     status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
                     break
@@ -276,7 +278,7 @@ class GustoSolver:
                     break
 
         if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
-            lin = self._end_warmup(X, U)
+            lin = self._end_warmup(X, U, final=True)
         return ScpResult(
             status=status,
             message=message,
