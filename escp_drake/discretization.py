@@ -82,7 +82,7 @@ class Gauss2Stages:
 
     slopes: np.ndarray  # K_i, (K', 2, N)
     points: np.ndarray  # Z_i = x_k + h sum_j a_ij K_j, (K', 2, N)
-    stage_jacobians: np.ndarray | None = None  # A_i = dF/dx at Z_i, (K', 2, N, N): M of _stage_solve
+    stage_inverse: "_StageInverse | None" = None  # M^-1 at the final stage points, M = dG/dK
     dK_dx: np.ndarray | None = None  # (K', 2, N, N)
     dK_du: np.ndarray | None = None  # (K', 2, N, m)
 
@@ -102,16 +102,28 @@ def _coupled_groups(A: np.ndarray) -> list[np.ndarray]:
     return [np.array([c for c in comps if c.size == s]) for s in sizes]
 
 
-def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = False) -> np.ndarray:
-    """Y with M Y = R (M' Y = R with ``transpose``) on every interval, M = dG/dK = I - h [a_ij A_i]
-    (block row i, block column j), A (K', 2, N, N) and R (K', 2N, c).
+@dataclass
+class _StageInverse:
+    """M^-1 for M = dG/dK = I - h [a_ij A_i] (block row i, block column j) on every interval, as
+    the inverses of its diagonal blocks: M is block-diagonal up to a permutation, one block per
+    group of coordinates that dF/dx couples (on the arm, seven 4 x 4 blocks per interval for one
+    28 x 28 matrix, whose solve, 3.5 ms as one, was most of the Gauss linearisation)."""
 
-    M is block-diagonal up to a permutation, one block per group of coordinates that dF/dx
-    couples, and is solved block by block: on the arm, seven 4 x 4 blocks per interval for one
-    28 x 28 matrix (the Jacobians' solve, 3.5 ms as one, was most of the Gauss linearisation).
-    """
+    N: int
+    blocks: list  # (rows (groups, 2s): both stages' rows of each group, M_g^-1 (K', groups, 2s, 2s))
+
+    def solve(self, R: np.ndarray, transpose: bool = False) -> np.ndarray:
+        """Y with M Y = R (M' Y = R with ``transpose``), R (K', 2N, c)."""
+        Y = np.empty(R.shape)
+        for rows, Minv in self.blocks:
+            Y[:, rows, :] = (np.swapaxes(Minv, -1, -2) if transpose else Minv) @ R[:, rows, :]
+        return Y
+
+
+def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
+    """The _StageInverse of M = I - h [a_ij A_i], A (K', 2, N, N)."""
     K1, _, N, _ = A.shape
-    Y = np.empty(R.shape)
+    blocks = []
     for idx in _coupled_groups(A):
         s = idx.shape[1]
         Ab = A[:, :, idx[:, :, None], idx[:, None, :]]  # (K', 2, groups, s, s)
@@ -120,11 +132,13 @@ def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = 
             for j in range(2):
                 M[:, :, i * s:(i + 1) * s, j * s:(j + 1) * s] = -h[:, None, None, None] * GAUSS2_A[i, j] * Ab[:, i]
         M[:, :, np.arange(2 * s), np.arange(2 * s)] += 1.0
-        if transpose:
-            M = np.swapaxes(M, -1, -2)
-        rows = np.concatenate([idx, idx + N], axis=1)  # both stages' rows of each group
-        Y[:, rows, :] = np.linalg.solve(M, R[:, rows, :])
-    return Y
+        blocks.append((np.concatenate([idx, idx + N], axis=1), np.linalg.inv(M)))
+    return _StageInverse(N, blocks)
+
+
+def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """Y with M Y = R (M' Y = R with ``transpose``) on every interval, M = I - h [a_ij A_i]."""
+    return _stage_inverse(A, h).solve(R, transpose)
 
 
 def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
@@ -146,6 +160,7 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
     Uu = np.repeat(U, 2, axis=0)
     hh = h[:, None, None]
     step = np.inf
+    inv, A_inv = None, None  # the last stage inverse and the dF/dx it was made from
     for it in range(max_iterations + 1):
         Z = X0[:, None, :] + hh * np.einsum("ij,kjn->kin", GAUSS2_A, Ks)
         F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
@@ -158,7 +173,8 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
         if it == max_iterations:
             raise RuntimeError(f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations")
         A = A.reshape(K1, 2, N, N)
-        d = _stage_solve(A, h, G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
+        inv, A_inv = _stage_inverse(A, h), A
+        d = inv.solve(G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
         Ks = Ks - d.reshape(K1, 2, N)
         step = float(np.max(np.abs(d), initial=0.0))
     st = Gauss2Stages(Ks, Z)
@@ -166,8 +182,10 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
         A, B = A.reshape(K1, 2, N, N), B.reshape(K1, 2, N, m)
         # G(K, x, u) = 0: dG/dK dK/dx = [A_1; A_2], dG/dK dK/du = [B_1; B_2]
         rhs = np.concatenate([A.reshape(K1, 2 * N, N), B.reshape(K1, 2 * N, m)], axis=2)
-        sol = _stage_solve(A, h, rhs)
-        st = Gauss2Stages(Ks, Z, A, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
+        if inv is None or not np.array_equal(A, A_inv):  # F linear in x (the torus): the last step's M
+            inv = _stage_inverse(A, h)
+        sol = inv.solve(rhs)
+        st = Gauss2Stages(Ks, Z, inv, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
     _STAGES.insert(0, (key, st))
     del _STAGES[2:]
     return st
@@ -185,7 +203,7 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
 
         d^2 (sum_k y_k' r_k) = - sum_points T' [d^2 (c' F)(Z, u) / d(z, u)^2] T     (per interval).
 
-    For the Gauss method (c = mu_i, the adjoint of the stage equations, M' mu = h/2 [y; y] with M of _stage_solve) this
+    For the Gauss method (c = mu_i, the adjoint of the stage equations, M' mu = h/2 [y; y] with M = dG/dK) this
     is the second-order adjoint: the terms in d^2 K vanish because the Lagrangian is stationary
     in K at mu.
     """
@@ -205,7 +223,7 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
     if scheme == "trapezoidal":
         return [(X[:-1], T_of(eye, zx, zu), 0.5 * hy), (X[1:], T_of(zx, eye, zu), 0.5 * hy)]
     st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
-    mu = _stage_solve(st.stage_jacobians, h, np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None], transpose=True)[:, :, 0]
+    mu = st.stage_inverse.solve(np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None], transpose=True)[:, :, 0]
     out = []
     for i in range(2):
         dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)
