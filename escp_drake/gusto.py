@@ -59,13 +59,14 @@ class GustoSolver:
         return self.builder.prog
 
     def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None,
-                    final: bool = False) -> Linearized:
-        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it. ``final``: for
-        the result's figures only, which read the penalty rows above their kink (its hinge)."""
+                    final: bool = False, within: Optional[np.ndarray] = None) -> Linearized:
+        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it, the penalties
+        to the depth ``within`` (that of the iterate's own evaluation). ``final``: for the
+        result's figures only, which read the penalty rows above their kink (its hinge)."""
         self.scheme = self.problem.discretization
         if record is not None:
             record.note += f"; on in {self.scheme}"
-        return self._evaluate(X, U, np.zeros(self.problem.num_knots) if final else None)[0]
+        return self._evaluate(X, U, np.zeros(self.problem.num_knots) if final else within)[0]
 
     # -- nonlinear evaluations --------------------------------------------------------------
     def _penalty_within(self, X_new: np.ndarray, X_ref: np.ndarray) -> Optional[np.ndarray]:
@@ -138,6 +139,7 @@ class GustoSolver:
         warm = nw.warmup_discretization if nw is not None else None
         self.scheme = warm if warm is not None and p.discretization == "gauss2" else p.discretization
         lin, _, _ = self._evaluate(X, U)
+        lin_within: Optional[np.ndarray] = None  # the depth lin's penalties were evaluated to (None: every row)
         if not self._finite(lin):
             raise ValueError("problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess")
         state = TrustRegionState(params.delta0, params.omega0, params.omega0)
@@ -175,7 +177,8 @@ class GustoSolver:
                 status, message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
                 break
 
-            cand, t_lin, t_con = self._evaluate(sol.X, sol.U, self._penalty_within(sol.X, X))
+            cand_within = self._penalty_within(sol.X, X)
+            cand, t_lin, t_con = self._evaluate(sol.X, sol.U, cand_within)
             finite = self._finite(cand)
             dX = sol.X - X
             pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
@@ -227,7 +230,7 @@ class GustoSolver:
                 callback(rec)
             if accepted:
                 X_prev = X
-                X, U, lin = sol.X, sol.U, cand
+                X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
                 duals, pending = None, builder.deferred_duals(sol.result)
                 if params.newton is not None:
                     now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance)
@@ -238,7 +241,7 @@ class GustoSolver:
                 break
             if stationary and not pen_violated:
                 if self.scheme != p.discretization:  # converged in the warm-up scheme: on in the problem's
-                    lin = self._end_warmup(X, U, rec)
+                    lin = self._end_warmup(X, U, rec, within=lin_within)
                     continue
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
@@ -260,7 +263,7 @@ class GustoSolver:
                 if not report.screened:  # a real attempt failed, not just the start residual's screen
                     newton_step = step
                     if self.scheme != p.discretization:
-                        lin = self._end_warmup(X, U, rec)
+                        lin = self._end_warmup(X, U, rec, within=lin_within)
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
