@@ -102,38 +102,55 @@ def _coupled_groups(A: np.ndarray) -> list[np.ndarray]:
     return [np.array([c for c in comps if c.size == s]) for s in sizes]
 
 
+_GROUPED_FROM = 8  # intervals from which _stage_inverse inverts by coupled groups
+
+
 @dataclass
 class _StageInverse:
-    """M^-1 for M = dG/dK = I - h [a_ij A_i] (block row i, block column j) on every interval, as
-    the inverses of its diagonal blocks: M is block-diagonal up to a permutation, one block per
-    group of coordinates that dF/dx couples (on the arm, seven 4 x 4 blocks per interval for one
-    28 x 28 matrix, whose solve, 3.5 ms as one, was most of the Gauss linearisation)."""
+    """M^-1 for M = dG/dK = I - h [a_ij A_i] (block row i, block column j) on every interval.
 
-    N: int
+    M is block-diagonal up to a permutation, one block per group of coordinates that dF/dx
+    couples (on the arm, seven 4 x 4 blocks per interval for one 28 x 28 matrix, whose solve,
+    3.5 ms as one, was most of the Gauss linearisation); ``blocks`` holds the inverses of the
+    diagonal blocks. For a few intervals (Drake's NLP route asks for one at a time) the grouping's
+    fixed cost, 0.1 ms, is more than it saves: ``dense`` then holds M itself, solved as it is.
+    """
+
     blocks: list  # (rows (groups, 2s): both stages' rows of each group, M_g^-1 (K', groups, 2s, 2s))
+    dense: np.ndarray | None = None  # M (K', 2N, 2N)
 
     def solve(self, R: np.ndarray, transpose: bool = False) -> np.ndarray:
         """Y with M Y = R (M' Y = R with ``transpose``), R (K', 2N, c)."""
+        if self.dense is not None:
+            return np.linalg.solve(np.swapaxes(self.dense, -1, -2) if transpose else self.dense, R)
         Y = np.empty(R.shape)
         for rows, Minv in self.blocks:
             Y[:, rows, :] = (np.swapaxes(Minv, -1, -2) if transpose else Minv) @ R[:, rows, :]
         return Y
 
 
+def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """M = I - h [a_ij A_i] over (..., 2, s, s) stage Jacobians with h broadcast on the leading axes."""
+    s = A.shape[-1]
+    hb = h.reshape(h.shape + (1,) * (A.ndim - 3 - h.ndim + 2))
+    M = np.zeros(A.shape[:1] + A.shape[2:-2] + (2 * s, 2 * s))
+    for i in range(2):
+        for j in range(2):
+            M[..., i * s:(i + 1) * s, j * s:(j + 1) * s] = -hb * GAUSS2_A[i, j] * A[:, i]
+    M[..., np.arange(2 * s), np.arange(2 * s)] += 1.0
+    return M
+
+
 def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
     """The _StageInverse of M = I - h [a_ij A_i], A (K', 2, N, N)."""
     K1, _, N, _ = A.shape
+    if K1 < _GROUPED_FROM:
+        return _StageInverse([], _stage_matrix(A, h))
     blocks = []
     for idx in _coupled_groups(A):
-        s = idx.shape[1]
         Ab = A[:, :, idx[:, :, None], idx[:, None, :]]  # (K', 2, groups, s, s)
-        M = np.zeros((K1, idx.shape[0], 2 * s, 2 * s))
-        for i in range(2):
-            for j in range(2):
-                M[:, :, i * s:(i + 1) * s, j * s:(j + 1) * s] = -h[:, None, None, None] * GAUSS2_A[i, j] * Ab[:, i]
-        M[:, :, np.arange(2 * s), np.arange(2 * s)] += 1.0
-        blocks.append((np.concatenate([idx, idx + N], axis=1), np.linalg.inv(M)))
-    return _StageInverse(N, blocks)
+        blocks.append((np.concatenate([idx, idx + N], axis=1), np.linalg.inv(_stage_matrix(Ab, h))))
+    return _StageInverse(blocks)
 
 
 def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = False) -> np.ndarray:

@@ -90,11 +90,12 @@ def test_weighted_hessians_match_differences_of_the_jacobians(name):
     assert max(np.abs(Dxx).max(), np.abs(Dux).max()) > 1e-2  # not trivially zero
 
 
-def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve():
+@pytest.mark.parametrize("K1", [3, 10])  # below and above _GROUPED_FROM: the whole matrix, then by groups
+def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve(K1):
     """M Y = R and M' Y = R solved block by block (coordinates grouped by the coupling of dF/dx)
     against one dense solve per interval, for a pattern with groups of sizes 1, 2 and 3."""
     rng = np.random.default_rng(9)
-    K1, N = 5, 6
+    N = 6
     A = np.zeros((K1, 2, N, N))
     for group in ([0, 3], [1, 4, 5], [2]):
         g = np.array(group)
@@ -107,6 +108,7 @@ def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve():
             M[:, i * N:(i + 1) * N, j * N:(j + 1) * N] = -h[:, None, None] * discretization.GAUSS2_A[i, j] * A[:, i]
     M += np.eye(2 * N)
     assert [g.shape for g in discretization._coupled_groups(A)] == [(1, 1), (1, 2), (1, 3)]
+    assert (discretization._stage_inverse(A, h).dense is None) == (K1 >= discretization._GROUPED_FROM)
     assert np.allclose(discretization._stage_solve(A, h, R), np.linalg.solve(M, R), atol=1e-12)
     assert np.allclose(discretization._stage_solve(A, h, R, transpose=True),
                        np.linalg.solve(np.transpose(M, (0, 2, 1)), R), atol=1e-12)
