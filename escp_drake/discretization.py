@@ -130,9 +130,10 @@ class _StageInverse:
 
 
 def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """M = I - h [a_ij A_i] over (..., 2, s, s) stage Jacobians with h broadcast on the leading axes."""
+    """M = I - h [a_ij A_i] (block row i, block column j) from stage Jacobians A (K', 2, ..., s, s),
+    with h (K',): (K', ..., 2s, 2s)."""
     s = A.shape[-1]
-    hb = h.reshape(h.shape + (1,) * (A.ndim - 3 - h.ndim + 2))
+    hb = h.reshape((-1,) + (1,) * (A.ndim - 2))
     M = np.zeros(A.shape[:1] + A.shape[2:-2] + (2 * s, 2 * s))
     for i in range(2):
         for j in range(2):
