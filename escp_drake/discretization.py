@@ -154,11 +154,6 @@ def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
     return _StageInverse(blocks)
 
 
-def _stage_solve(A: np.ndarray, h: np.ndarray, R: np.ndarray, transpose: bool = False) -> np.ndarray:
-    """Y with M Y = R (M' Y = R with ``transpose``) on every interval, M = I - h [a_ij A_i]."""
-    return _stage_inverse(A, h).solve(R, transpose)
-
-
 def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
                   tolerance: float = 1e-14, max_iterations: int = 30) -> Gauss2Stages:
     """Solve the stage equations K_i = F(x + h sum_j a_ij K_j, u) of every interval at once by

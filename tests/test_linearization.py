@@ -109,6 +109,6 @@ def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve(K1):
     M += np.eye(2 * N)
     assert [g.shape for g in discretization._coupled_groups(A)] == [(1, 1), (1, 2), (1, 3)]
     assert (discretization._stage_inverse(A, h).dense is None) == (K1 >= discretization._GROUPED_FROM)
-    assert np.allclose(discretization._stage_solve(A, h, R), np.linalg.solve(M, R), atol=1e-12)
-    assert np.allclose(discretization._stage_solve(A, h, R, transpose=True),
+    assert np.allclose(discretization._stage_inverse(A, h).solve(R), np.linalg.solve(M, R), atol=1e-12)
+    assert np.allclose(discretization._stage_inverse(A, h).solve(R, transpose=True),
                        np.linalg.solve(np.transpose(M, (0, 2, 1)), R), atol=1e-12)
