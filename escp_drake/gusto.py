@@ -51,7 +51,7 @@ class GustoSolver:
         self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
         self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
         self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
-        self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve
+        self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve (reset by solve)
 
     @property
     def prog(self):
@@ -132,6 +132,7 @@ class GustoSolver:
     def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
+        self._gradient_bound = 0.0
         X, U = p.default_guess()
         # the warm-up: with the Newton finish on, the SCP iterates in a cheaper scheme (the midpoint
         # rule for gauss2) until Newton, which works in the problem's own, is first tried for real
