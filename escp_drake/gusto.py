@@ -17,6 +17,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import discretization
+from .coarse_start import coarse_grid, coarse_problem, refine
 from .kkt_newton import contact_set, kkt_newton
 from .leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
@@ -128,12 +129,32 @@ class GustoSolver:
                   lin.state_cost_grad, lin.f0u, lin.f0u_jac, *lin.constraint_values, *lin.constraint_jacobians]
         return all(np.isfinite(a).all() for a in arrays)
 
+    def _first_iterate(self, start: float) -> tuple[np.ndarray, np.ndarray, Optional[ScpResult]]:
+        """The problem's guess, or the coarse start's trajectory (escp_drake/coarse_start.py) with
+        its result; the coarse solve shares the time limit."""
+        p, params = self.problem, self.params
+        cs = params.coarse_start
+        knots = coarse_grid(p, cs) if cs is not None else None
+        if knots is None:
+            return (*p.default_guess(), None)
+        limit = None if params.time_limit is None else max(params.time_limit - (time.perf_counter() - start), 1e-3)
+        coarse_params = params.replace(step_tolerance=cs.step_tolerance, max_iterations=cs.max_iterations, newton=None,
+                                       shooting=None, coarse_start=None, time_limit=limit, verbose=False)
+        coarse = GustoSolver(coarse_problem(p, knots, cs), coarse_params).solve()
+        if params.verbose:
+            print(f"[escp] coarse start on {knots} knots: {coarse.status.value} after {coarse.iterations} iterations "
+                  f"({coarse.wall_time * 1e3:.0f} ms)", flush=True)
+        if not coarse.converged:
+            return (*p.default_guess(), coarse)
+        X, U = refine(coarse.times, coarse.states, coarse.controls, p.times)
+        return X, U, coarse
+
     # -- the loop ---------------------------------------------------------------------------
     def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
         self._gradient_bound = 0.0
-        X, U = p.default_guess()
+        X, U, coarse = self._first_iterate(start)
         # the warm-up: with the Newton finish on, the SCP iterates in a cheaper scheme (the midpoint
         # rule for gauss2) until Newton, which works in the problem's own, is first tried for real
         nw = params.newton
@@ -303,6 +324,7 @@ class GustoSolver:
             finished_by=finished_by,
             shooting=shots,
             newton=newtons,
+            coarse=coarse,
         )
 
 

@@ -32,6 +32,9 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   method warm-started from the duals tries to finish the solve (escp_drake/shooting.py);
   use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
   The result's ``finished_by`` says which one finished.
+- the coarse start (on by default, ``coarse_start=CoarseStartParameters()``; ``None`` to
+  start from the problem's guess): a problem of 80 knots or more is first solved on a grid of
+  about 40, and the fine SCP starts from that trajectory (escp_drake/coarse_start.py).
 
 Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
 T^7 rest-to-rest, attitude slews, a point on S^2):
@@ -57,6 +60,7 @@ from typing import Optional
 
 import numpy as np
 
+from .coarse_start import CoarseStartParameters
 from .kkt_newton import NewtonParameters
 from .shooting import ShootingParameters
 
@@ -84,6 +88,7 @@ class GustoParameters:
     verbose: bool = False
     newton: Optional[NewtonParameters] = field(default_factory=NewtonParameters)
     shooting: Optional[ShootingParameters] = None
+    coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
 
     def __post_init__(self) -> None:
         positive = ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance")
@@ -117,6 +122,9 @@ class GustoParameters:
             raise ValueError(f"parameters.newton must be NewtonParameters or None, got {type(self.newton).__name__}")
         if self.shooting is not None and not isinstance(self.shooting, ShootingParameters):
             raise ValueError(f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}")
+        if self.coarse_start is not None and not isinstance(self.coarse_start, CoarseStartParameters):
+            raise ValueError(f"parameters.coarse_start must be CoarseStartParameters or None, "
+                             f"got {type(self.coarse_start).__name__}")
 
     def replace(self, **changes) -> "GustoParameters":
         values = {f.name: getattr(self, f.name) for f in fields(self)}

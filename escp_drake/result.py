@@ -90,6 +90,7 @@ class ScpResult:
     finished_by: str = "scp"  # "scp", "newton" (escp_drake/kkt_newton.py) or "shooting" (escp_drake/shooting.py)
     shooting: list = field(default_factory=list)  # ShootingReport of every shooting attempt
     newton: list = field(default_factory=list)  # NewtonReport of every KKT Newton attempt
+    coarse: Optional["ScpResult"] = None  # the coarse start's solve (escp_drake/coarse_start.py), if any
 
     @property
     def converged(self) -> bool:
@@ -103,13 +104,16 @@ class ScpResult:
             phases["newton"] = float(sum(s.wall_time for s in self.newton))
         if self.shooting:
             phases["shooting"] = float(sum(s.wall_time for s in self.shooting))
+        if self.coarse is not None:
+            phases["coarse"] = float(self.coarse.wall_time)
         return phases
 
     def summary(self) -> str:
         phases = self.phase_times()
         lines = [
             f"status            {self.status.value}  ({self.message})" if self.message else f"status            {self.status.value}",
-            f"iterations        {self.iterations}",
+            f"iterations        {self.iterations}"
+            + (f"  (and {self.coarse.iterations} on the coarse start's {self.coarse.times.size} knots)" if self.coarse is not None else ""),
             f"cost              {self.cost:.6g}",
             f"penalty (G_b)     {self.penalty:.3e}",
             f"dynamics error    {self.dynamics_error:.3e}",

@@ -11,7 +11,10 @@ from escp_drake.kkt_newton import KktNewton, NewtonParameters
 from escp_drake.systems.spacecraft import spacecraft_problem
 from escp_drake.validation import validate
 
-PLAIN = GustoParameters(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail
+# From the problems' own guesses: from a coarse start (escp_drake/coarse_start.py) these small
+# problems are converged by the SCP in a few iterations, before Newton's trigger.
+FROM_GUESS = GustoParameters(coarse_start=None)
+PLAIN = FROM_GUESS.replace(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail
 
 
 def _spacecraft(scheme="midpoint"):
@@ -24,7 +27,7 @@ def _spacecraft(scheme="midpoint"):
 def test_newton_lands_where_scp_converges_in_fewer_iterations(make):
     problem = make()
     plain = solve(problem, PLAIN)
-    fast = solve(problem)
+    fast = solve(problem, FROM_GUESS)
     assert plain.converged and fast.converged and fast.finished_by == "newton", fast.message
     assert fast.iterations < plain.iterations
     scale = max(1.0, float(np.abs(plain.states).max()))
@@ -40,7 +43,7 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
     """J_F v against (F(w + eps v) - F(w - eps v)) / 2 eps, with contact candidates and active balls
     (for gauss2 the dynamics Hessian is the stage equations' second-order adjoint)."""
     problem = _spacecraft(scheme)
-    r = solve(problem, GustoParameters(newton=None, max_iterations=6))
+    r = solve(problem, FROM_GUESS.replace(newton=None, max_iterations=6))
     kn = KktNewton(problem, r.omega, NewtonParameters())
     act = kn.initial_active_set(r.states, r.controls, r.duals)
     assert act.candidates  # the instance rides an obstacle
@@ -71,7 +74,7 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
 def test_newton_duals_match_the_converged_leocp_duals():
     problem = attitude_slew(seed=0)
     plain = solve(problem, PLAIN)
-    fast = solve(problem)
+    fast = solve(problem, FROM_GUESS)
     d0, d1 = plain.duals, fast.duals
     assert np.abs(d1.dynamics - d0.dynamics).max() < 1e-5 * np.abs(d0.dynamics).max()
     assert np.abs(d1.initial - d0.initial).max() < 1e-5 * np.abs(d0.initial).max()
@@ -81,7 +84,7 @@ def test_newton_duals_match_the_converged_leocp_duals():
 
 def test_newton_answer_among_obstacles_is_a_kkt_point_and_validates():
     problem, flyer = spacecraft_problem(seed=1)
-    result = solve(problem)
+    result = solve(problem, FROM_GUESS)
     assert result.finished_by == "newton", result.message
     lam = result.duals.penalties
     assert (lam >= 0).all() and (lam <= result.omega * problem.knot_weights[:, None] * (1 + 1e-6)).all()
@@ -95,12 +98,12 @@ def test_a_residual_stuck_at_its_rounding_floor_is_accepted():
     """A tolerance no float can meet: Newton stops decreasing |F| near 1e-15 and the answer is
     taken there, with the errors and the cost of a converged solve."""
     problem = attitude_slew(seed=0)
-    result = solve(problem, GustoParameters(newton=NewtonParameters(tolerance=1e-300, floor_tolerance=1e-10)))
+    result = solve(problem, FROM_GUESS.replace(newton=NewtonParameters(tolerance=1e-300, floor_tolerance=1e-10)))
     assert result.finished_by == "newton", [r.message for r in result.newton]
     assert "rounding floor" in result.newton[-1].message
     assert result.newton[-1].residuals[-1] <= 1e-10
     assert result.dynamics_error < 1e-13 and result.manifold_error < 1e-11
-    plain = solve(problem, GustoParameters(newton=None))
+    plain = solve(problem, FROM_GUESS.replace(newton=None))
     assert abs(result.cost - plain.cost) < 1e-8 * plain.cost
     with pytest.raises(ValueError, match="newton.floor_tolerance"):
         NewtonParameters(tolerance=1e-8, floor_tolerance=1e-9)
@@ -110,27 +113,27 @@ def test_the_warmup_scheme_hands_over_to_the_problems_scheme():
     """gauss2 with the SCP warming up in the midpoint rule: the answer is gauss2's, whether
     Newton finishes it or (never converging) the SCP goes on in gauss2 after the first attempt."""
     problem = torus_arm(seed=1, discretization="gauss2")
-    plain = solve(problem, GustoParameters(newton=None, step_tolerance=1e-9))
-    fast = solve(problem)
+    plain = solve(problem, FROM_GUESS.replace(newton=None, step_tolerance=1e-9))
+    fast = solve(problem, FROM_GUESS)
     assert fast.finished_by == "newton" and fast.dynamics_error < 1e-13
     assert abs(fast.cost - plain.cost) <= 1e-8 * plain.cost
     never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
-    slow = solve(problem, GustoParameters(newton=never, step_tolerance=1e-9))
+    slow = solve(problem, FROM_GUESS.replace(newton=never, step_tolerance=1e-9))
     assert slow.finished_by == "scp" and slow.converged
     assert any("on in gauss2" in r.note for r in slow.history)
     assert abs(slow.cost - plain.cost) <= 1e-8 * plain.cost and slow.dynamics_error < 1e-12
     # the midpoint answer is measurably another one: the scheme did hand over
-    midpoint = solve(torus_arm(seed=1), GustoParameters(newton=None))
+    midpoint = solve(torus_arm(seed=1), FROM_GUESS.replace(newton=None))
     assert abs(midpoint.cost - plain.cost) > 1e-6 * plain.cost
 
 
 def test_a_failing_newton_falls_back_to_scp():
     problem = attitude_slew(seed=0)
     never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
-    result = solve(problem, GustoParameters(newton=never))
+    result = solve(problem, FROM_GUESS.replace(newton=never))
     assert result.status is Status.CONVERGED and result.finished_by == "scp"
     assert len([r for r in result.newton if not r.screened]) == 1 and not any(r.success for r in result.newton)
-    plain = solve(problem, GustoParameters(newton=None))
+    plain = solve(problem, FROM_GUESS.replace(newton=None))
     assert abs(result.cost - plain.cost) < 1e-12 * plain.cost and result.iterations == plain.iterations
 
 
