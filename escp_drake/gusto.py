@@ -180,6 +180,8 @@ class GustoSolver:
         shots: list = []
         newtons: list = []
         newton_step = np.inf  # the step at the last failed Newton attempt
+        early_step = np.inf  # the step at the last failed early attempt (NewtonParameters.early_attempts)
+        last_step = np.inf  # the last accepted iteration's relative step
         contacts, settled = None, 0  # the LEOCP's contact set, and for how many accepted iterations it has held
         finished_by = "scp"
 
@@ -187,6 +189,9 @@ class GustoSolver:
             if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
                 status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
                 break
+            # far from a solution the answer only sets the next linearisation point
+            if params.loose_tolerance is not None:
+                self.convex_solver.loosen_tolerances(params.loose_tolerance if last_step > params.loose_step else None)
             t0 = time.perf_counter()
             builder.update(lin, state.delta, state.omega, state.tr_weight)
             t1 = time.perf_counter()
@@ -251,6 +256,7 @@ class GustoSolver:
             if callback is not None:
                 callback(rec)
             if accepted:
+                last_step = step
                 X_prev = X
                 X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
                 duals, pending = None, builder.deferred_duals(sol.result)
@@ -268,10 +274,17 @@ class GustoSolver:
                 status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
                 break
             # the Newton finish: once the step is small, the iterate keeps every penalised row and
-            # the contact set has settled; after a failed attempt, wait for the step to halve
-            if (nw is not None and accepted and step <= nw.trigger_step and settled >= nw.settled and step <= 0.5 * newton_step
-                    and not pen_violated and sum(not r.screened for r in newtons) < nw.max_attempts):
+            # the contact set has settled; after a failed attempt, wait for the step to halve.
+            # After a coarse start, early attempts need no settled contact set, and their failures
+            # cost only their own time.
+            ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated
+            regular = (ready and settled >= nw.settled and step <= 0.5 * newton_step
+                       and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts)
+            early = (ready and settled < nw.settled and coarse is not None and coarse.converged and step <= 0.5 * early_step
+                     and sum(not r.screened and r.early for r in newtons) < nw.early_attempts)
+            if regular or early:
                 report = kkt_newton(p, X, U, iterate_duals(), state.omega, nw, step, self.true_cost(X, U), it)
+                report.early = early
                 newtons.append(report)
                 if params.verbose:
                     print(f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
@@ -282,7 +295,9 @@ class GustoSolver:
                     finished_by = "newton"
                     status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
                     break
-                if not report.screened:  # a real attempt failed, not just the start residual's screen
+                if early:
+                    early_step = step if not report.screened else early_step
+                elif not report.screened:  # a real attempt failed, not just the start residual's screen
                     newton_step = step
                     if self.scheme != p.discretization:
                         lin = self._end_warmup(X, U, rec, within=lin_within)

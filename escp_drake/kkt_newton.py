@@ -92,6 +92,12 @@ class NewtonParameters:
             Newton failed from every iterate before that.
         max_attempts: attempts per solve. After a failed attempt, the next one waits until
             the step has halved.
+        early_attempts: after a coarse start (escp_drake/coarse_start.py), attempts before the
+            contact set has settled, from the first accepted iteration whose step is at most
+            ``trigger_step``: the fine SCP starts close to its solution, and on arm instances
+            0-39 the first such attempt succeeded on 25 (from a median of 4 fine iterations to
+            2). A failed early attempt neither counts among ``max_attempts`` nor ends the
+            warm-up nor delays the others; the next early one waits for the step to halve.
         max_iterations: Newton iterations per round of an attempt.
         tolerance: convergence bound on the infinity norm of F, its gradient rows divided by
             max(1, |grad J|). Tight, because every dynamics residual left adds to the manifold
@@ -124,6 +130,7 @@ class NewtonParameters:
     trigger_step: float = 3e-2
     settled: int = 2
     max_attempts: int = 4
+    early_attempts: int = 1
     max_iterations: int = 10
     tolerance: float = 1e-13
     floor_tolerance: float = 1e-10
@@ -139,6 +146,9 @@ class NewtonParameters:
     def __post_init__(self) -> None:
         if isinstance(self.settled, bool) or not isinstance(self.settled, (int, np.integer)) or self.settled < 0:
             raise ValueError(f"newton.settled must be an integer >= 0, got {self.settled!r}")
+        if isinstance(self.early_attempts, bool) or not isinstance(self.early_attempts, (int, np.integer)) \
+                or self.early_attempts < 0:
+            raise ValueError(f"newton.early_attempts must be an integer >= 0, got {self.early_attempts!r}")
         for name in ("max_attempts", "max_iterations", "rounds"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
@@ -163,6 +173,7 @@ class NewtonReport:
     message: str
     scp_iteration: int = 0
     screened: bool = False  # stopped at once: the residual at the iterate was above start_residual
+    early: bool = False  # an early attempt (NewtonParameters.early_attempts)
     iterations: int = 0  # Newton iterations over all rounds
     residuals: list = field(default_factory=list)  # the scaled residual |F| at the start of each round and after each iteration
     candidates: int = 0  # contact candidates in the last round

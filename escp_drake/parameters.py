@@ -48,6 +48,11 @@ T^7 rest-to-rest, attitude slews, a point on S^2):
   (R^2 x S^1), where the ball-shaped regions cycled between two iterates.
 - step_tolerance = 1e-6: the dynamics residual after a step of size s is O(s^2), so this
   leaves dynamics errors near 1e-14 and manifold errors near 1e-13 on T^7.
+- loose_tolerance = 1e-6 while the last accepted relative step exceeds loose_step = 0.05 (from
+  the first iteration): the LEOCP's answer there only sets the next linearisation point, and
+  Clarabel takes fewer interior-point iterations; after, the solver's own tolerances (1e-11).
+  Arm instances 0-39 with the coarse start: 5 % less time in all, the same iterations and costs;
+  1e-4 took more SCP iterations. None: the solver's tolerances throughout.
 - Clarabel: about 16 ms per arm-sized LEOCP with the penalty rows and trust-region cones
   screened (leocp.py, penalty_rows.py; 54.6 ms with every row and cone), against 16-165 ms for
   Drake's OSQP (solvers.py).
@@ -84,6 +89,8 @@ class GustoParameters:
     trust_region: str = "penalty"
     solver: str = "clarabel"
     solver_options: dict = field(default_factory=dict)
+    loose_tolerance: Optional[float] = 1e-6
+    loose_step: float = 0.05
     time_limit: Optional[float] = None
     verbose: bool = False
     newton: Optional[NewtonParameters] = field(default_factory=NewtonParameters)
@@ -114,6 +121,11 @@ class GustoParameters:
             raise ValueError(f"parameters.max_iterations must be a positive integer, got {self.max_iterations!r}")
         if self.trust_region not in TRUST_REGIONS:
             raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
+        if self.loose_tolerance is not None and (not isinstance(self.loose_tolerance, (int, float, np.floating))
+                                                 or not np.isfinite(self.loose_tolerance) or self.loose_tolerance <= 0):
+            raise ValueError(f"parameters.loose_tolerance must be > 0 or None, got {self.loose_tolerance!r}")
+        if not isinstance(self.loose_step, (int, float, np.floating)) or not np.isfinite(self.loose_step) or self.loose_step <= 0:
+            raise ValueError(f"parameters.loose_step must be finite and > 0, got {self.loose_step!r}")
         if self.time_limit is not None and (not np.isfinite(self.time_limit) or self.time_limit <= 0):
             raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
         if not isinstance(self.solver_options, dict):

@@ -1,12 +1,15 @@
 """Convex solvers selectable by name, with the tolerances hard dynamics need (Remark 1).
 
 The converged iterate satisfies the linearised dynamics only to the solver's feasibility
-tolerance, and that error becomes manifold error, so the defaults are tight.
+tolerance, and that error becomes manifold error, so the defaults are tight. Far from a
+solution, where the next linearisation replaces the answer anyway, the SCP loosens them
+(``GustoParameters.loose_tolerance``, ``ConvexSolver.loosen_tolerances``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Optional
 
 from pydrake.solvers import ClarabelSolver, GurobiSolver, MosekSolver, OsqpSolver, SolverInterface, SolverOptions
 
@@ -30,12 +33,28 @@ _SOLVERS = {
 SOLVER_NAMES = tuple(_SOLVERS)
 
 
+# the options that loosen_tolerances switches, per solver, and where they were set by the user
+_TOLERANCE_KEYS = {"clarabel": ("tol_feas", "tol_gap_abs", "tol_gap_rel")}
+
+
 @dataclass
 class ConvexSolver:
     name: str
     solver: SolverInterface
     options: SolverOptions
     supports_cones: bool
+    tight: dict = field(default_factory=dict)  # the configured values of the switchable tolerances
+    loose: Optional[float] = None  # the tolerance now in force instead of them (None: the configured ones)
+
+    def loosen_tolerances(self, tolerance: Optional[float]) -> None:
+        """Solve with ``tolerance`` for the switchable tolerances (Clarabel's feasibility and gap
+        tolerances), or with the configured ones again for None. A no-op for other solvers and
+        for tolerances the user set in ``solver_options``."""
+        if tolerance == self.loose or not self.tight:
+            return
+        for key, value in self.tight.items():
+            self.options.SetOption(self.solver.solver_id(), key, value if tolerance is None else max(tolerance, value))
+        self.loose = tolerance
 
 
 def make_solver(name: str, overrides: dict | None = None) -> ConvexSolver:
@@ -50,11 +69,13 @@ def make_solver(name: str, overrides: dict | None = None) -> ConvexSolver:
             f"use 'clarabel' or 'osqp'"
         )
     opts = SolverOptions()
-    for key, value in {**defaults, **(overrides or {})}.items():
+    values = {**defaults, **(overrides or {})}
+    for key, value in values.items():
         if isinstance(value, bool):
             value = int(value)
         opts.SetOption(solver.solver_id(), key, value)
-    return ConvexSolver(name.lower(), solver, opts, cones)
+    tight = {k: float(values[k]) for k in _TOLERANCE_KEYS.get(name.lower(), ()) if k not in (overrides or {})}
+    return ConvexSolver(name.lower(), solver, opts, cones, tight)
 
 
 def failure_message(result) -> str:

@@ -10,6 +10,7 @@ from escp_drake import GustoParameters, solve
 from escp_drake.benchmark.harness import make_instance
 from escp_drake.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
 from escp_drake.examples import torus_arm
+from escp_drake.kkt_newton import NewtonParameters
 from escp_drake.pointwise import linear_constraint, torus_rows
 
 
@@ -82,3 +83,35 @@ def test_a_coarse_solve_that_does_not_converge_leaves_the_fine_solve_as_it_was()
     assert stopped.coarse is not None and not stopped.coarse.converged
     assert stopped.iterations == direct.iterations and stopped.cost == direct.cost
     assert np.array_equal(stopped.states, direct.states)
+
+
+def test_an_early_newton_attempt_after_the_coarse_start_finishes_without_a_settled_contact_set():
+    problem = make_instance("manipulator", 1).problem
+    result = solve(problem)
+    assert result.converged and result.finished_by == "newton"
+    first = next(r for r in result.newton if not r.screened)
+    assert first.early and first.success and first.scp_iteration < 1 + NewtonParameters().settled
+    # without early attempts the same solve waits for the contact set to settle
+    waited = solve(problem, GustoParameters(newton=NewtonParameters(early_attempts=0)))
+    assert waited.converged and waited.iterations > result.iterations
+    assert not any(r.early for r in waited.newton)
+    assert abs(waited.cost - result.cost) <= 1e-9 * result.cost
+
+
+def test_the_loose_tolerances_switch_clarabels_options_and_leave_the_users_own():
+    from pydrake.solvers import ClarabelSolver
+
+    from escp_drake.solvers import make_solver
+
+    cs = make_solver("clarabel", {"tol_gap_abs": 1e-9})
+    assert set(cs.tight) == {"tol_feas", "tol_gap_rel"}
+    cs.loosen_tolerances(1e-6)
+    opts = cs.options.options[ClarabelSolver.id().name()]
+    assert opts["tol_feas"] == 1e-6 and opts["tol_gap_rel"] == 1e-6 and opts["tol_gap_abs"] == 1e-9
+    cs.loosen_tolerances(None)
+    opts = cs.options.options[ClarabelSolver.id().name()]
+    assert opts["tol_feas"] == 1e-11 and opts["tol_gap_rel"] == 1e-11
+    with pytest.raises(ValueError, match="parameters.loose_tolerance"):
+        GustoParameters(loose_tolerance=-1.0)
+    with pytest.raises(ValueError, match="newton.early_attempts"):
+        NewtonParameters(early_attempts=-1)

@@ -1,6 +1,8 @@
 """Screened LEOCP terms: penalty rows (escp_drake/penalty_rows.py), trust-region cones (leocp.py)
 and the bounds of U (control_set.ControlBox).
-The solution with them screened is the one with every term in the program."""
+The solution with them screened is the one with every term in the program, iteration by
+iteration, so the solves here keep the solver's tight tolerances throughout and start from the
+problems' own guesses."""
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from escp_drake.systems.spacecraft import spacecraft_problem
 
 
 def _run(problem, screen, iterations=4, cones=True):
-    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=iterations))
+    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations))
     solver.builder.penalty_rows.screen = screen
     solver.builder.screen_trust_region = cones
     return solver.solve(), solver.builder.penalty_rows
@@ -38,7 +40,7 @@ def test_screened_rows_give_the_solution_with_every_row(problem, screen):
 
 def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     full, _ = _run(problem, np.inf, iterations=8, cones=False)
-    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=8))
+    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8))
     screened = solver.solve()
     assert len(solver.builder.tr_bindings) < problem.num_knots - 1  # cones were left out
     assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
@@ -57,14 +59,14 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
     q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost,
                 penalties=list(p.penalties) + [pen], initial_guess=p.initial_guess)
-    solver = GustoSolver(q, GustoParameters(newton=None, max_iterations=4))
+    solver = GustoSolver(q, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=4))
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message
     assert result.iterations == 4 and solver.builder.solve_count > 4
 
 
 def _box_run(problem, screen, iterations=6):
-    solver = GustoSolver(problem, GustoParameters(newton=None, max_iterations=iterations))
+    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations))
     builder = solver.builder
     builder.screen_controls = screen
     left_out, peaks, solve = [], [], builder.solve
