@@ -3,13 +3,17 @@
 **Why.** Far from a solution the SCP's steps are held back by the trust region, not by the
 model: on the arm the first three to five iterations each move the roadmap guess by about the
 region's radius (rho ~ 0.05), and each costs a full LEOCP of 120 knots. The same moves on a
-grid of 40 knots cost about a third as much per iteration. Once the coarse iterate has settled,
+grid of 25 knots cost about a third as much per iteration. Once the coarse iterate has settled,
 its trajectory, carried over to the fine grid, is within the fine problem's own linear tail of
-its solution, and the fine SCP (with its Newton finish) takes only the last few iterations.
+its solution, and the fine SCP (with its Newton finish, tried early after a coarse start:
+NewtonParameters.early_attempts) takes only the last few iterations. On arm instances 0-39 the
+median solve went from 0.49 s to 0.30 s and the fine iterations from 671 to 391 in all, the
+costs the same to 1e-6 on 38 (one 3e-5 higher, one 9.6 % lower); grids of 30, 35, 40 and 55
+knots were slower in median, and so was a coarse solve in the Gauss step.
 
 **What.** With ``GustoParameters.coarse_start = CoarseStartParameters()`` (the default), a
 problem of at least ``min_ratio * knots`` knots is first solved on a grid of about ``knots``
-knots (:func:`coarse_grid`: every pointwise constraint's time must be a knot time of it; if no
+(25) knots (:func:`coarse_grid`: every pointwise constraint's time must be a knot time of it; if no
 nearby count qualifies, there is no coarse start):
 
 - the coarse problem has the same system, horizon, start, constraints, cost and penalties, in

@@ -357,6 +357,17 @@ class LeocpBuilder:
         self._last_U = U
         return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
 
+    def assume_steps(self, steps: np.ndarray) -> None:
+        """Screen the next LEOCP's penalty rows and trust-region cones as if the last solve had
+        moved knot k by ``steps[k]`` (K,): for a first iterate known to lie near the solution (the
+        coarse start's), where screening as at a first iteration would put in every cone and
+        every row within the pool's reach. The screening stays exact: a left-out term that the
+        solution touches goes in, and the LEOCP is solved again (see solve)."""
+        steps = np.asarray(steps, dtype=float)
+        if steps.shape != (self.K,) or not np.isfinite(steps).all() or np.any(steps < 0):
+            raise ValueError(f"steps must be {self.K} finite non-negative numbers, got shape {steps.shape}")
+        self._last_step = steps.copy()
+
     def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
         """(dynamics, initial, constraints, penalties): the duals of ``result``, the last solve."""
         return self.deferred_duals(result)()

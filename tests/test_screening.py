@@ -103,3 +103,23 @@ def test_screened_control_bounds_give_the_solution_with_every_bound():
     assert np.abs(screened.controls - full.controls).max() < 1e-8
     for a, b in zip(screened.history, full.history):
         assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
+
+
+def test_assumed_steps_screen_the_first_leocp_and_give_the_solution_with_every_term():
+    """After a coarse start the first LEOCP is screened as if the last step were zero: no cones,
+    only the rows within the pool's screen; the exact re-solves still give the full solution."""
+    problem = spacecraft_problem(seed=1)[0]
+    X, U = problem.default_guess()
+    full = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None))
+    full.builder.screen_trust_region = False
+    assumed = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None))
+    assumed.builder.assume_steps(np.zeros(problem.num_knots))
+    lin, _, _ = full._evaluate(X, U)
+    for solver in (full, assumed):
+        solver.builder.update(lin, 0.5, 10.0, 10.0)
+    assert len(assumed.builder.tr_bindings) == 0 and len(full.builder.tr_bindings) == problem.num_knots - 1
+    a, b = assumed.builder.solve(), full.builder.solve()
+    assert a.success and b.success
+    assert abs(a.cost - b.cost) <= 1e-7 * abs(b.cost) and np.abs(a.X - b.X).max() < 1e-6
+    with pytest.raises(ValueError, match="steps must be"):
+        assumed.builder.assume_steps(np.zeros(3))
