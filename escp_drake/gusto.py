@@ -225,7 +225,8 @@ class GustoSolver:
             # with zero slacks is linearisation error, which the next iterations remove.
             lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > params.constraint_tolerance
             pen_violated = bool(cand.penalty_values.size) and float(np.max(cand.penalty_values)) > params.constraint_tolerance
-            stationary = finite and step <= params.step_tolerance and not tr_violated
+            # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
+            stationary = finite and step <= params.step_tolerance and not tr_violated and self.convex_solver.loose is None
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
             # for ever (seen on the arm among obstacles): a candidate that returns next to the
             # iterate before the current one, with a step as long as the last, is a cycle and is

@@ -33,7 +33,7 @@ _SOLVERS = {
 SOLVER_NAMES = tuple(_SOLVERS)
 
 
-# the options that loosen_tolerances switches, per solver, and where they were set by the user
+# the options that ConvexSolver.loosen_tolerances switches, per solver
 _TOLERANCE_KEYS = {"clarabel": ("tol_feas", "tol_gap_abs", "tol_gap_rel")}
 
 
