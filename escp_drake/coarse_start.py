@@ -42,6 +42,7 @@ from typing import Optional
 
 import numpy as np
 
+from .checks import finite_positive, integer_at_least
 from .problem import DISCRETIZATIONS, Problem
 
 
@@ -69,15 +70,10 @@ class CoarseStartParameters:
     discretization: Optional[str] = "midpoint"
 
     def __post_init__(self) -> None:
-        if isinstance(self.knots, bool) or not isinstance(self.knots, (int, np.integer)) or self.knots < 3:
-            raise ValueError(f"coarse_start.knots must be an integer >= 3, got {self.knots!r}")
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) \
-                or self.max_iterations < 1:
-            raise ValueError(f"coarse_start.max_iterations must be a positive integer, got {self.max_iterations!r}")
+        integer_at_least("coarse_start.knots", self.knots, 3)
+        integer_at_least("coarse_start.max_iterations", self.max_iterations, 1)
         for name in ("min_ratio", "step_tolerance"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"coarse_start.{name} must be finite and > 0, got {v!r}")
+            finite_positive(f"coarse_start.{name}", getattr(self, name))
         if self.min_ratio < 1.0:
             raise ValueError(f"coarse_start.min_ratio must be >= 1, got {self.min_ratio!r}")
         if self.discretization is not None and self.discretization not in DISCRETIZATIONS:

@@ -70,6 +70,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import discretization
+from .checks import finite_positive, integer_at_least
 from .penalty import LinearPenalty
 from .problem import Problem
 from .result import Duals
@@ -144,20 +145,11 @@ class NewtonParameters:
     warmup_discretization: Optional[str] = "midpoint"
 
     def __post_init__(self) -> None:
-        if isinstance(self.settled, bool) or not isinstance(self.settled, (int, np.integer)) or self.settled < 0:
-            raise ValueError(f"newton.settled must be an integer >= 0, got {self.settled!r}")
-        if isinstance(self.early_attempts, bool) or not isinstance(self.early_attempts, (int, np.integer)) \
-                or self.early_attempts < 0:
-            raise ValueError(f"newton.early_attempts must be an integer >= 0, got {self.early_attempts!r}")
-        for name in ("max_attempts", "max_iterations", "rounds"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"newton.{name} must be a positive integer, got {v!r}")
+        for name, minimum in (("settled", 0), ("early_attempts", 0), ("max_attempts", 1), ("max_iterations", 1), ("rounds", 1)):
+            integer_at_least(f"newton.{name}", getattr(self, name), minimum)
         for name in ("trigger_step", "tolerance", "floor_tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
                      "max_distance", "fd_step"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, (int, float, np.floating)) and np.isfinite(v) and v > 0):
-                raise ValueError(f"newton.{name} must be a finite number > 0, got {v!r}")
+            finite_positive(f"newton.{name}", getattr(self, name))
         if self.warmup_discretization is not None and self.warmup_discretization not in ("midpoint", "trapezoidal"):
             raise ValueError(f"newton.warmup_discretization must be 'midpoint', 'trapezoidal' or None, "
                              f"got {self.warmup_discretization!r}")
