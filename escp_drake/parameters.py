@@ -52,7 +52,8 @@ T^7 rest-to-rest, attitude slews, a point on S^2):
   the first iteration): the LEOCP's answer there only sets the next linearisation point, and
   Clarabel takes fewer interior-point iterations; after, the solver's own tolerances (1e-11).
   Arm instances 0-39 with the coarse start: 5 % less time in all, the same iterations and costs;
-  1e-4 took more SCP iterations. None: the solver's tolerances throughout.
+  1e-4 was 4 % slower, and a tolerance graded with the step took more SCP iterations. None: the
+  solver's tolerances throughout.
 - Clarabel: about 16 ms per arm-sized LEOCP with the penalty rows and trust-region cones
   screened (leocp.py, penalty_rows.py; 54.6 ms with every row and cone), against 16-165 ms for
   Drake's OSQP (solvers.py).
