@@ -155,7 +155,8 @@ class GustoSolver:
         start = time.perf_counter()
         self._gradient_bound = 0.0
         X, U, coarse = self._first_iterate(start)
-        if coarse is not None and coarse.converged:
+        coarse_started = coarse is not None and coarse.converged  # the first iterate is the coarse start's
+        if coarse_started:
             # the first fine step is small (1e-2 relative on the arm): screened as a late iteration's,
             # the first LEOCP has no trust-region cones and only the rows within the pool's screen
             # (arm instances 0-39: 4 % less time, the same iterates)
@@ -286,7 +287,7 @@ class GustoSolver:
             ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated
             regular = (ready and settled >= nw.settled and step <= 0.5 * newton_step
                        and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts)
-            early = (ready and settled < nw.settled and coarse is not None and coarse.converged and step <= 0.5 * early_step
+            early = (ready and settled < nw.settled and coarse_started and step <= 0.5 * early_step
                      and sum(not r.screened and r.early for r in newtons) < nw.early_attempts)
             if regular or early:
                 report = kkt_newton(p, X, U, iterate_duals(), state.omega, nw, step, self.true_cost(X, U), it)
@@ -302,7 +303,8 @@ class GustoSolver:
                     status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
                     break
                 if early:
-                    early_step = step if not report.screened else early_step
+                    if not report.screened:
+                        early_step = step
                 elif not report.screened:  # a real attempt failed, not just the start residual's screen
                     newton_step = step
                     if self.scheme != p.discretization:

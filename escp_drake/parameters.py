@@ -33,8 +33,8 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
   The result's ``finished_by`` says which one finished.
 - the coarse start (on by default, ``coarse_start=CoarseStartParameters()``; ``None`` to
-  start from the problem's guess): a problem of 80 knots or more is first solved on a grid of
-  about 40, and the fine SCP starts from that trajectory (escp_drake/coarse_start.py).
+  start from the problem's guess): a problem of 50 knots or more is first solved on a grid of
+  about 25, and the fine SCP starts from that trajectory (escp_drake/coarse_start.py).
 
 Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
 T^7 rest-to-rest, attitude slews, a point on S^2):
@@ -66,6 +66,7 @@ from typing import Optional
 
 import numpy as np
 
+from .checks import finite_positive
 from .coarse_start import CoarseStartParameters
 from .kkt_newton import NewtonParameters
 from .shooting import ShootingParameters
@@ -122,11 +123,9 @@ class GustoParameters:
             raise ValueError(f"parameters.max_iterations must be a positive integer, got {self.max_iterations!r}")
         if self.trust_region not in TRUST_REGIONS:
             raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
-        if self.loose_tolerance is not None and (not isinstance(self.loose_tolerance, (int, float, np.floating))
-                                                 or not np.isfinite(self.loose_tolerance) or self.loose_tolerance <= 0):
-            raise ValueError(f"parameters.loose_tolerance must be > 0 or None, got {self.loose_tolerance!r}")
-        if not isinstance(self.loose_step, (int, float, np.floating)) or not np.isfinite(self.loose_step) or self.loose_step <= 0:
-            raise ValueError(f"parameters.loose_step must be finite and > 0, got {self.loose_step!r}")
+        if self.loose_tolerance is not None:
+            finite_positive("parameters.loose_tolerance", self.loose_tolerance)
+        finite_positive("parameters.loose_step", self.loose_step)
         if self.time_limit is not None and (not np.isfinite(self.time_limit) or self.time_limit <= 0):
             raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
         if not isinstance(self.solver_options, dict):
