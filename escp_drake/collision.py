@@ -85,13 +85,17 @@ class CollisionModel:
 
     def _gradient(self, p, inspector) -> np.ndarray:
         """d phi / dq of one SignedDistancePair at the plant's current positions (the chain rule above)."""
+        return self._gradient_on(p, self._frame_of(p.id_A, inspector), self._frame_of(p.id_B, inspector))
+
+    def _gradient_on(self, p, frame_A, frame_B) -> np.ndarray:
+        """``_gradient`` with the two geometries' (body frame, R_BG, p_BG) already looked up."""
         plant, ctx, world, kqdot = self.plant, self.plant_context, self._world, JacobianWrtVariable.kQDot
-        grad = np.zeros(plant.num_positions())
         n = p.nhat_BA_W
-        frame, R, t = self._frame_of(p.id_A, inspector)
+        grad = np.zeros(plant.num_positions())
+        frame, R, t = frame_A
         if frame is not None:
             grad += n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_ACa + t, world, world)
-        frame, R, t = self._frame_of(p.id_B, inspector)
+        frame, R, t = frame_B
         if frame is not None:
             grad -= n @ plant.CalcJacobianTranslationalVelocity(ctx, kqdot, frame, R @ p.p_BCb + t, world, world)
         return grad
@@ -102,6 +106,28 @@ class CollisionModel:
         qo = self.query()
         p = qo.ComputeSignedDistancePairClosestPoints(*pair)
         return p.distance, self._gradient(p, qo.inspector())
+
+    def pair_gradient_differences(self, q: np.ndarray, pair: tuple, eps: float) -> tuple[np.ndarray, np.ndarray]:
+        """(d phi / dq at q, D) with row j of D the one-sided difference (grad(q + eps e_j) - grad(q)) / eps,
+        for the positions j that phi depends on, and zero for the others.
+
+        phi depends on q_j only if q_j moves one of the pair's bodies: otherwise column j of both
+        witness points' Jacobians is zero (Drake's are exact there), and so is grad_j. A pair between an
+        obstacle and the arm's third link reads three of the seven joints.
+        """
+        plant, ctx = self.plant, self.plant_context
+        plant.SetPositions(ctx, q)
+        qo = self.query()
+        inspector = qo.inspector()
+        frames = (self._frame_of(pair[0], inspector), self._frame_of(pair[1], inspector))
+        grad = self._gradient_on(qo.ComputeSignedDistancePairClosestPoints(*pair), *frames)
+        D = np.zeros((q.size, q.size))
+        for j in np.flatnonzero(grad):
+            qj = q.copy()
+            qj[j] += eps
+            plant.SetPositions(ctx, qj)
+            D[j] = (self._gradient_on(self.query().ComputeSignedDistancePairClosestPoints(*pair), *frames) - grad) / eps
+        return grad, D
 
     def geometry_name(self, geometry_id) -> str:
         return self.query().inspector().GetName(geometry_id)
@@ -201,8 +227,9 @@ class SignedDistancePenalty:
             d^2 g / dx^2 = -(dq/dx)' (d^2 phi / dq^2) (dq/dx) - sum_j (d phi / dq_j) d^2 q_j / dx^2
 
         d^2 phi / dq^2 by one-sided differences of the pair's gradient in q (one query per
-        position: 7 for the arm's 14 state coordinates, which halves the queries of differences
-        in x), d^2 q_j / dx^2 by central differences of ``positions_jacobian`` (no query).
+        position the pair depends on: at most 7 for the arm's 14 state coordinates, which halves
+        the queries of differences in x; see ``CollisionModel.pair_gradient_differences``),
+        d^2 q_j / dx^2 by central differences of ``positions_jacobian`` (no query).
         The positions are perturbed one by one: for plain coordinates only (joint angles; see
         ``positions_are_coordinates``).
         """
@@ -212,11 +239,7 @@ class SignedDistancePenalty:
         Hq = np.empty((n, nq, nq))
         grad = np.empty((n, nq))
         for i, pair in enumerate(pairs):
-            _, grad[i] = self.model.pair_distance(Q[i], pair)
-            for j in range(nq):
-                q = Q[i].copy()
-                q[j] += eps
-                Hq[i, j] = (self.model.pair_distance(q, pair)[1] - grad[i]) / eps
+            grad[i], Hq[i] = self.model.pair_gradient_differences(Q[i], pair, eps)
         Hq = 0.5 * (Hq + np.transpose(Hq, (0, 2, 1)))
         # d^2 q_j / dx_a dx_b: row b of the difference of dq_j/dx_a along x_b
         h = 1e-6

@@ -89,8 +89,22 @@ class Gauss2Stages:
 
 def _coupled_groups(A: np.ndarray) -> list[np.ndarray]:
     """The coordinates that the stage equations couple, as index arrays (groups, size) by size:
-    the connected components of the non-zero pattern of dF/dx over every interval and stage."""
+    the connected components of the non-zero pattern of dF/dx over every interval and stage
+    (remembered by pattern: a solve asks for the same one at every linearisation)."""
     P = (A != 0).any(axis=(0, 1))
+    key = (P.shape[0], np.packbits(P).tobytes())
+    groups = _GROUPS.get(key)
+    if groups is None:
+        groups = _GROUPS[key] = _components(P)
+        if len(_GROUPS) > 64:
+            _GROUPS.pop(next(iter(_GROUPS)))
+    return groups
+
+
+_GROUPS: dict = {}  # pattern -> _components(pattern)
+
+
+def _components(P: np.ndarray) -> list[np.ndarray]:
     C = P | P.T | np.eye(P.shape[0], dtype=bool)
     while True:  # the transitive closure, by squaring (scipy's connected_components cost 0.5 ms)
         C2 = (C.astype(np.int64) @ C.astype(np.int64)) > 0

@@ -35,7 +35,7 @@ Each step solves J_F d = -F with the sparse LU of
 
 where H = grad^2 J + sum_i y_i grad^2 c_i + sum_c lambda_c grad^2 g_c is the Lagrangian's
 Hessian. Its parts:
-- the dynamics' second derivatives, the system's own (``batch_weighted_hessian``: the torus) or by
+- the dynamics' second derivatives, the system's own (``batch_weighted_hessian``: the torus, the flyers) or by
   central differences of its Jacobians (for a control-affine F, d^2F/du^2 = 0); the residual F
   itself stays exact, only the step is approximate;
 - the contacts' second derivatives, by one-sided differences of the penalty's gradients (for signed
@@ -43,7 +43,9 @@ Hessian. Its parts:
   ``SignedDistancePenalty.pair_hessians``);
 - y I for each active ball.
 
-The steps are damped by a backtracking line search on |F|.
+D_nu gets 1e-9 added (``_DUAL_REGULARIZATION``): where two touching contacts share a gradient
+(one knot against two adjoining boxes) J_F is singular without it, and F, hence the answer, does
+not change. The steps are damped by a backtracking line search on |F|.
 
 **Acceptance.** An answer is accepted only when it is a KKT point of the penalised problem:
 - the scaled residual is at most ``tolerance``, or at most ``floor_tolerance`` where no step
@@ -77,6 +79,12 @@ from .result import Duals
 from .shooting import fischer_burmeister
 
 
+# Added to d phi / d nu of every contact's Fischer-Burmeister row in the Newton matrix (F itself is
+# unchanged, so the answers are too). Where the body touches two geometries with the same normal at
+# one knot (the ISS module's adjoining wall boxes), their rows' gradients coincide and only the sum of
+# the two multipliers is determined: without it the LU split them as +-7.6e17 (spacecraft instance
+# 25) or found the matrix exactly singular (instance 22), and every attempt failed.
+_DUAL_REGULARIZATION = 1e-9
 _ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (KktNewton._penalties)
 
 
@@ -344,7 +352,7 @@ class KktNewton:
         sys, N, m, eps = self.p.system, self.N, self.m, self.params.fd_step
         K1 = self.K - 1
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
-        out = []
+        total = np.zeros((K1, 2 * N + m, 2 * N + m))
         for Z, T, c in discretization.hessian_points(sys, self.p.discretization, X, U, self.h, y_dyn):
             Wxx, Wux = sys.weighted_hessians(Z, U, c, eps)
             # entries at rounding level are zeros of the exact Hessian (the spacecraft's dynamics are
@@ -354,9 +362,9 @@ class KktNewton:
             Wux[np.abs(Wux) < floor] = 0.0
             W = np.zeros((K1, N + m, N + m))  # control-affine: d^2 F / du^2 = 0
             W[:, :N, :N], W[:, N:, :N], W[:, :N, N:] = Wxx, Wux, np.transpose(Wux, (0, 2, 1))
-            blocks = -(np.transpose(T, (0, 2, 1)) @ W @ T)
-            out.append(_scatter(var, var, blocks))
-        return out
+            total -= np.transpose(T, (0, 2, 1)) @ W @ T
+        # every point's block sits at the same (x_k, x_{k+1}, u_k): one scatter for their sum
+        return [_scatter(var, var, total)]
 
     def _contact_hessians(self, X, candidates, lam, cg) -> np.ndarray:
         """grad^2 g for every candidate with lambda != 0 (the others' term lambda grad^2 g vanishes),
@@ -519,9 +527,11 @@ class KktNewton:
             c, A, gc, Gc, grad, _ = ev
             scale = max(1.0, float(np.max(np.abs(grad))))
             H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5]))
+            # _DUAL_REGULARIZATION keeps J regular where touching contacts have dependent gradients
             J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale],
                          [A, None, None],
-                         [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma) if nc else None]], format="csc")
+                         [sp.diags(dg) @ Gc, None, sp.diags((dnu + _DUAL_REGULARIZATION) / sigma) if nc else None]],
+                        format="csc")
             try:
                 d = spla.splu(J).solve(-F)
             except RuntimeError as exc:  # a singular Jacobian: dependent rows

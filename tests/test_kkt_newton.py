@@ -7,7 +7,8 @@ import scipy.sparse as sp
 
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
-from escp_drake.kkt_newton import KktNewton, NewtonParameters
+from escp_drake.benchmark.harness import make_instance
+from escp_drake.kkt_newton import KktNewton, NewtonParameters, kkt_newton
 from escp_drake.systems.spacecraft import spacecraft_problem
 from escp_drake.validation import validate
 
@@ -92,6 +93,28 @@ def test_newton_answer_among_obstacles_is_a_kkt_point_and_validates():
     report = validate(problem, result, flyer)
     assert report.passed, report.failures
     assert report.min_signed_distance >= 0.0 and result.penalty < 1e-9
+
+
+def test_contacts_with_one_gradient_leave_the_newton_matrix_regular():
+    """Benchmark spacecraft instance 22: at its converged iterate the sphere touches two adjoining
+    wall boxes of the ISS module at one knot with the same normal, so two contact rows share a
+    gradient and only the sum of their multipliers is determined. Newton still finishes from there,
+    at the SCP's answer (without the dual regularisation its matrix was exactly singular)."""
+    problem = make_instance("spacecraft", 22).problem
+    plain = solve(problem, GustoParameters(newton=None, step_tolerance=1e-7))
+    assert plain.converged
+    kn = KktNewton(problem, plain.omega, NewtonParameters())
+    act = kn.initial_active_set(plain.states, plain.controls, plain.duals)
+    gc, cg = kn._at_candidates(plain.states, act.candidates)
+    touching = [i for i in range(len(gc)) if gc[i] > -1e-6]
+    twins = [(i, j) for i in touching for j in touching if i < j and act.candidates[i][0] == act.candidates[j][0]
+             and np.abs(cg[i] - cg[j]).max() < 1e-6]
+    assert twins, "no knot with two touching rows of one gradient: the test no longer tests the degenerate case"
+    report = kkt_newton(problem, plain.states, plain.controls, plain.duals, plain.omega, NewtonParameters(),
+                        last_step=plain.history[-1].step, scp_cost=plain.cost)
+    assert report.success, report.message
+    assert abs(report.cost - plain.cost) <= 1e-8 * plain.cost
+    assert np.abs(report.states - plain.states).max() < 1e-5
 
 
 def test_a_residual_stuck_at_its_rounding_floor_is_accepted():

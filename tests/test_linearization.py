@@ -8,11 +8,16 @@ import pytest
 from escp_drake import GustoSolver, discretization
 from escp_drake.examples import attitude_slew, point_mass, torus_arm
 from escp_drake.systems import double_integrator, rigid_body_attitude, torus_kinematics
+from escp_drake.systems.spacecraft import free_flyer
+from escp_drake.systems.spacecraft_mrp import free_flyer_mrp
 
 SYSTEMS = {
     "torus": lambda: torus_kinematics(4, 1.0),
     "double_integrator": lambda: double_integrator(3, 2.0),
     "attitude": lambda: rigid_body_attitude(np.array([0.1, 0.2, 0.3])),
+    "attitude_full_inertia": lambda: rigid_body_attitude(np.array([[0.1, 0.02, -0.01], [0.02, 0.2, 0.03], [-0.01, 0.03, 0.3]])),
+    "free_flyer": lambda: free_flyer(inertia=np.array([0.1, 0.15, 0.12])),
+    "free_flyer_mrp": lambda: free_flyer_mrp(inertia=np.array([0.1, 0.15, 0.12])),
 }
 
 

@@ -40,6 +40,9 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         B[:, 4:, :] = Jinv
         return A, B
 
+    def batch_weighted_hessian(X, U, C):
+        return attitude_weighted_hessian(C[:, :4], C[:, 4:7], J, Jinv), np.zeros((X.shape[0], 3, 7))
+
     controls = ControlSet(dim=3) if not np.isfinite(torque_limit) else ControlSet(dim=3, balls=[Ball((0, 1, 2), torque_limit)])
     return EmbeddedSystem(
         name="rigid-body attitude S^3 x R^3",
@@ -51,6 +54,7 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 7, 3),
+        batch_weighted_hessian=batch_weighted_hessian,
     )
 
 
@@ -71,6 +75,28 @@ def attitude_jacobian(q: np.ndarray, w: np.ndarray, J: np.ndarray, Jinv: np.ndar
     # d(w x Jw)/dw = [w]x J - [Jw]x
     A[:, 4:, 4:] = -np.einsum("ij,kjl->kil", Jinv, _skew_batch(w) @ J - _skew_batch(w @ J.T))
     return A
+
+
+def attitude_weighted_hessian(cq: np.ndarray, cw: np.ndarray, J: np.ndarray, Jinv: np.ndarray) -> np.ndarray:
+    """d^2 (c_q' q' + c_w' w') / d(q, w)^2 over knots, (K, 7, 7): constant in the state, since
+    q' is bilinear in (q, w) and w' quadratic in w (the torque enters linearly, d^2 / du dx = 0).
+
+        d^2 / dq_b dw_j = 1/2 (c_q' Omega(e_j))_b,   d^2 / dw^2 = [d]x J - J [d]x  with d = J^-T c_w,
+
+    the second from d' (w x J w), whose Hessian is -([d]x J - J [d]x).
+    """
+    K = cq.shape[0]
+    W = np.zeros((K, 7, 7))
+    Wqw = np.einsum("ka,jab->kbj", cq, _HALF_OMEGA_E)
+    W[:, :4, 4:], W[:, 4:, :4] = Wqw, np.transpose(Wqw, (0, 2, 1))
+    W[:, 4:, 4:] = gyroscopic_weighted_hessian(cw, J, Jinv)
+    return W
+
+
+def gyroscopic_weighted_hessian(cw: np.ndarray, J: np.ndarray, Jinv: np.ndarray) -> np.ndarray:
+    """d^2 (c_w' J^-1 (tau - w x J w)) / dw^2 = [d]x J - J [d]x, d = J^-T c_w, over knots (K, 3, 3)."""
+    S = _skew_batch(cw @ Jinv)  # the rows of c_w Jinv are the d_k
+    return S @ J - J @ S
 
 
 _HALF_OMEGA_E = 0.5 * np.stack([quat_omega(e) for e in np.eye(3)])

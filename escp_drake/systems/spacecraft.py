@@ -25,7 +25,7 @@ from ..problem import Problem
 from ..roadmap import lazy_prm, polyline_at
 from ..scene import Scene, add_scene_geometry, load_scene
 from ..system import EmbeddedSystem, constant_input_matrix
-from .attitude import attitude_jacobian, attitude_rates, inertia_matrix
+from .attitude import attitude_jacobian, attitude_rates, attitude_weighted_hessian, inertia_matrix
 
 MASS = 7.0
 INERTIA = 0.1083
@@ -67,6 +67,12 @@ def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX
         B[:, 10:13, 3:6] = Jinv
         return A, B
 
+    def batch_weighted_hessian(X, U, C):
+        # r' = v and v' = u1 / m are linear: only the attitude's block is non-zero
+        W = np.zeros((X.shape[0], 13, 13))
+        W[:, 6:13, 6:13] = attitude_weighted_hessian(C[:, 6:10], C[:, 10:13], J, Jinv)
+        return W, np.zeros((X.shape[0], 6, 13))
+
     return EmbeddedSystem(
         name="free flyer R^6 x S^3 x R^3",
         state_dim=13,
@@ -77,6 +83,7 @@ def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 13, 6),
+        batch_weighted_hessian=batch_weighted_hessian,
     )
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..system import EmbeddedSystem, constant_input_matrix
-from .attitude import _skew_batch
+from .attitude import _skew_batch, gyroscopic_weighted_hessian
 from .spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_and_controls
 
 
@@ -59,6 +59,20 @@ def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL
         B[:, 9:12, 3:6] = Jinv
         return A, B
 
+    def batch_weighted_hessian(X, U, C):
+        # c' sigma' = 1/4 ((1 - |s|^2) c.w + 2 c.(s x w) + 2 (c.s)(s.w)), c = C[:, 6:9]:
+        #   d^2/ds^2  = 1/4 (-2 (c.w) I + 2 (c w' + w c'))
+        #   d^2/ds dw = 1/4 (-2 s c' - 2 [c]x + 2 c s' + 2 (c.s) I)   (rows s, columns w)
+        s, w, c = X[:, 6:9], X[:, 9:12], C[:, 6:9]
+        cw = np.sum(c * w, axis=1)[:, None, None]
+        cs = np.sum(c * s, axis=1)[:, None, None]
+        W = np.zeros((X.shape[0], 12, 12))
+        W[:, 6:9, 6:9] = 0.5 * (-cw * eye + c[:, :, None] * w[:, None, :] + w[:, :, None] * c[:, None, :])
+        Wsw = 0.5 * (-s[:, :, None] * c[:, None, :] - _skew_batch(c) + c[:, :, None] * s[:, None, :] + cs * eye)
+        W[:, 6:9, 9:12], W[:, 9:12, 6:9] = Wsw, np.transpose(Wsw, (0, 2, 1))
+        W[:, 9:12, 9:12] = gyroscopic_weighted_hessian(C[:, 9:12], J, Jinv)
+        return W, np.zeros((X.shape[0], 6, 12))
+
     return EmbeddedSystem(
         name="free flyer in MRP coordinates R^12",
         state_dim=12,
@@ -69,6 +83,7 @@ def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 12, 6),
+        batch_weighted_hessian=batch_weighted_hessian,
     )
 
 
