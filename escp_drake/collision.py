@@ -178,23 +178,26 @@ class SignedDistancePenalty:
         centimetres (pairs per arm knot: 3.9 within the 12 cm cut-off, 1.2 within 8 cm)."""
         return self.evaluate_labelled(X, within)[:2]
 
-    def evaluate_labelled(self, X: np.ndarray, within: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list]:
+    def evaluate_labelled(self, X: np.ndarray, within: np.ndarray | None = None,
+                          with_gradient: bool = True) -> tuple[np.ndarray, np.ndarray, list]:
         """``evaluate`` (``evaluate_within`` with ``within``), and each row's geometry pair per knot
         (None for an unused row): the rows are the nearest pairs in order, so a row's pair may
-        change between states."""
+        change between states. Without ``with_gradient`` the gradients are left at zero (a third
+        of the time of a query is the witness points' Jacobians)."""
         K, N = X.shape
         P = self.num_rows
         Q = self.positions(X)
-        dQ = self.positions_jacobian(X)
+        dQ = self.positions_jacobian(X) if with_gradient else None
         G = np.full((K, P), self.margin - self.cutoff)
         J = np.zeros((K, P, N))
         cutoff = np.full(K, self.cutoff) if within is None else np.minimum(self.cutoff, self.margin + np.broadcast_to(within, (K,)))
         labels = []
         for k in range(K):
-            dist, grad, pairs = self.model.signed_distances(Q[k], float(cutoff[k]), nearest=P)
+            dist, grad, pairs = self.model.signed_distances(Q[k], float(cutoff[k]), with_gradient, nearest=P)
             n = dist.size
             G[k, :n] = self.margin - dist
-            J[k, :n] = -grad @ dQ[k]
+            if with_gradient:
+                J[k, :n] = -grad @ dQ[k]
             labels.append(list(pairs) + [None] * (P - n))
         return G, J, labels
 

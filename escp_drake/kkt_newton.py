@@ -108,6 +108,10 @@ class NewtonParameters:
             2). A failed early attempt neither counts among ``max_attempts`` nor ends the
             warm-up nor delays the others; the next early one waits for the step to halve.
         max_iterations: Newton iterations per round of an attempt.
+        chord_residual: below this residual, an iteration first tries a chord step: the full step
+            with the round's last factorisation of J_F, one evaluation of F instead of new
+            Hessians and a new LU (about half of an iteration's time on the arm). It is kept if
+            it cuts the residual tenfold, else the iteration is a Newton step as usual.
         tolerance: convergence bound on the infinity norm of F, its gradient rows divided by
             max(1, |grad J|). Tight, because every dynamics residual left adds to the manifold
             error along the knots (the SCP's own answers carry about 1e-14).
@@ -141,6 +145,7 @@ class NewtonParameters:
     max_attempts: int = 4
     early_attempts: int = 1
     max_iterations: int = 10
+    chord_residual: float = 1e-6
     tolerance: float = 1e-13
     floor_tolerance: float = 1e-10
     start_residual: float = 2e-2
@@ -155,7 +160,7 @@ class NewtonParameters:
     def __post_init__(self) -> None:
         for name, minimum in (("settled", 0), ("early_attempts", 0), ("max_attempts", 1), ("max_iterations", 1), ("rounds", 1)):
             integer_at_least(f"newton.{name}", getattr(self, name), minimum)
-        for name in ("trigger_step", "tolerance", "floor_tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
+        for name in ("trigger_step", "chord_residual", "tolerance", "floor_tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
                      "max_distance", "fd_step"):
             finite_positive(f"newton.{name}", getattr(self, name))
         if self.warmup_discretization is not None and self.warmup_discretization not in ("midpoint", "trapezoidal"):
@@ -175,6 +180,7 @@ class NewtonReport:
     screened: bool = False  # stopped at once: the residual at the iterate was above start_residual
     early: bool = False  # an early attempt (NewtonParameters.early_attempts)
     iterations: int = 0  # Newton iterations over all rounds
+    chord_steps: int = 0  # of which chord steps (NewtonParameters.chord_residual)
     residuals: list = field(default_factory=list)  # the scaled residual |F| at the start of each round and after each iteration
     candidates: int = 0  # contact candidates in the last round
     contacts: int = 0  # candidates that touch (lambda > 0) at the answer
@@ -245,7 +251,8 @@ class KktNewton:
     def _penalties(self, X: np.ndarray, labelled: bool = False):
         """Values (K', P) and gradients (K', P, N) of every penalty row at the states X (K', N);
         with ``labelled``, also each row's label per state: (penalty index, the penalty's own label
-        of the row, e.g. the geometry pair of a signed distance; None for an unused row).
+        of the row, e.g. the geometry pair of a signed distance; None for an unused row), and the
+        gradients of a labelled penalty are left at zero (the active-set checks read only values).
 
         A signed-distance penalty orders its rows by distance, so row j is not the same pair
         from one state to the next: two pairs at the margin at one knot swap rows, and the row's
@@ -259,7 +266,7 @@ class KktNewton:
         within = np.full(K, max(_ROWS_WITHIN, 2.0 * self.params.contact_band))
         for i, pen in enumerate(self.p.penalties):
             if labelled and hasattr(pen, "evaluate_labelled"):
-                g, J, lab = pen.evaluate_labelled(X, within)
+                g, J, lab = pen.evaluate_labelled(X, within, with_gradient=False)
                 Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
             else:
                 g, J = pen.evaluate(X)
@@ -521,9 +528,18 @@ class KktNewton:
             return False, X, U, y, lam, f"residual {res:.1e} at the iterate > start_residual"
         report.residuals.append(res)
         n, ne, nc = self.n, y.size, lam.size
+        lu = None  # the round's last factorisation of J_F, for chord steps
         for it in range(self.params.max_iterations):
             if res <= self.params.tolerance:
                 return True, X, U, y, lam, f"residual {res:.1e}"
+            if lu is not None and res <= self.params.chord_residual:
+                chord = self._chord_step(lu, z, y, lam, F, res, active, sigma)
+                if chord is not None:
+                    z, y, lam, X, U, ev, F, dnu, dg, res = chord
+                    report.iterations += 1
+                    report.chord_steps += 1
+                    report.residuals.append(res)
+                    continue
             c, A, gc, Gc, grad, _ = ev
             scale = max(1.0, float(np.max(np.abs(grad))))
             H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5]))
@@ -533,7 +549,8 @@ class KktNewton:
                          [sp.diags(dg) @ Gc, None, sp.diags((dnu + _DUAL_REGULARIZATION) / sigma) if nc else None]],
                         format="csc")
             try:
-                d = spla.splu(J).solve(-F)
+                lu = spla.splu(J)
+                d = lu.solve(-F)
             except RuntimeError as exc:  # a singular Jacobian: dependent rows
                 return False, X, U, y, lam, f"singular Newton matrix ({exc})"
             if not np.isfinite(d).all():
@@ -564,6 +581,23 @@ class KktNewton:
         if res <= self.params.floor_tolerance:
             return True, X, U, y, lam, f"residual {res:.1e}" + ("" if res <= self.params.tolerance else ", at its rounding floor")
         return False, X, U, y, lam, f"residual {res:.1e} after {self.params.max_iterations} iterations"
+
+    def _chord_step(self, lu, z, y, lam, F, res, active, sigma):
+        """A full step with an earlier factorisation of J_F, kept only if it cuts the residual
+        tenfold: near the solution, where J_F hardly changes, it converges about as fast as a
+        Newton step at the price of one evaluation. None when it does not."""
+        n, ne = self.n, y.size
+        d = lu.solve(-F)
+        if not np.isfinite(d).all():
+            return None
+        zn, yn, ln = z + d[:n], y + d[n:n + ne], lam + d[n + ne:]
+        Xn, Un = self._unpack(zn)
+        evn = self._evaluate(Xn, Un, active)
+        Fn, dnun, dgn = self._F(evn, yn, ln, sigma)
+        resn = float(np.max(np.abs(Fn)))
+        if not np.isfinite(resn) or resn > 0.1 * res:
+            return None
+        return zn, yn, ln, Xn, Un, evn, Fn, dnun, dgn, resn
 
     def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet) -> tuple[_ActiveSet, str]:
         """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""

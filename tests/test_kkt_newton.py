@@ -117,6 +117,19 @@ def test_contacts_with_one_gradient_leave_the_newton_matrix_regular():
     assert np.abs(report.states - plain.states).max() < 1e-5
 
 
+def test_chord_steps_land_on_the_newton_answer():
+    """Below chord_residual the last factorisation is reused; the answer is the one with Newton
+    steps throughout, to rounding."""
+    problem = _spacecraft()
+    chord = solve(problem, FROM_GUESS)
+    newton = solve(problem, FROM_GUESS.replace(newton=NewtonParameters(chord_residual=1e-300)))
+    assert chord.finished_by == newton.finished_by == "newton"
+    assert sum(r.chord_steps for r in chord.newton) > 0 and sum(r.chord_steps for r in newton.newton) == 0
+    assert abs(chord.cost - newton.cost) <= 1e-12 * newton.cost
+    assert np.abs(chord.states - newton.states).max() < 1e-9
+    assert chord.dynamics_error < 1e-13
+
+
 def test_a_residual_stuck_at_its_rounding_floor_is_accepted():
     """A tolerance no float can meet: Newton stops decreasing |F| near 1e-15 and the answer is
     taken there, with the errors and the cost of a converged solve."""
