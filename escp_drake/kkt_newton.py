@@ -35,9 +35,11 @@ Each step solves J_F d = -F with the sparse LU of
 
 where H = grad^2 J + sum_i y_i grad^2 c_i + sum_c lambda_c grad^2 g_c is the Lagrangian's
 Hessian. Its parts:
-- the dynamics' second derivatives, the system's own (``batch_weighted_hessian``: the torus, the flyers) or by
-  central differences of its Jacobians (for a control-affine F, d^2F/du^2 = 0); the residual F
-  itself stays exact, only the step is approximate;
+- the dynamics' second derivatives (``discretization.dynamics_hessian``): of the system's
+  closed-form Gauss step where it has one (the torus), else of F at the scheme's points, the
+  system's own (``batch_weighted_hessian``: the torus, the flyers) or by central differences of its
+  Jacobians (for a control-affine F, d^2F/du^2 = 0); the residual F itself stays exact, only the
+  step is approximate;
 - the contacts' second derivatives, by one-sided differences of the penalty's gradients (for signed
   distances of a plant with fewer positions than state coordinates, in the positions:
   ``SignedDistancePenalty.pair_hessians``);
@@ -353,25 +355,11 @@ class KktNewton:
         return np.concatenate(c), A, gc, Gc, grad, cg
 
     def _dynamics_hessian(self, X, U, y_dyn):
-        """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets: the weighted Hessians
-        of F at the scheme's evaluation points (EmbeddedSystem.weighted_hessians: the system's own,
-        or central differences of its Jacobians), through the chain rule of discretization.hessian_points."""
-        sys, N, m, eps = self.p.system, self.N, self.m, self.params.fd_step
-        K1 = self.K - 1
+        """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (discretization.dynamics_hessian)."""
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
-        total = np.zeros((K1, 2 * N + m, 2 * N + m))
-        for Z, T, c in discretization.hessian_points(sys, self.p.discretization, X, U, self.h, y_dyn):
-            Wxx, Wux = sys.weighted_hessians(Z, U, c, eps)
-            # entries at rounding level are zeros of the exact Hessian (the spacecraft's dynamics are
-            # linear in r, v and u): dropped, they keep the Newton matrix sparse
-            floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)
-            Wxx[np.abs(Wxx) < floor] = 0.0
-            Wux[np.abs(Wux) < floor] = 0.0
-            W = np.zeros((K1, N + m, N + m))  # control-affine: d^2 F / du^2 = 0
-            W[:, :N, :N], W[:, N:, :N], W[:, :N, N:] = Wxx, Wux, np.transpose(Wux, (0, 2, 1))
-            total -= np.transpose(T, (0, 2, 1)) @ W @ T
-        # every point's block sits at the same (x_k, x_{k+1}, u_k): one scatter for their sum
-        return [_scatter(var, var, total)]
+        blocks = discretization.dynamics_hessian(self.p.system, self.p.discretization, X, U, self.h, y_dyn,
+                                                 self.params.fd_step)
+        return [_scatter(var, var, blocks)]
 
     def _contact_hessians(self, X, candidates, lam, cg) -> np.ndarray:
         """grad^2 g for every candidate with lambda != 0 (the others' term lambda grad^2 g vanishes),

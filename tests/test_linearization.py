@@ -117,3 +117,26 @@ def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve(K1):
     assert np.allclose(discretization._stage_inverse(A, h).solve(R), np.linalg.solve(M, R), atol=1e-12)
     assert np.allclose(discretization._stage_inverse(A, h).solve(R, transpose=True),
                        np.linalg.solve(np.transpose(M, (0, 2, 1)), R), atol=1e-12)
+
+
+def test_closed_form_gauss_step_matches_the_stage_equations():
+    """The torus's Gauss step in closed form (a rotation by theta(h u) per joint) against the
+    generic solve of the stage equations: residuals, Jacobians and the dynamics Hessian, off the
+    manifold too (the SCP's iterates leave it)."""
+    system = torus_kinematics(3, 1.0)
+    generic = dataclasses.replace(system, gauss2_step=None, gauss2_step_hessian=None)
+    rng = np.random.default_rng(11)
+    K = 9
+    X = rng.standard_normal((K, 6)) * 1.2
+    U = 2.0 * rng.standard_normal((K - 1, 3))
+    h = np.full(K - 1, 0.25) * (1.0 + 0.1 * rng.random(K - 1))
+    y = rng.standard_normal((K - 1, 6))
+    r1, r2 = (discretization.residual(s, "gauss2", X, U, h) for s in (system, generic))
+    assert np.abs(r1 - r2).max() < 1e-13
+    a, b = (discretization.linearize(s, "gauss2", X, U, h) for s in (system, generic))
+    for name in ("residual", "jac_x0", "jac_x1", "jac_u"):
+        assert np.abs(getattr(a, name) - getattr(b, name)).max() < 1e-12, name
+    H1 = discretization.dynamics_hessian(system, "gauss2", X, U, h, y)
+    H2 = discretization.dynamics_hessian(generic, "gauss2", X, U, h, y)
+    assert np.abs(H1 - H2).max() < 1e-7 and np.abs(H1).max() > 1e-2
+    assert np.abs(H1 - np.transpose(H1, (0, 2, 1))).max() < 1e-14

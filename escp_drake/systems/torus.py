@@ -55,6 +55,43 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         Wux[:, i, 2 * i + 1] = -C[:, 0::2]
         return np.zeros((K, 2 * n, 2 * n)), Wux
 
+    def gauss2_step(X, U, h):
+        """Each joint turned by theta(h u) (:func:`gauss2_angle`): the Gauss step of the rotation
+        field, whose stability function is the (2, 2) Pade approximant of exp."""
+        K = X.shape[0]
+        th, dth = gauss2_angle(h[:, None] * U)[:2]
+        c, s = np.cos(th), np.sin(th)
+        X1 = np.empty(X.shape)
+        X1[:, 0::2] = c * X[:, 0::2] - s * X[:, 1::2]
+        X1[:, 1::2] = s * X[:, 0::2] + c * X[:, 1::2]
+        Jx = np.zeros((K, 2 * n, 2 * n))
+        Jx[:, 2 * i, 2 * i], Jx[:, 2 * i, 2 * i + 1] = c, -s
+        Jx[:, 2 * i + 1, 2 * i], Jx[:, 2 * i + 1, 2 * i + 1] = s, c
+        Ju = np.zeros((K, 2 * n, n))
+        w = dth * h[:, None]  # d theta / du
+        Ju[:, 2 * i, i], Ju[:, 2 * i + 1, i] = -w * X1[:, 1::2], w * X1[:, 0::2]
+        return X1, Jx, Ju
+
+    def gauss2_step_hessian(X, U, h, C):
+        # c' x_{k+1}: linear in x; d/du_i = theta_i' c_i' S x1_i with S the quarter turn, so
+        # d^2/du_i dx = theta_i' (S Rot)' c_i and d^2/du_i^2 = theta_i'' c_i' S x1_i - theta_i'^2 c_i' x1_i
+        K = X.shape[0]
+        hu = h[:, None] * U
+        th, dth, d2th = gauss2_angle(hu)
+        d1, d2 = dth * h[:, None], d2th * h[:, None] ** 2
+        c, s = np.cos(th), np.sin(th)
+        X1 = np.empty(X.shape)
+        X1[:, 0::2] = c * X[:, 0::2] - s * X[:, 1::2]
+        X1[:, 1::2] = s * X[:, 0::2] + c * X[:, 1::2]
+        cx, cy = C[:, 0::2], C[:, 1::2]
+        # S Rot = [[-s, -c], [c, -s]]; its transpose times (cx, cy)
+        Wux = np.zeros((K, n, 2 * n))
+        Wux[:, i, 2 * i] = d1 * (-s * cx + c * cy)
+        Wux[:, i, 2 * i + 1] = d1 * (-c * cx - s * cy)
+        Wuu = np.zeros((K, n, n))
+        Wuu[:, i, i] = d2 * (-cx * X1[:, 1::2] + cy * X1[:, 0::2]) - d1**2 * (cx * X1[:, 0::2] + cy * X1[:, 1::2])
+        return np.zeros((K, 2 * n, 2 * n)), Wux, Wuu
+
     return EmbeddedSystem(
         name=name or f"torus T^{n}",
         state_dim=2 * n,
@@ -66,4 +103,22 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,
         batch_weighted_hessian=batch_weighted_hessian,
+        gauss2_step=gauss2_step,
+        gauss2_step_hessian=gauss2_step_hessian,
     )
+
+
+def gauss2_angle(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The angle theta the two-stage Gauss step turns a circle by under x' = (u/h) S x for one step
+    of phi = h u, and its first two derivatives in phi:
+
+        theta = 2 atan2(phi / 2, 1 - phi^2 / 12)     (h u + (h u)^5 / 720 + ...)
+
+    since the step's stability function at phi S (S^2 = -I) is (a + b S) / (a - b S) with
+    a = 1 - phi^2 / 12, b = phi / 2: a rotation by twice the angle of a + i b.
+    """
+    a, b = 1.0 - phi**2 / 12.0, 0.5 * phi
+    den = a**2 + b**2
+    num = 0.5 + phi**2 / 24.0  # a b' - b a'
+    dnum, dden = phi / 12.0, -phi / 3.0 * a + 0.5 * phi
+    return 2.0 * np.arctan2(b, a), 2.0 * num / den, 2.0 * (dnum * den - num * dden) / den**2
