@@ -10,9 +10,9 @@ Residual of interval k (h_k = t_{k+1} - t_k), for the three schemes:
   midpoint rule is second, and, like every Gauss method, it keeps the quadratic invariants
   exactly. Its Jacobians follow from the implicit function theorem:
   dK/dv = M^-1 [A_1; A_2] dv-terms, M = I - h [a_ij A_i] with A_i = dF/dx at stage i.
-  A system may give the step in closed form instead (``EmbeddedSystem.gauss2_step``): on the
-  torus, x' = u S x per joint makes it a rotation by 2 atan2(h u / 2, 1 - (h u)^2 / 12), which
-  on the arm cost 0.2 ms per linearisation against 1.3 ms for the stage equations.
+  A system may give the step's residual in closed form instead (``EmbeddedSystem.gauss2_residual``):
+  on the torus, x' = u S x per joint makes the step a rotation by 2 atan2(h u / 2, 1 - (h u)^2 / 12),
+  0.2 ms per linearisation on the arm against 1.3 ms for the stage equations.
 
 The LEOCP enforces the first-order expansion of r_k around the previous iterate, jointly in
 (x_k, x_{k+1}, u_k): the discrete counterpart of (ref:AffineDynamics_k). For a control-affine
@@ -54,8 +54,8 @@ def residual(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, 
     if scheme == "midpoint":
         return dX - h[:, None] * system.f(0.5 * (X[:-1] + X[1:]), U)
     if scheme == "gauss2":
-        if system.gauss2_step is not None:
-            return X[1:] - system.gauss2_step(X[:-1], U, h)[0]
+        if system.gauss2_residual is not None:
+            return system.gauss2_residual(X[:-1], X[1:], U, h)[0]
         return dX - 0.5 * h[:, None] * gauss2_stages(system, X[:-1], U, h).slopes.sum(axis=1)
     return dX - 0.5 * h[:, None] * (system.f(X[:-1], U) + system.f(X[1:], U))
 
@@ -70,9 +70,8 @@ def linearize(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray,
         F, A, B = system.f_and_jacobians(0.5 * (X[:-1] + X[1:]), U)
         r = dX - h[:, None] * F
         return Linearization(r, -eye - 0.5 * hh * A, eye - 0.5 * hh * A, -hh * B)
-    if scheme == "gauss2" and system.gauss2_step is not None:
-        X1, Jx, Ju = system.gauss2_step(X[:-1], U, h)
-        return Linearization(X[1:] - X1, -Jx, np.broadcast_to(eye, Jx.shape).copy(), -Ju)
+    if scheme == "gauss2" and system.gauss2_residual is not None:
+        return Linearization(*system.gauss2_residual(X[:-1], X[1:], U, h))
     if scheme == "gauss2":
         st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
         r = dX - 0.5 * h[:, None] * st.slopes.sum(axis=1)
@@ -233,7 +232,7 @@ def dynamics_hessian(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.n
                      y: np.ndarray, eps: float = 1e-6) -> np.ndarray:
     """d^2 (y_k' r_k) / d(x_k, x_{k+1}, u_k)^2 for every interval, (K-1, 2N + m, 2N + m).
 
-    From the system's closed-form Gauss step when it has one (``EmbeddedSystem.gauss2_step_hessian``),
+    From the system's closed-form Gauss residual when it has one (``EmbeddedSystem.gauss2_residual_hessian``),
     else the weighted Hessians of F (``EmbeddedSystem.weighted_hessians``: the system's own, or
     central differences of its Jacobians with step ``eps``) at the scheme's evaluation points,
     through the chain rule of :func:`hessian_points`. Entries at rounding level are zeros of the
@@ -243,12 +242,8 @@ def dynamics_hessian(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.n
     K1, N = X.shape[0] - 1, X.shape[1]
     m = U.shape[1]
     out = np.zeros((K1, 2 * N + m, 2 * N + m))
-    if scheme == "gauss2" and system.gauss2_step_hessian is not None:
-        Wxx, Wux, Wuu = system.gauss2_step_hessian(X[:-1], U, h, y)  # of y' x_{k+1}(x_k, u_k); r_k = x_{k+1} - that
-        out[:, :N, :N] = -Wxx
-        out[:, 2 * N:, :N], out[:, :N, 2 * N:] = -Wux, -np.transpose(Wux, (0, 2, 1))
-        out[:, 2 * N:, 2 * N:] = -Wuu
-        return out
+    if scheme == "gauss2" and system.gauss2_residual_hessian is not None:
+        return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
     for Z, T, c in hessian_points(system, scheme, X, U, h, y):
         Wxx, Wux = system.weighted_hessians(Z, U, c, eps)
         floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)

@@ -23,8 +23,9 @@ BatchDynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchJacobianFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 BatchInputMatrixFn = Callable[[np.ndarray], np.ndarray]
 BatchWeightedHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-Gauss2StepFn = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-Gauss2StepHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+Gauss2ResidualFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                            tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+Gauss2ResidualHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 ResidualFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -55,14 +56,14 @@ class EmbeddedSystem:
             d^2 F / du^2 = 0 for a control-affine F. The KKT Newton finish takes them by
             differences of ``batch_jacobian`` without it (:meth:`weighted_hessians`; the test
             suite checks the two agree).
-        gauss2_step: optional closed form of the two-stage Gauss step over all intervals,
-            (x_k (K, N), u_k (K, m), h_k (K,)) -> (x_{k+1} (K, N), dx_{k+1}/dx_k (K, N, N),
-            dx_{k+1}/du_k (K, N, m)), for a system where it has one (the torus: a rotation per
-            joint). The discretisation then skips the stage equations (escp_drake/discretization.py);
-            the test suite checks the two agree.
-        gauss2_step_hessian: with ``gauss2_step``, the second derivatives of c_k' x_{k+1}(x_k, u_k),
-            (x_k, u_k, h_k, c (K, N)) -> (d^2/dx^2 (K, N, N), d^2/du dx (K, m, N), d^2/du^2 (K, m, m)),
-            for the KKT Newton finish.
+        gauss2_residual: optional closed form of the two-stage Gauss step's residual for a system
+            where it has one (the torus: a rotation per joint), (x_k (K, N), x_{k+1} (K, N),
+            u_k (K, m), h_k (K,)) -> (r_k, dr/dx_k, dr/dx_{k+1}, dr/du_k). It may be any residual
+            with the same zeros as the stage equations'; the discretisation then skips those
+            (escp_drake/discretization.py), and the test suite checks the two agree.
+        gauss2_residual_hessian: with ``gauss2_residual``, the second derivatives of c_k' r_k over
+            (x_k, x_{k+1}, u_k), (x_k, x_{k+1}, u_k, h_k, c (K, N)) -> (K, 2N + m, 2N + m), for the
+            KKT Newton finish.
     """
 
     name: str
@@ -75,8 +76,8 @@ class EmbeddedSystem:
     batch_jacobian: Optional[BatchJacobianFn] = None
     batch_input_matrix: Optional[BatchInputMatrixFn] = None
     batch_weighted_hessian: Optional[BatchWeightedHessianFn] = None
-    gauss2_step: Optional[Gauss2StepFn] = None
-    gauss2_step_hessian: Optional[Gauss2StepHessianFn] = None
+    gauss2_residual: Optional[Gauss2ResidualFn] = None
+    gauss2_residual_hessian: Optional[Gauss2ResidualHessianFn] = None
 
     def __post_init__(self) -> None:
         for field_name in ("state_dim", "control_dim"):
@@ -87,8 +88,8 @@ class EmbeddedSystem:
             raise ValueError(f"system.dynamics must be callable, got {self.dynamics!r}")
         if not callable(self.manifold_residual):
             raise ValueError(f"system.manifold_residual must be callable, got {self.manifold_residual!r}")
-        if self.gauss2_step_hessian is not None and self.gauss2_step is None:
-            raise ValueError("system.gauss2_step_hessian needs system.gauss2_step")
+        if self.gauss2_residual_hessian is not None and self.gauss2_residual is None:
+            raise ValueError("system.gauss2_residual_hessian needs system.gauss2_residual")
         if not isinstance(self.control_set, ControlSet):
             raise ValueError(f"system.control_set must be a ControlSet, got {type(self.control_set).__name__}")
         if self.control_set.dim != self.control_dim:

@@ -7,7 +7,7 @@ import pytest
 
 from escp_drake import GustoSolver, discretization
 from escp_drake.examples import attitude_slew, point_mass, torus_arm
-from escp_drake.systems import double_integrator, rigid_body_attitude, torus_kinematics
+from escp_drake.systems import double_integrator, rigid_body_attitude, torus, torus_kinematics
 from escp_drake.systems.spacecraft import free_flyer
 from escp_drake.systems.spacecraft_mrp import free_flyer_mrp
 
@@ -124,19 +124,43 @@ def test_closed_form_gauss_step_matches_the_stage_equations():
     generic solve of the stage equations: residuals, Jacobians and the dynamics Hessian, off the
     manifold too (the SCP's iterates leave it)."""
     system = torus_kinematics(3, 1.0)
-    generic = dataclasses.replace(system, gauss2_step=None, gauss2_step_hessian=None)
+    generic = dataclasses.replace(system, gauss2_residual=None, gauss2_residual_hessian=None)
     rng = np.random.default_rng(11)
     K = 9
     X = rng.standard_normal((K, 6)) * 1.2
     U = 2.0 * rng.standard_normal((K - 1, 3))
     h = np.full(K - 1, 0.25) * (1.0 + 0.1 * rng.random(K - 1))
     y = rng.standard_normal((K - 1, 6))
+    # the closed form is the stage equations' residual times (I - t S) per joint: the same zeros
+    t = torus.gauss2_half_tangent(h[:, None] * U)[0]
     r1, r2 = (discretization.residual(s, "gauss2", X, U, h) for s in (system, generic))
-    assert np.abs(r1 - r2).max() < 1e-13
-    a, b = (discretization.linearize(s, "gauss2", X, U, h) for s in (system, generic))
-    for name in ("residual", "jac_x0", "jac_x1", "jac_u"):
-        assert np.abs(getattr(a, name) - getattr(b, name)).max() < 1e-12, name
-    H1 = discretization.dynamics_hessian(system, "gauss2", X, U, h, y)
-    H2 = discretization.dynamics_hessian(generic, "gauss2", X, U, h, y)
-    assert np.abs(H1 - H2).max() < 1e-7 and np.abs(H1).max() > 1e-2
-    assert np.abs(H1 - np.transpose(H1, (0, 2, 1))).max() < 1e-14
+    scaled = r2.copy()
+    scaled[:, 0::2] += t * r2[:, 1::2]
+    scaled[:, 1::2] -= t * r2[:, 0::2]
+    assert np.abs(r1 - scaled).max() < 1e-13
+    # at a step of the stage equations (x_{k+1} from x_k), both residuals vanish
+    Xs = X.copy()
+    for k in range(K - 1):
+        Xs[k + 1] = Xs[k] + discretization.gauss2_stages(generic, Xs[k:k + 1], U[k:k + 1], h[k:k + 1]).slopes.sum(axis=1)[0] * 0.5 * h[k]
+    assert np.abs(discretization.residual(system, "gauss2", Xs, U, h)).max() < 1e-14
+    # Jacobians and the dynamics Hessian against central differences of the closed form
+    lin = discretization.linearize(system, "gauss2", X, U, h)
+    assert np.abs(lin.residual - r1).max() == 0.0
+    eps = 1e-6
+    for k in (0, 4):
+        z = np.concatenate([X[k], X[k + 1], U[k]])
+        J = np.concatenate([lin.jac_x0[k], lin.jac_x1[k], lin.jac_u[k]], axis=1)
+
+        def rk(zz):
+            return discretization.residual(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k:k + 1])[0]
+
+        D = np.array([(rk(z + eps * e) - rk(z - eps * e)) / (2 * eps) for e in np.eye(15)]).T
+        assert np.abs(J - D).max() < 1e-8
+        Hk = discretization.dynamics_hessian(system, "gauss2", X[k:k + 2], U[k:k + 1], h[k:k + 1], y[k:k + 1])[0]
+        def grad(zz):  # y' dr/dz from the closed form's own Jacobians
+            li = discretization.linearize(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k:k + 1])
+            return y[k] @ np.concatenate([li.jac_x0[0], li.jac_x1[0], li.jac_u[0]], axis=1)
+
+        HD = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(15)])
+        assert np.abs(Hk - HD).max() < 1e-8 and np.abs(Hk).max() > 1e-2
+        assert np.abs(Hk - Hk.T).max() == 0.0

@@ -55,42 +55,39 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         Wux[:, i, 2 * i + 1] = -C[:, 0::2]
         return np.zeros((K, 2 * n, 2 * n)), Wux
 
-    def gauss2_step(X, U, h):
-        """Each joint turned by theta(h u) (:func:`gauss2_angle`): the Gauss step of the rotation
-        field, whose stability function is the (2, 2) Pade approximant of exp."""
-        K = X.shape[0]
-        th, dth = gauss2_angle(h[:, None] * U)[:2]
-        c, s = np.cos(th), np.sin(th)
-        X1 = np.empty(X.shape)
-        X1[:, 0::2] = c * X[:, 0::2] - s * X[:, 1::2]
-        X1[:, 1::2] = s * X[:, 0::2] + c * X[:, 1::2]
-        Jx = np.zeros((K, 2 * n, 2 * n))
-        Jx[:, 2 * i, 2 * i], Jx[:, 2 * i, 2 * i + 1] = c, -s
-        Jx[:, 2 * i + 1, 2 * i], Jx[:, 2 * i + 1, 2 * i + 1] = s, c
+    def gauss2_residual(X0, X1, U, h):
+        """The Gauss step in the midpoint rule's form: r = x1 - x0 - t S (x0 + x1) per joint, with
+        t = tan(theta / 2) of the step's turn (:func:`gauss2_half_tangent`)."""
+        K = X0.shape[0]
+        t, dt = gauss2_half_tangent(h[:, None] * U)[:2]
+        mx, my = X0[:, 0::2] + X1[:, 0::2], X0[:, 1::2] + X1[:, 1::2]
+        r = X1 - X0
+        r[:, 0::2] += t * my  # -t S m = (t m_y, -t m_x)
+        r[:, 1::2] -= t * mx
+        J0, J1 = np.zeros((K, 2 * n, 2 * n)), np.zeros((K, 2 * n, 2 * n))
+        for J, sign in ((J0, -1.0), (J1, 1.0)):  # dr/dx0 = -I - t S, dr/dx1 = I - t S
+            J[:, 2 * i, 2 * i] = J[:, 2 * i + 1, 2 * i + 1] = sign
+            J[:, 2 * i, 2 * i + 1], J[:, 2 * i + 1, 2 * i] = t, -t
         Ju = np.zeros((K, 2 * n, n))
-        w = dth * h[:, None]  # d theta / du
-        Ju[:, 2 * i, i], Ju[:, 2 * i + 1, i] = -w * X1[:, 1::2], w * X1[:, 0::2]
-        return X1, Jx, Ju
+        w = dt * h[:, None]
+        Ju[:, 2 * i, i], Ju[:, 2 * i + 1, i] = w * my, -w * mx
+        return r, J0, J1, Ju
 
-    def gauss2_step_hessian(X, U, h, C):
-        # c' x_{k+1}: linear in x; d/du_i = theta_i' c_i' S x1_i with S the quarter turn, so
-        # d^2/du_i dx = theta_i' (S Rot)' c_i and d^2/du_i^2 = theta_i'' c_i' S x1_i - theta_i'^2 c_i' x1_i
-        K = X.shape[0]
-        hu = h[:, None] * U
-        th, dth, d2th = gauss2_angle(hu)
-        d1, d2 = dth * h[:, None], d2th * h[:, None] ** 2
-        c, s = np.cos(th), np.sin(th)
-        X1 = np.empty(X.shape)
-        X1[:, 0::2] = c * X[:, 0::2] - s * X[:, 1::2]
-        X1[:, 1::2] = s * X[:, 0::2] + c * X[:, 1::2]
+    def gauss2_residual_hessian(X0, X1, U, h, C):
+        # c' r = c'(x1 - x0) - t(u) c' S m: d^2/du dx0 = d^2/du dx1 = t' S c (S' = -S) and
+        # d^2/du^2 = -t'' c' S m; linear in (x0, x1)
+        K = X0.shape[0]
+        _, dt, d2t = gauss2_half_tangent(h[:, None] * U)
+        d1, d2 = dt * h[:, None], d2t * h[:, None] ** 2
+        mx, my = X0[:, 0::2] + X1[:, 0::2], X0[:, 1::2] + X1[:, 1::2]
         cx, cy = C[:, 0::2], C[:, 1::2]
-        # S Rot = [[-s, -c], [c, -s]]; its transpose times (cx, cy)
-        Wux = np.zeros((K, n, 2 * n))
-        Wux[:, i, 2 * i] = d1 * (-s * cx + c * cy)
-        Wux[:, i, 2 * i + 1] = d1 * (-c * cx - s * cy)
-        Wuu = np.zeros((K, n, n))
-        Wuu[:, i, i] = d2 * (-cx * X1[:, 1::2] + cy * X1[:, 0::2]) - d1**2 * (cx * X1[:, 0::2] + cy * X1[:, 1::2])
-        return np.zeros((K, 2 * n, 2 * n)), Wux, Wuu
+        H = np.zeros((K, 5 * n, 5 * n))  # (x0, x1, u)
+        u = 4 * n + i
+        for off in (0, 2 * n):
+            H[:, u, off + 2 * i], H[:, u, off + 2 * i + 1] = -d1 * cy, d1 * cx  # t' S c = t' (-c_y, c_x)
+            H[:, off + 2 * i, u], H[:, off + 2 * i + 1, u] = -d1 * cy, d1 * cx
+        H[:, u, u] = -d2 * (-cx * my + cy * mx)
+        return H
 
     return EmbeddedSystem(
         name=name or f"torus T^{n}",
@@ -103,22 +100,26 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,
         batch_weighted_hessian=batch_weighted_hessian,
-        gauss2_step=gauss2_step,
-        gauss2_step_hessian=gauss2_step_hessian,
+        gauss2_residual=gauss2_residual,
+        gauss2_residual_hessian=gauss2_residual_hessian,
     )
 
 
-def gauss2_angle(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The angle theta the two-stage Gauss step turns a circle by under x' = (u/h) S x for one step
-    of phi = h u, and its first two derivatives in phi:
+def gauss2_half_tangent(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """t = tan(theta / 2) for the turn theta of the two-stage Gauss step of x' = (u / h) S x over
+    one step of phi = h u, and its first two derivatives in phi:
 
-        theta = 2 atan2(phi / 2, 1 - phi^2 / 12)     (h u + (h u)^5 / 720 + ...)
+        t = (phi / 2) / (1 - phi^2 / 12),    theta = 2 atan(t) = h u + (h u)^5 / 720 + ...
 
-    since the step's stability function at phi S (S^2 = -I) is (a + b S) / (a - b S) with
-    a = 1 - phi^2 / 12, b = phi / 2: a rotation by twice the angle of a + i b.
+    The step's stability function at phi S (S^2 = -I) is (a + b S) / (a - b S), a = 1 - phi^2 / 12,
+    b = phi / 2, the Cayley transform of t S with t = b / a: the Gauss step is the midpoint rule
+    at the control 2 t / h. In that form (x1 - x0 = t S (x0 + x1)) the radius is kept to rounding
+    as in the midpoint rule, since m' S m = 0 exactly in floating point: the explicit rotation
+    x1 = R x0 drifted it by 1.5e-15 over the arm's 119 steps. (1 - phi^2 / 12 = 0 is a turn by pi
+    in one step, far beyond the arm's 0.25 s steps.)
     """
-    a, b = 1.0 - phi**2 / 12.0, 0.5 * phi
-    den = a**2 + b**2
-    num = 0.5 + phi**2 / 24.0  # a b' - b a'
-    dnum, dden = phi / 12.0, -phi / 3.0 * a + 0.5 * phi
-    return 2.0 * np.arctan2(b, a), 2.0 * num / den, 2.0 * (dnum * den - num * dden) / den**2
+    a = 1.0 - phi**2 / 12.0
+    num = 0.5 + phi**2 / 24.0  # d(phi / 2) / dphi a - (phi / 2) da / dphi
+    dt = num / a**2
+    d2t = (phi / 12.0 * a**2 + num * phi / 3.0 * a) / a**4
+    return 0.5 * phi / a, dt, d2t
