@@ -240,6 +240,15 @@ def test_arm_pair_hessians_in_the_positions_match_differences_in_the_embedding(a
     ref = 0.5 * (ref + np.transpose(ref, (0, 2, 1)))
     assert np.abs(ref).max() > 1e-2  # curved: not trivially zero
     assert np.abs(H - ref).max() < 1e-4 * np.abs(ref).max()
+    # the joints a pair's gradient does not read (pair_gradient_differences skips them) are
+    # those its Hessian does not read either
+    skipped = 0
+    for i, (x, pair) in enumerate(zip(X, pairs)):
+        grad_q = arm.collision.pair_distance(np.arctan2(x[1::2], x[0::2]), pair)[1]
+        for j in np.flatnonzero(grad_q == 0.0):
+            skipped += 1
+            assert np.abs(ref[i][2 * j:2 * j + 2]).max() < 1e-7
+    assert skipped > 0
 
 
 def test_signed_distance_rows_within_a_depth_are_those_of_the_full_evaluation(arm):
