@@ -137,9 +137,10 @@ class NewtonParameters:
         warmup_discretization: for a problem in the Gauss step ("gauss2"), the scheme the SCP
             iterates in until the first Newton attempt that is not screened out, Newton itself
             working in the problem's scheme (from there on, or once the SCP has converged, the
-            SCP too). On the arm the Gauss linearisation costs 1.4 ms per iteration against
-            0.2 ms, and the two answers differ by 1e-4 in cost; without the warm-up the arm's
-            instances 0-39 took 7 % more time in all. None: the problem's scheme throughout.
+            SCP too). It was made when the arm's Gauss linearisation cost 1.4 ms against 0.2 ms
+            (without it arm instances 0-39 took 7 % more time); with the torus's closed-form
+            Gauss residual both cost 0.2 ms, and the warm-up and none measured within 2 % of
+            each other. None: the problem's scheme throughout.
     """
 
     trigger_step: float = 3e-2
