@@ -239,11 +239,11 @@ def dynamics_hessian(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.n
     exact Hessian (the spacecraft's dynamics are linear in r, v and u): they are set to zero,
     which keeps the KKT Newton matrix sparse.
     """
+    if scheme == "gauss2" and system.gauss2_residual_hessian is not None:
+        return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
     K1, N = X.shape[0] - 1, X.shape[1]
     m = U.shape[1]
     out = np.zeros((K1, 2 * N + m, 2 * N + m))
-    if scheme == "gauss2" and system.gauss2_residual_hessian is not None:
-        return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
     for Z, T, c in hessian_points(system, scheme, X, U, h, y):
         Wxx, Wux = system.weighted_hessians(Z, U, c, eps)
         floor = 1e-9 * max(float(np.abs(Wxx).max(initial=0.0)), float(np.abs(Wux).max(initial=0.0)), 1e-300)
