@@ -4,7 +4,8 @@ U = { u in R^m : lower <= u <= upper, ||u[g]||_2 <= r_g for every ball (g, r_g) 
 
 Boxes become one bounding-box constraint of the convex subproblem (``ControlBox``, whose
 bounds the LEOCP leaves out while they cannot bind); each ball becomes one Lorentz cone per
-control interval, so a ball needs a conic solver (Clarabel).
+control interval (``ControlBalls``, added to the LEOCP only once they can bind), so a ball needs
+a conic solver (Clarabel).
 """
 
 from __future__ import annotations
@@ -169,18 +170,80 @@ class ControlBox:
                                             np.where(self.in_upper, self.upper, np.inf).reshape(-1))
 
 
+class ControlBalls:
+    """The balls ||u_k[g]|| <= r_g of U in a program, one Lorentz cone per interval and ball, each
+    added only once it can bind.
+
+    A cone is added when a control it bounds (the reference's, the last solution's, or a
+    solution that does not keep it strictly) comes within ``band`` of its radius, and stays from
+    then on: a cone that cannot bind changes no solution, and removing it would cost as much as
+    adding it. The spacecraft's controls use at most 28 % of their balls' radii, and the
+    2 x 99 cones of each of its LEOCPs took a few ms to add per solve; its programs now have none.
+    The solution of a program without some cones is that of the full program whenever it keeps
+    every left-out ball strictly (``refill`` checks, and the caller solves again if not).
+    """
+
+    def __init__(self, prog, U: np.ndarray, control_set: "ControlSet", band: float = 0.25, tolerance: float = 1e-9):
+        self.prog, self.U = prog, U
+        self.balls = list(control_set.balls)
+        self.band, self.tolerance = band, tolerance
+        self.bindings: dict = {}  # (k, ball index) -> binding
+
+    @property
+    def left_out(self) -> int:
+        return self.U.shape[0] * len(self.balls) - len(self.bindings)
+
+    def _norms(self, U: np.ndarray) -> np.ndarray:
+        """(K-1, balls): ||u_k[g]|| / r_g."""
+        return np.stack([np.linalg.norm(U[:, list(b.indices)], axis=1) / b.radius for b in self.balls], axis=1)
+
+    def _add(self, mask: np.ndarray) -> bool:
+        added = False
+        for k, j in zip(*np.nonzero(mask)):
+            key = (int(k), int(j))
+            if key not in self.bindings:
+                ball = self.balls[j]
+                n = len(ball.indices)
+                A = np.vstack([np.zeros((1, n)), np.eye(n)])
+                b = np.concatenate([[ball.radius], np.zeros(n)])
+                self.bindings[key] = self.prog.AddLorentzConeConstraint(A, b, self.U[key[0], list(ball.indices)])
+                added = True
+        return added
+
+    def select(self, *controls: np.ndarray) -> None:
+        """Add the cones that one of ``controls`` comes within the band of."""
+        for U in controls:
+            if U is not None:
+                self._add(self._norms(U) >= 1.0 - self.band)
+
+    def everything(self) -> None:
+        self._add(np.ones((self.U.shape[0], len(self.balls)), dtype=bool))
+
+    def refill(self, U: np.ndarray, everything: bool = False) -> bool:
+        """After a solve at U: add the left-out cones that U does not keep strictly (every cone
+        when ``everything``). True when the program changed and must be solved again."""
+        outside = self._norms(U) >= 1.0 - self.tolerance
+        if everything and outside.any():
+            before = len(self.bindings)
+            self.everything()
+            return len(self.bindings) > before
+        return self._add(outside)
+
+
 def add_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> "ControlBox | None":
     """Add u_k in U for every row u_k of the decision variables U: one bounding box (returned,
     with every bound in; None when U has no finite bound), and one Lorentz cone per interval and
-    ball."""
-    K1 = U.shape[0]
+    ball (see :func:`add_screened_control_set` for a program that leaves out what cannot bind)."""
+    box, balls = add_screened_control_set(prog, U, control_set)
+    if balls is not None:
+        balls.everything()
+    return box
+
+
+def add_screened_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> "tuple[ControlBox | None, ControlBalls | None]":
+    """u_k in U as (ControlBox with every bound in, ControlBalls with no cone yet): the caller
+    selects and refills them around each solve (the LEOCP, leocp.py). None for an absent part."""
     box = None
     if np.isfinite(control_set.lower).any() or np.isfinite(control_set.upper).any():
         box = ControlBox(prog, U, control_set)
-    for ball in control_set.balls:
-        n = len(ball.indices)
-        A = np.vstack([np.zeros((1, n)), np.eye(n)])
-        b = np.concatenate([[ball.radius], np.zeros(n)])
-        for k in range(K1):
-            prog.AddLorentzConeConstraint(A, b, U[k, list(ball.indices)])
-    return box
+    return box, (ControlBalls(prog, U, control_set) if control_set.balls else None)

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
-from .control_set import add_control_set
+from .control_set import add_screened_control_set
 from .discretization import Linearization
 from .penalty_rows import PenaltyRowPool
 from .problem import Problem
@@ -164,6 +164,7 @@ class LeocpBuilder:
         self._omega = 0.0
         self._last_step: Optional[np.ndarray] = None
         self._last_U: Optional[np.ndarray] = None
+        self._deferred = None  # (result, its penalty multipliers as a memoised call): see deferred_duals
         self.solver = solver
         sys = problem.system
         K, N, m = problem.num_knots, sys.state_dim, sys.control_dim
@@ -189,8 +190,8 @@ class LeocpBuilder:
         for c, k in zip(problem.constraints, problem.constraint_knots):
             g, J = c.evaluate(problem.x0)
             self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
-        self.control_box = add_control_set(prog, self.U, problem.system.control_set)
-        self.screen_controls = True  # False keeps every bound of U in (the tests compare the two)
+        self.control_box, self.control_balls = add_screened_control_set(prog, self.U, problem.system.control_set)
+        self.screen_controls = True  # False keeps every bound and ball of U in (the tests compare the two)
         self._add_costs()
         self._add_penalty_rows()
         self._add_trust_region()
@@ -221,7 +222,9 @@ class LeocpBuilder:
                 A[0, 0] = 1.0
             A[2:, -N:] = np.eye(N)
             self._tr_A = np.asfortranarray(A)
-            self._set_cones(range(1, self.K), np.zeros((self.K, N)), 1.0)
+            # no cones before the first update, which adds those it needs (all of them at a first
+            # iteration, none after a coarse start: see assume_steps); built here, every one was
+            # removed again at once after a coarse start
         else:
             self.tr_bindings = {k: self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
                                 for k in range(1, self.K)}
@@ -276,11 +279,12 @@ class LeocpBuilder:
         self.linear_cost.evaluator().UpdateCoefficients(c)
 
         self._update_trust_region(Xr, delta)
-        if self.control_box is not None:
-            if self.screen_controls:
-                self.control_box.select(Ur, self._last_U)  # a rejected step's bounds stay for the retry
-            else:
-                self.control_box.everything()
+        for part in (self.control_box, self.control_balls):
+            if part is not None:
+                if self.screen_controls:
+                    part.select(Ur, self._last_U)  # a rejected step's bounds stay for the retry
+                else:
+                    part.everything()
 
     def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
         N = self.N
@@ -305,11 +309,12 @@ class LeocpBuilder:
     def solve(self) -> LeocpSolution:
         """Solve the LEOCP, screened and exact.
 
-        The penalty rows (penalty_rows.py), the trust-region cones and the bounds of U
-        (control_set.ControlBox) are in the program only where they can matter. After a solve,
-        any left-out row that is not strictly negative at the solution, any left-out knot that is
-        not strictly inside the region, and any left-out bound that the solution does not keep
-        strictly, joins the program, and the LEOCP is solved again, until none is left. Each left-out term is then
+        The penalty rows (penalty_rows.py), the trust-region cones, and the bounds and balls of U
+        (control_set.ControlBox, ControlBalls) are in the program only where they can matter.
+        After a solve, any left-out row that is not strictly negative at the solution, any
+        left-out knot that is not strictly inside the region, and any left-out bound or ball that
+        the solution does not keep strictly, joins the program, and the LEOCP is solved again,
+        until none is left. Each left-out term is then
         zero at the solution, with zero subgradient, and non-negative (or, for a hard region,
         inactive) everywhere, so the solution is the one with every term.
         """
@@ -328,8 +333,9 @@ class LeocpBuilder:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
                 if cones:
                     self._set_cones(range(1, K), lin.X, self._tr_delta)
-                if self.control_box is not None:
-                    self.control_box.everything()
+                for part in (self.control_box, self.control_balls):
+                    if part is not None:
+                        part.everything()
                 continue
             if not result.is_success():
                 return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
@@ -348,8 +354,9 @@ class LeocpBuilder:
                 if out:
                     self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, lin.X, self._tr_delta)
                     again = True
-            if self.control_box is not None and self.control_box.refill(U, everything=last):
-                again = True
+            for part in (self.control_box, self.control_balls):
+                if part is not None and part.refill(U, everything=last):
+                    again = True
             if not again:
                 break
         if lin is not None:
@@ -381,16 +388,25 @@ class LeocpBuilder:
         pool = self.penalty_rows
         pool_binding, pool_rows = (pool.binding, pool.rows.copy()) if pool is not None else (None, None)
         K, N = self.K, self.N
+        memo: dict = {}
+
+        def penalties():
+            # read once: the SCP reads them for the contact set as soon as the iterate is accepted
+            if "pen" not in memo:
+                memo["pen"] = pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
+            return memo["pen"]
 
         def materialise():
             dyn = np.asarray(result.GetDualSolution(dynamics)).reshape(K - 1, N)
             ini = np.asarray(result.GetDualSolution(initial)).reshape(-1)
             cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in constraints]
-            pen = pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
-            return dyn, ini, cons, pen
+            return dyn, ini, cons, penalties()
 
+        self._deferred = (result, penalties)
         return materialise
 
     def penalty_multipliers(self, result) -> np.ndarray:
         """(K, P): the hinge multipliers of ``result``, the last solve (see PenaltyRowPool.multipliers)."""
+        if self._deferred is not None and self._deferred[0] is result:
+            return self._deferred[1]()
         return self.penalty_rows.multipliers(result) if self.P else np.zeros((self.K, 0))

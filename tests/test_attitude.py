@@ -28,6 +28,9 @@ def test_midpoint_keeps_the_unit_quaternion_exactly():
     from escp_drake import GustoSolver
 
     solver = GustoSolver(problem)
+    # every screened term in (the cones are added by the first update), then the program as solved
+    solver.builder.screen_trust_region = solver.builder.screen_controls = False
+    assert solver.solve().status is Status.CONVERGED
     prog = solver.prog
     q_vars = {v.get_id() for v in solver.builder.X[:, :4].reshape(-1)}
     # the rotated cones are the trust region's, one per knot after the first

@@ -123,3 +123,32 @@ def test_assumed_steps_screen_the_first_leocp_and_give_the_solution_with_every_t
     assert abs(a.cost - b.cost) <= 1e-7 * abs(b.cost) and np.abs(a.X - b.X).max() < 1e-6
     with pytest.raises(ValueError, match="steps must be"):
         assumed.builder.assume_steps(np.zeros(3))
+
+
+@pytest.mark.parametrize("horizon, binds", [(4.0, True), (5.0, False)], ids=["torque ball binds", "ball never near"])
+def test_screened_control_balls_give_the_solution_with_every_ball(horizon, binds):
+    """Attitude slews whose torque ball binds (4 s) or stays below 30 % of its radius (5 s): the
+    LEOCP adds a ball's cone only once a control comes near it, and the answers agree with those
+    of programs holding every cone from the first iteration."""
+    from escp_drake.examples import attitude_slew
+
+    problem = attitude_slew(seed=1 if binds else 0, num_knots=40, horizon=horizon)
+    ball = problem.system.control_set.balls[0]
+    runs = []
+    for screen in (False, True):
+        solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8))
+        solver.builder.screen_controls = screen
+        runs.append((solver.solve(), solver.builder))
+    (full, full_builder), (screened, builder) = runs
+    use = np.linalg.norm(full.controls[:, list(ball.indices)], axis=1).max() / ball.radius
+    assert full_builder.control_balls.left_out == 0
+    if binds:
+        assert use > 1.0 - 1e-6
+        assert builder.solve_count > full_builder.solve_count  # cones had to join and the LEOCP was solved again
+    else:
+        assert use < 0.3 and len(builder.control_balls.bindings) == 0
+    assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
+    assert np.abs(screened.states - full.states).max() < 1e-8
+    assert np.abs(screened.controls - full.controls).max() < 1e-8
+    for a, b in zip(screened.history, full.history):
+        assert abs(a.leocp_cost - b.leocp_cost) <= 1e-7 * abs(b.leocp_cost)
