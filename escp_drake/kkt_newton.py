@@ -211,12 +211,29 @@ def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
     return R[keep], C[keep], V[keep]
 
 
-def _coo(triplets, shape) -> sp.csr_matrix:
-    if not triplets:
-        return sp.csr_matrix(shape)
-    return sp.csr_matrix((np.concatenate([t[2] for t in triplets]),
-                          (np.concatenate([t[0] for t in triplets]), np.concatenate([t[1] for t in triplets]))),
-                         shape=shape)
+@dataclass
+class _Triplets:
+    """A sparse matrix as COO triplets (duplicates add up), kept so until J_F is assembled: scipy's
+    matrix constructors and bmat were about a quarter of an attempt's time on the spacecraft."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    vals: np.ndarray
+    shape: tuple
+
+    @classmethod
+    def of(cls, triplets: list, shape: tuple) -> "_Triplets":
+        if not triplets:
+            return cls(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), shape)
+        return cls(np.concatenate([t[0] for t in triplets]), np.concatenate([t[1] for t in triplets]),
+                   np.concatenate([t[2] for t in triplets]), shape)
+
+    def rmatvec(self, v: np.ndarray) -> np.ndarray:
+        """M' v."""
+        return np.bincount(self.cols, weights=self.vals * v[self.rows], minlength=self.shape[1])
+
+    def tocsr(self) -> sp.csr_matrix:
+        return sp.csr_matrix((self.vals, (self.rows, self.cols)), shape=self.shape)
 
 
 @dataclass
@@ -341,16 +358,16 @@ class KktNewton:
             blocks.append((np.full(len(idx), row), self.ui[k, idx], U[k, idx]))
             c.append(np.array([0.5 * (U[k, idx] @ U[k, idx] - ball.radius**2)]))
             row += 1
-        A = _coo(blocks, (row, self.n))
+        A = _Triplets.of(blocks, (row, self.n))
         # the rows that enter F are the candidates': evaluate the penalties at their knots only
         # (on the arm, signed distances at every knot were a third of an attempt's time)
         nc = len(active.candidates)
         gc, cg = self._at_candidates(X, active.candidates)
         if nc:
             kk = np.array([k for k, _ in active.candidates])
-            Gc = _coo([_scatter(np.arange(nc)[:, None], self.xi[kk], cg[:, None, :])], (nc, self.n))
+            Gc = _Triplets.of([_scatter(np.arange(nc)[:, None], self.xi[kk], cg[:, None, :])], (nc, self.n))
         else:
-            Gc = sp.csr_matrix((0, self.n))
+            Gc = _Triplets.of([], (0, self.n))
         grad = np.zeros(self.n)
         grad[self.nx:] = (2.0 * self.h[:, None] * (U @ self.R.T)).reshape(-1)
         return np.concatenate(c), A, gc, Gc, grad, cg
@@ -406,7 +423,7 @@ class KktNewton:
             used |= np.ones(self.N, dtype=bool) if jac is None else (np.abs(jac(X)) > 0).any(axis=(0, 1))
         return np.flatnonzero(used)
 
-    def _hessian(self, X, U, y, lam, active, contact_H) -> sp.csr_matrix:
+    def _hessian(self, X, U, y, lam, active, contact_H) -> _Triplets:
         y_dyn, y_con, _, y_ball = self._split(y, active)
         trip = self._dynamics_hessian(X, U, y_dyn)
         trip.append(_scatter(self.ui, self.ui, 2.0 * self.h[:, None, None] * self.R[None]))
@@ -425,7 +442,7 @@ class KktNewton:
         for (k, b), yb in zip(active.balls, y_ball):
             idx = self.ui[k, list(self.p.system.control_set.balls[b].indices)]
             trip.append((idx, idx, np.full(idx.size, yb)))
-        return _coo(trip, (self.n, self.n))
+        return _Triplets.of(trip, (self.n, self.n))
 
     # -- bookkeeping ------------------------------------------------------------------------
     def _split(self, y: np.ndarray, active: _ActiveSet):
@@ -501,8 +518,22 @@ class KktNewton:
     def _F(self, ev, y, lam, sigma):
         c, A, gc, Gc, grad, _ = ev
         phi, d_nu, d_g = fischer_burmeister(lam / sigma, gc) if lam.size else (np.zeros(0),) * 3
-        F = np.concatenate([(grad + A.T @ y + Gc.T @ lam) / max(1.0, float(np.max(np.abs(grad)))), c, phi])
+        F = np.concatenate([(grad + A.rmatvec(y) + Gc.rmatvec(lam)) / max(1.0, float(np.max(np.abs(grad)))), c, phi])
         return F, d_nu, d_g
+
+    def _jacobian(self, ev, H: _Triplets, d_nu: np.ndarray, d_g: np.ndarray, sigma: np.ndarray) -> sp.csc_matrix:
+        """J_F (see the module's docstring) assembled from triplets in one go."""
+        _, A, _, Gc, grad, _ = ev
+        scale = max(1.0, float(np.max(np.abs(grad))))
+        n, ne, nc = self.n, A.shape[0], Gc.shape[0]
+        diag = n + ne + np.arange(nc)
+        R = np.concatenate([H.rows, A.cols, Gc.cols, n + A.rows, n + ne + Gc.rows, diag])
+        C = np.concatenate([H.cols, n + A.rows, n + ne + Gc.rows, A.cols, Gc.cols, diag])
+        # _DUAL_REGULARIZATION keeps J regular where touching contacts have dependent gradients
+        V = np.concatenate([H.vals / scale, A.vals / scale, Gc.vals / scale, A.vals, d_g[Gc.rows] * Gc.vals,
+                            (d_nu + _DUAL_REGULARIZATION) / sigma])
+        size = n + ne + nc
+        return sp.csc_matrix((V, (R, C)), shape=(size, size))
 
     def _round(self, X, U, y, lam, active, report: NewtonReport):
         """Semi-smooth Newton iterations with the bounds and balls held; returns (converged, X, U, y, lam, msg)."""
@@ -529,14 +560,8 @@ class KktNewton:
                     report.chord_steps += 1
                     report.residuals.append(res)
                     continue
-            c, A, gc, Gc, grad, _ = ev
-            scale = max(1.0, float(np.max(np.abs(grad))))
             H = self._hessian(X, U, y, lam, active, self._contact_hessians(X, active.candidates, lam, ev[5]))
-            # _DUAL_REGULARIZATION keeps J regular where touching contacts have dependent gradients
-            J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale],
-                         [A, None, None],
-                         [sp.diags(dg) @ Gc, None, sp.diags((dnu + _DUAL_REGULARIZATION) / sigma) if nc else None]],
-                        format="csc")
+            J = self._jacobian(ev, H, dnu, dg, sigma)
             try:
                 lu = spla.splu(J)
                 d = lu.solve(-F)

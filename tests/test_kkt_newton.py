@@ -3,7 +3,6 @@ match the LEOCP's, its answers validate in the Simulator, and a failing attempt 
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
@@ -54,11 +53,9 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
     z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
     ev = kn._evaluate(r.states, r.controls, act)
     F, dnu, dg = kn._F(ev, y, lam, sigma)
-    c, A, gc, Gc, grad, cg = ev
-    scale = max(1.0, float(np.abs(grad).max()))
+    cg = ev[5]
     H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, cg))
-    J = sp.bmat([[H / scale, A.T / scale, Gc.T / scale], [A, None, None],
-                 [sp.diags(dg) @ Gc, None, sp.diags(dnu / sigma)]], format="csr")
+    J = kn._jacobian(ev, H, dnu, dg, sigma)
     v = np.random.default_rng(0).standard_normal(J.shape[0])
     n, ny = kn.n, y.size
 
