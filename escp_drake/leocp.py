@@ -5,8 +5,8 @@ Built once per solve; every SCP iteration writes new coefficients into the same 
 
 Decision variables: states X (K, N), controls U (K-1, m) held over each interval, slacks S
 of the penalised constraint rows that can matter (escp_drake/penalty_rows.py screens the
-K x P rows, exactly), and (penalty trust region) slacks T (K-1,) of the trust-region hinge at
-knots 1..K-1.
+K x P rows, exactly), and (penalty trust region) a slack T_k of the trust-region hinge at each
+knot k >= 1 whose cone has been in the program (``LeocpBuilder.T``, made with the cone).
 
     minimise   sum_k h_k (u_k' R u_k + linearised u_k . F0u(x_k))
              + sum_k w_k (linearised G_a(x_k) + omega sum_j S_kj)          (ref:Cost_k)
@@ -177,8 +177,12 @@ class LeocpBuilder:
         self.prog = prog
         self.X = prog.NewContinuousVariables(K, N, "x")
         self.U = prog.NewContinuousVariables(K - 1, m, "u")
-        self.T = prog.NewContinuousVariables(K - 1, "t") if trust_region == "penalty" else np.zeros(0, dtype=object)
-        self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1), self.T])
+        # the trust-region slacks, made with their knot's first cone: a slack without its cone is
+        # zero at every solution, but in the program it cost Clarabel an interior-point iteration
+        # (8 against 7 on the spacecraft's LEOCPs, 6.2 against 5.5 ms)
+        self.T: dict = {}  # k -> (T_k, its linear cost binding)
+        self._tr_weight = 0.0
+        self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
         idx = prog.FindDecisionVariableIndices(self.all_vars)
         nx, nu = K * N, (K - 1) * m
         self._ix, self._iu = np.asarray(idx[:nx]), np.asarray(idx[nx : nx + nu])
@@ -214,8 +218,6 @@ class LeocpBuilder:
         self.screen_trust_region = True  # False keeps every cone in (the tests compare the two)
         self._tr_delta = 1.0
         if self.trust_region in ("penalty", "hard"):
-            if self.trust_region == "penalty":
-                self.prog.AddBoundingBoxConstraint(0.0, np.inf, self.T)
             penalty = self.trust_region == "penalty"
             A = np.zeros((N + 2, N + 1 if penalty else N))
             if penalty:
@@ -229,6 +231,14 @@ class LeocpBuilder:
             self.tr_bindings = {k: self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
                                 for k in range(1, self.K)}
 
+    def _slack(self, k: int):
+        """T_k >= 0 with the cost tr_weight w_k T_k, made at its cone's first use and kept."""
+        if k not in self.T:
+            t = self.prog.NewContinuousVariables(1, f"t{k}")[0]
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, t)
+            self.T[k] = (t, self.prog.AddLinearCost([self._tr_weight * self.w[k]], 0.0, [t]))
+        return self.T[k][0]
+
     def _set_cones(self, knots, Xr: np.ndarray, delta: float) -> None:
         """The trust-region cones ||x_k - Xr_k||^2 <= delta (+ T_k) at exactly ``knots``."""
         knots = set(int(k) for k in knots)
@@ -241,7 +251,7 @@ class LeocpBuilder:
             if k in self.tr_bindings:
                 self.tr_bindings[k].evaluator().UpdateCoefficients(self._tr_A, b)
             else:
-                v = np.concatenate([[self.T[k - 1]], self.X[k]]) if self.trust_region == "penalty" else self.X[k]
+                v = np.concatenate([[self._slack(k)], self.X[k]]) if self.trust_region == "penalty" else self.X[k]
                 self.tr_bindings[k] = self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b.copy(), v)
 
     # -- per-iteration update ---------------------------------------------------------------
@@ -273,10 +283,12 @@ class LeocpBuilder:
         cx = self.w[:, None] * lin.state_cost_grad
         cx[:-1] += self.h[:, None] * np.einsum("kmn,km->kn", lin.f0u_jac[:-1], Ur)
         c[: K * N] = cx.reshape(-1)
-        c[K * N : K * N + (K - 1) * m] = (self.h[:, None] * lin.f0u[:-1]).reshape(-1)
-        if self.trust_region == "penalty":
-            c[K * N + (K - 1) * m :] = tr_weight * self.w[1:]
+        c[K * N :] = (self.h[:, None] * lin.f0u[:-1]).reshape(-1)
         self.linear_cost.evaluator().UpdateCoefficients(c)
+        if tr_weight != self._tr_weight:
+            self._tr_weight = tr_weight
+            for k, (_, cost) in self.T.items():
+                cost.evaluator().UpdateCoefficients([tr_weight * self.w[k]])
 
         self._update_trust_region(Xr, delta)
         for part in (self.control_box, self.control_balls):
