@@ -199,7 +199,9 @@ class ControlBalls:
 
     def _add(self, mask: np.ndarray) -> bool:
         added = False
-        for k, j in zip(*np.nonzero(mask)):
+        # ball by ball, interval by interval: the order the cones had when every one was added at
+        # once, which the baselines' own programs keep (the solver's rounding depends on it)
+        for j, k in zip(*np.nonzero(mask.T)):
             key = (int(k), int(j))
             if key not in self.bindings:
                 ball = self.balls[j]
