@@ -189,7 +189,8 @@ def _stats(values):
 
 def summarize(records: list[dict], methods: Sequence[str]) -> dict:
     """Per method: success rate, error statistics, cost normalised to the worst method (Table I),
-    wall times (median, 90th percentile, normalised), mean iterations, and pairwise cost wins."""
+    wall times (median, 90th percentile, normalised), mean iterations, and escp against each method
+    instance by instance: cost wins, the median ratio of times, and on how many escp is the cheapest."""
     per = {}
     for m in methods:
         rs = [r for r in records if r["method"] == m]
@@ -208,8 +209,10 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
     for v in per.values():
         v["cost_normalized"] = None if worst_cost in (None, 0) or v["cost"]["mean"] is None else v["cost"]["mean"] / worst_cost
         v["time_normalized"] = None if not worst_time or v["solve_time_s"]["median"] is None else v["solve_time_s"]["median"] / worst_time
-    # cost of escp against each other method on the instances both solve
-    wins = {}
+    # escp against each other method, instance by instance: its cost on the instances both solve,
+    # and each method's time over escp's on the instances both ran (a median of ratios is not moved
+    # by where a gap in the distribution of times falls, as the median of times can be)
+    wins, times, lowest = {}, {}, None
     if "escp" in methods:
         by = {(r["method"], r["trial"]): r for r in records}
         trials = sorted({r["trial"] for r in records})
@@ -219,7 +222,15 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get((m, t), {}).get("success")]
             le = sum(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6) for t in both)
             wins[m] = {"both_solved": len(both), "escp_cost_not_higher": le}
-    out = {"methods": per, "escp_cost_vs": wins}
+            ran = [t for t in trials if all(np.isfinite(by.get((k, t), {}).get("solve_time_s", np.nan)) for k in ("escp", m))]
+            ratios = [by[(m, t)]["solve_time_s"] / max(by[("escp", t)]["solve_time_s"], 1e-12) for t in ran]
+            times[m] = {"both_ran": len(ran), "median_time_ratio": float(np.median(ratios)) if ratios else None,
+                        "escp_faster": sum(r > 1.0 for r in ratios)}
+        solved = [t for t in trials if by.get(("escp", t), {}).get("success")]
+        lowest = {"escp_solved": len(solved), "lowest": sum(
+            all(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6)
+                for m in methods if m != "escp" and by.get((m, t), {}).get("success")) for t in solved)}
+    out = {"methods": per, "escp_cost_vs": wins, "escp_time_vs": times, "escp_cost_lowest": lowest}
     if "escp-shooting" in methods and ("escp" in methods or "escp-plain" in methods):
         out["shooting"] = _shooting_table(records)
     return out
@@ -276,9 +287,17 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
             f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
             f"{_fmt(v['time_normalized'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} |")
     if summary["escp_cost_vs"]:
-        lines += ["", "escp's cost against each method, on the instances both solve:", ""]
+        lines += ["", "escp against each method, instance by instance (cost on the instances both solve, "
+                  "the method's time over escp's on the instances both ran):", ""]
         for m, w in summary["escp_cost_vs"].items():
-            lines.append(f"- {m}: not higher on {w['escp_cost_not_higher']} of {w['both_solved']}")
+            t = summary.get("escp_time_vs", {}).get(m)
+            timing = "" if not t else (f"; time {_fmt(t['median_time_ratio'], '.3f')} x escp's (median), "
+                                       f"escp faster on {t['escp_faster']} of {t['both_ran']}")
+            lines.append(f"- {m}: escp's cost not higher on {w['escp_cost_not_higher']} of {w['both_solved']}{timing}")
+        low = summary.get("escp_cost_lowest")
+        if low:
+            lines += ["", f"escp's cost is the lowest of all methods' (to 1e-6) on {low['lowest']} of the "
+                      f"{low['escp_solved']} instances it solves."]
     sh = summary.get("shooting")
     if sh:
         lines += ["", "Shooting (the paper's Table II):", "",
