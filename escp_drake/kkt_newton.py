@@ -232,9 +232,6 @@ class _Triplets:
         """M' v."""
         return np.bincount(self.cols, weights=self.vals * v[self.rows], minlength=self.shape[1])
 
-    def tocsr(self) -> sp.csr_matrix:
-        return sp.csr_matrix((self.vals, (self.rows, self.cols)), shape=self.shape)
-
 
 @dataclass
 class _ActiveSet:
@@ -547,7 +544,7 @@ class KktNewton:
             report.screened = True
             return False, X, U, y, lam, f"residual {res:.1e} at the iterate > start_residual"
         report.residuals.append(res)
-        n, ne, nc = self.n, y.size, lam.size
+        n, ne = self.n, y.size
         lu = None  # the round's last factorisation of J_F, for chord steps
         for it in range(self.params.max_iterations):
             if res <= self.params.tolerance:

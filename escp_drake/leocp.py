@@ -258,7 +258,7 @@ class LeocpBuilder:
     def update(self, lin: Linearized, delta: float, omega: float, tr_weight: float) -> None:
         """Write the linearisation at ``lin`` with trust region ``delta``, penalty weight ``omega``
         and trust-region penalty weight ``tr_weight``."""
-        K, N, m = self.K, self.N, self.m
+        K, N = self.K, self.N
         A, b = self.dynamics_rows.rows(lin.dynamics, lin.X, lin.U)
         if self.dynamics_rows.changed:
             if self.dynamics is not None:

@@ -36,7 +36,6 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
     def batch_jacobian(X, U):
         K = X.shape[0]
         A = np.zeros((K, 2 * n, 2 * n))
-        B = np.zeros((K, 2 * n, n))
         A[:, 2 * i, 2 * i + 1] = -U
         A[:, 2 * i + 1, 2 * i] = U
         return A, batch_input_matrix(X)
