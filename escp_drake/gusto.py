@@ -166,8 +166,13 @@ class GustoSolver:
         nw = params.newton
         warm = nw.warmup_discretization if nw is not None else None
         self.scheme = warm if warm is not None and p.discretization == "gauss2" else p.discretization
-        lin, _, _ = self._evaluate(X, U)
         lin_within: Optional[np.ndarray] = None  # the depth lin's penalties were evaluated to (None: every row)
+        if coarse_started and builder.penalty_rows is not None:
+            # that first LEOCP reads only the rows within the pool's screen: the signed distances are
+            # queried that deep (arm: 4.3 ms against 12.4 ms for the full cut-off). A row deeper that
+            # the first step reaches shows at the candidate, which is evaluated to the step's reach.
+            lin_within = np.full(p.num_knots, builder.penalty_rows.screen)
+        lin, _, _ = self._evaluate(X, U, lin_within)
         if not self._finite(lin):
             raise ValueError("problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess")
         state = TrustRegionState(params.delta0, params.omega0, params.omega0)
