@@ -140,7 +140,12 @@ def test_summary_compares_escp_instance_by_instance():
         e = 0.1 * (t + 1)
         records += [rec("escp", t, e, 1.0), rec("slow", t, 0.5 * e if t == 0 else 3.0 * e, 1.0),
                     rec("cheap", t, e, 0.9 if t == 2 else 1.1, success=t != 3)]
-    s = summarize(records, ["escp", "slow", "cheap"])
+    # a trial that raised has no time and no cost: it is left out of the comparisons
+    records.append(dict(rec("raised", 0, None, None, success=False), status="error"))
+    records += [rec("raised", t, 0.2 * (t + 1), 1.0) for t in range(1, 5)]
+    s = summarize(records, ["escp", "slow", "cheap", "raised"])
+    assert s["escp_time_vs"]["raised"] == {"both_ran": 4, "median_time_ratio": 2.0, "escp_faster": 4}
+    assert s["escp_cost_vs"]["raised"] == {"both_solved": 4, "escp_cost_not_higher": 4}
     assert s["escp_time_vs"]["slow"] == {"both_ran": 5, "median_time_ratio": 3.0, "escp_faster": 4}
     assert s["escp_time_vs"]["cheap"]["median_time_ratio"] == pytest.approx(1.0)
     assert s["escp_cost_vs"]["cheap"] == {"both_solved": 4, "escp_cost_not_higher": 3}

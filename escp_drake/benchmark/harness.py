@@ -187,6 +187,10 @@ def _stats(values):
     return {"mean": float(v.mean()), "median": float(np.median(v)), "p90": float(np.percentile(v, 90))}
 
 
+def _finite_time(t) -> bool:
+    return t is not None and bool(np.isfinite(t))
+
+
 def summarize(records: list[dict], methods: Sequence[str]) -> dict:
     """Per method: success rate, error statistics, cost normalised to the worst method (Table I),
     wall times (median, 90th percentile, normalised), mean iterations, and escp against each method
@@ -222,7 +226,8 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             both = [t for t in trials if by.get(("escp", t), {}).get("success") and by.get((m, t), {}).get("success")]
             le = sum(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6) for t in both)
             wins[m] = {"both_solved": len(both), "escp_cost_not_higher": le}
-            ran = [t for t in trials if all(np.isfinite(by.get((k, t), {}).get("solve_time_s", np.nan)) for k in ("escp", m))]
+            # a trial that raised or whose process died has no time (None)
+            ran = [t for t in trials if all(_finite_time(by.get((k, t), {}).get("solve_time_s")) for k in ("escp", m))]
             ratios = [by[(m, t)]["solve_time_s"] / max(by[("escp", t)]["solve_time_s"], 1e-12) for t in ran]
             times[m] = {"both_ran": len(ran), "median_time_ratio": float(np.median(ratios)) if ratios else None,
                         "escp_faster": sum(r > 1.0 for r in ratios)}
