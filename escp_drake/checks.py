@@ -16,4 +16,4 @@ def finite_positive(field: str, value) -> None:
     """``value`` must be a finite number (not a bool) > 0."""
     if isinstance(value, bool) or not (isinstance(value, (int, float, np.floating, np.integer)) and np.isfinite(value)
                                        and value > 0):
-        raise ValueError(f"{field} must be a finite number > 0, got {value!r}")
+        raise ValueError(f"{field} must be finite and > 0, got {value!r}")

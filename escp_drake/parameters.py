@@ -66,7 +66,7 @@ from typing import Optional
 
 import numpy as np
 
-from .checks import finite_positive
+from .checks import finite_positive, integer_at_least
 from .coarse_start import CoarseStartParameters
 from .kkt_newton import NewtonParameters
 from .shooting import ShootingParameters
@@ -100,11 +100,8 @@ class GustoParameters:
     coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
 
     def __post_init__(self) -> None:
-        positive = ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance")
-        for name in positive:
-            v = getattr(self, name)
-            if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"parameters.{name} must be finite and > 0, got {v!r}")
+        for name in ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance"):
+            finite_positive(f"parameters.{name}", getattr(self, name))
         for name in ("trust_region_tolerance", "constraint_tolerance"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
@@ -119,8 +116,7 @@ class GustoParameters:
             )
         if self.omega0 < 1.0 or self.omega0 > self.omega_max:
             raise ValueError(f"parameters.omega0 must be in [1, omega_max], got {self.omega0!r}")
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 1:
-            raise ValueError(f"parameters.max_iterations must be a positive integer, got {self.max_iterations!r}")
+        integer_at_least("parameters.max_iterations", self.max_iterations, 1)
         if self.trust_region not in TRUST_REGIONS:
             raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
         if self.loose_tolerance is not None:

@@ -51,6 +51,7 @@ from typing import Optional
 
 import numpy as np
 
+from .checks import integer_at_least
 from .problem import Problem
 from .result import Duals
 
@@ -108,9 +109,7 @@ class ShootingParameters:
         if self.method == "single" and self.control == "held":
             raise ValueError("shooting.control = 'held' needs shooting.method = 'multiple' (the held controls are unknowns)")
         for name in ("substeps", "max_newton", "max_attempts"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"shooting.{name} must be a positive integer, got {v!r}")
+            integer_at_least(f"shooting.{name}", getattr(self, name), 1)
         for name in ("tolerance", "trigger_step", "goal_tolerance", "contact_band", "divergence_factor", "contraction"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
