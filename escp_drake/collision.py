@@ -145,7 +145,9 @@ class CollisionModel:
 
 @dataclass
 class SignedDistancePenalty:
-    """Rows g = margin - phi for the ``num_rows`` closest pairs within ``cutoff`` at each knot.
+    """Rows g = margin - phi for the ``num_rows`` closest pairs within ``cutoff`` at each knot, and
+    (``between_knots``) at that many states between each two knots, so that the trajectory is
+    clear along its intervals, not only at its knots.
 
     Implements :class:`escp_drake.penalty.StateConstraintPenalty`. Rows beyond the pairs found
     are inactive (g = margin - cutoff < 0, zero gradient). The acceptance ratio compares the
@@ -159,6 +161,7 @@ class SignedDistancePenalty:
     cutoff: float = 0.15
     num_rows: int = 12
     name: str = "signed distance"
+    between_knots: int = 3  # rows at 3 sub-knot states per interval too (escp_drake/between_knots.py)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.margin) and self.margin >= 0):
@@ -167,6 +170,13 @@ class SignedDistancePenalty:
             raise ValueError(f"penalty {self.name!r}: cutoff must exceed margin = {self.margin}, got {self.cutoff!r}")
         if int(self.num_rows) < 1:
             raise ValueError(f"penalty {self.name!r}: num_rows must be >= 1, got {self.num_rows!r}")
+        if isinstance(self.between_knots, bool) or not isinstance(self.between_knots, (int, np.integer)) or self.between_knots < 0:
+            raise ValueError(f"penalty {self.name!r}: between_knots must be an integer >= 0, got {self.between_knots!r}")
+
+    @property
+    def violation_slack(self) -> float:
+        """How far a row may exceed 0 before the constraint itself (phi >= 0) fails: the margin."""
+        return float(self.margin)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.evaluate_labelled(X)[:2]

@@ -22,6 +22,7 @@ from .kkt_newton import contact_set, kkt_newton
 from .leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
 from .penalty import hinge_total
+from .penalty_rows import row_states
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
 from .shooting import shoot
@@ -29,10 +30,24 @@ from .solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
 
 
+def _with_intervals(knots: np.ndarray, intervals: Optional[np.ndarray]) -> np.ndarray:
+    """The knots' rows (K, P) with the rows of interval k (K-1, Q) beside those of knot k, for the
+    acceptance ratio and the violation tests, which compare and test rows knot by knot."""
+    if intervals is None or not intervals.size:
+        return knots
+    pad = np.full((1,) + intervals.shape[1:], -1.0)
+    return np.concatenate([knots, np.concatenate([intervals, pad], axis=0)], axis=1)
+
+
 def _relative_change(new: np.ndarray, ref: np.ndarray) -> float:
     if new.size == 0:
         return 0.0
     return float(np.max(np.abs(new - ref)) / max(1.0, float(np.max(np.abs(ref)))))
+
+
+# interior points per interval at which a stationary answer's rows between the knots are checked:
+# twice as fine as the rows of SignedDistancePenalty (3) and the Simulator's validation (4 per interval)
+CHECK_SAMPLES = 7
 
 
 class GustoSolver:
@@ -103,11 +118,36 @@ class GustoSolver:
                 self._gradient_bound = max(self._gradient_bound, float(np.max(np.linalg.norm(pj, axis=2))))
         else:
             pv, pj = np.zeros((p.num_knots, 0)), np.zeros((p.num_knots, 0, p.system.state_dim))
+        iv = ij = None
+        if self.builder.Q:
+            iv, ij = self.builder.intervals.evaluate(X, within)
+            if ij.size:
+                self._gradient_bound = max(self._gradient_bound, float(np.max(np.linalg.norm(ij, axis=2))))
         _, ga_grad = p.cost.state_terms(X)
         f0u, f0u_jac = p.cost.control_linear_terms(X, p.system.control_dim)
         t2 = time.perf_counter()
-        lin = Linearized(X, U, dyn, gvals, gjacs, pv, pj, ga_grad, f0u, f0u_jac)
+        lin = Linearized(X, U, dyn, gvals, gjacs, pv, pj, ga_grad, f0u, f0u_jac, iv, ij)
         return lin, t1 - t0, t2 - t1
+
+    def _penalty_total(self, lin: Linearized) -> float:
+        """The integral of G_b at lin: the knots' rows weighted w_k, the rows between them h_k."""
+        total = hinge_total(lin.penalty_values, self.problem.knot_weights)
+        if lin.interval_values is not None:
+            total += hinge_total(lin.interval_values, self.problem.steps)
+        return total
+
+    def _check_between_knots(self, X: np.ndarray, status: Status, message: str) -> tuple[Status, str]:
+        """A stationary X checked on a grid finer than its rows between the knots (CHECK_SAMPLES
+        per interval): a row above its penalty's ``violation_slack`` (the margin, for signed
+        distances) there makes the answer UNSAFE, never CONVERGED."""
+        pens = self.problem.penalties
+        slack = [float(getattr(pen, "violation_slack", self.params.constraint_tolerance)) for pen in pens]
+        worst, k, s = self.builder.intervals.max_violation(X, CHECK_SAMPLES, slack)
+        if worst > self.params.constraint_tolerance:
+            t = self.problem.times
+            return Status.UNSAFE, (f"{message}, but a penalised row is violated by {worst:.3g} between knots {k} and "
+                                   f"{k + 1} (t = {t[k] + s * (t[k + 1] - t[k]):.3f} s) on the finer check")
+        return status, message
 
     def true_cost(self, X: np.ndarray, U: np.ndarray) -> float:
         """sum_k h_k (u_k' R u_k + u_k . F0u(x_k)) + sum_k w_k G_a(x_k): the cost without G_b."""
@@ -127,6 +167,8 @@ class GustoSolver:
         d = lin.dynamics
         arrays = [d.residual, d.jac_x0, d.jac_x1, d.jac_u, lin.penalty_values, lin.penalty_jacobians,
                   lin.state_cost_grad, lin.f0u, lin.f0u_jac, *lin.constraint_values, *lin.constraint_jacobians]
+        if lin.interval_values is not None:
+            arrays += [lin.interval_values, lin.interval_jacobians]
         return all(np.isfinite(a).all() for a in arrays)
 
     def _first_iterate(self, start: float) -> tuple[np.ndarray, np.ndarray, Optional[ScpResult]]:
@@ -187,6 +229,8 @@ class GustoSolver:
             return duals
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
+        last_accepted = 0  # the last iteration whose candidate was accepted
+        forced = 0  # consecutive rejections whose step the hard rows pushed out of the trust region
         w = p.knot_weights
         shots: list = []
         newtons: list = []
@@ -206,7 +250,13 @@ class GustoSolver:
             t0 = time.perf_counter()
             builder.update(lin, state.delta, state.omega, state.tr_weight)
             t1 = time.perf_counter()
+            if builder.elastic:
+                builder.set_elastic(True, params.virtual_weight * state.omega)
             sol = builder.solve()
+            if not sol.success and not builder.elastic and params.virtual_control:
+                # the linearisation about this iterate is infeasible: virtual controls make it feasible
+                builder.set_elastic(True, params.virtual_weight * state.omega)
+                sol = builder.solve()
             t2 = time.perf_counter()
             delta_used, omega_used = state.delta, state.omega
             if not sol.success:
@@ -220,7 +270,14 @@ class GustoSolver:
             finite = self._finite(cand)
             dX = sol.X - X
             pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
-            rho = acceptance_ratio(cand.dynamics.residual, sol.X, cand.penalty_values, pen_lin) if finite else np.inf
+            if lin.interval_values is not None:
+                int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
+                pen_lin = _with_intervals(pen_lin, int_lin)
+            pen_new = _with_intervals(cand.penalty_values, cand.interval_values)
+            slack = sol.slack
+            # the linearised residual is -v in elastic mode: the model's error is r + v
+            dyn_model_error = cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
+            rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
             step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
             step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
             tr_excess = step_sq - state.delta
@@ -230,7 +287,7 @@ class GustoSolver:
             # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
             # with zero slacks is linearisation error, which the next iterations remove.
             lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > params.constraint_tolerance
-            pen_violated = bool(cand.penalty_values.size) and float(np.max(cand.penalty_values)) > params.constraint_tolerance
+            pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > params.constraint_tolerance
             # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
             stationary = finite and step <= params.step_tolerance and not tr_violated and self.convex_solver.loose is None
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
@@ -242,20 +299,24 @@ class GustoSolver:
                 float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
                 and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev))))
 
+            slack_left = slack > params.slack_tolerance
             if stationary:
                 accepted, note = True, "stationary"
                 if pen_violated:
                     state.omega *= params.gamma_fail
                     note += ", penalised constraints violated: omega raised"
+                elif slack_left:
+                    state.omega *= params.gamma_fail
+                    note += ", virtual controls non-zero: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
                 accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq)
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(
-                it, accepted, self.true_cost(sol.X, sol.U), hinge_total(cand.penalty_values, w) if finite else np.inf,
+                it, accepted, self.true_cost(sol.X, sol.U), self._penalty_total(cand) if finite else np.inf,
                 sol.cost, delta_used, omega_used, rho, step, dyn_err, p.system.manifold_error(sol.X),
-                t_lin, t_con, t1 - t0, t2 - t1, note,
+                t_lin, t_con, t1 - t0, t2 - t1, note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""), slack,
             )
             history.append(rec)
             if params.verbose:
@@ -267,19 +328,36 @@ class GustoSolver:
                 )
             if callback is not None:
                 callback(rec)
+            if not accepted and tr_violated and params.virtual_control and not builder.elastic:
+                # the hard rows force a step out of the trust region (a guess far from the dynamics):
+                # twice in a row, and the rows go elastic, so that a step may stay inside it
+                forced += 1
+                if forced >= 2:
+                    builder.set_elastic(True, params.virtual_weight * state.omega)
+                    rec.note += "; rows made elastic (the hard rows left the trust region)"
+            elif accepted:
+                forced = 0
+            if accepted and builder.elastic and not slack_left:
+                builder.set_elastic(False)  # the dynamics hard again from the next LEOCP on
             if accepted:
+                last_accepted = it
                 last_step = step
                 X_prev = X
                 X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
                 duals, pending = None, builder.deferred_duals(sol.result)
                 if params.newton is not None:
-                    now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance)
+                    now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance,
+                                      p.steps)
                     settled = settled + 1 if now == contacts else 0
                     contacts = now
             if state.omega > params.omega_max:
                 status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
+                if slack_left:
+                    message = (f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g} with the virtual controls at "
+                               f"{slack:.1e}: the linearised dynamics and goal rows could not be met")
                 break
-            if stationary and not pen_violated:
+            # converged only on a hard LEOCP: no virtual control in the rows at all
+            if stationary and not pen_violated and sol.dynamics_slack is None:
                 if self.scheme != p.discretization:  # converged in the warm-up scheme: on in the problem's
                     lin = self._end_warmup(X, U, rec, within=lin_within)
                     continue
@@ -289,7 +367,7 @@ class GustoSolver:
             # the contact set has settled; after a failed attempt, wait for the step to halve.
             # After a coarse start, early attempts need no settled contact set, and their failures
             # cost only their own time.
-            ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated
+            ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated and not builder.elastic
             regular = (ready and settled >= nw.settled and step <= 0.5 * newton_step
                        and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts)
             early = (ready and settled < nw.settled and coarse_started and step <= 0.5 * early_step
@@ -317,7 +395,7 @@ class GustoSolver:
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
-            if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated
+            if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated and not builder.elastic
                     and len(shots) < sp.max_attempts):
                 report = shoot(p, iterate_duals(), X, state.omega, sp, U)
                 shots.append(report)
@@ -332,6 +410,19 @@ class GustoSolver:
 
         if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
             lin = self._end_warmup(X, U, final=True)
+        dyn_err = float(np.max(np.abs(lin.dynamics.residual), initial=0.0))
+        if status is Status.CONVERGED and builder.Q:
+            status, message = self._check_between_knots(X, status, message)
+        elif status is not Status.CONVERGED:
+            if last_accepted == 0 and status is Status.ITERATION_LIMIT:
+                status = Status.STALLED
+                message = (f"no step accepted in {len(history)} iterations: "
+                           f"the returned trajectory is the initial guess")
+            elif last_accepted == 0 and history:
+                message += "; no step was accepted: the returned trajectory is the initial guess"
+            elif status is Status.ITERATION_LIMIT:
+                message += f" (the last step accepted at iteration {last_accepted})"
+            message += f"; the returned iterate's dynamics residual is {dyn_err:.1e}"
         return ScpResult(
             status=status,
             message=message,
@@ -340,8 +431,8 @@ class GustoSolver:
             controls=U,
             iterations=len(history),
             cost=self.true_cost(X, U),
-            penalty=hinge_total(lin.penalty_values, w),
-            dynamics_error=float(np.max(np.abs(lin.dynamics.residual), initial=0.0)),
+            penalty=self._penalty_total(lin),
+            dynamics_error=dyn_err,
             manifold_error=p.system.manifold_error(X),
             constraint_errors=[float(np.max(np.abs(g))) for g in lin.constraint_values],
             history=history,

@@ -73,7 +73,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from typing import NamedTuple
+
 from . import discretization
+from .between_knots import IntervalRows
 from .checks import finite_positive, integer_at_least
 from .penalty import LinearPenalty
 from .problem import Problem
@@ -194,12 +197,22 @@ class NewtonReport:
     wall_time: float = 0.0
 
 
-def contact_set(penalties: Optional[np.ndarray], omega: float, weights: np.ndarray, tolerance: float) -> frozenset:
+def contact_set(penalties, omega: float, weights: np.ndarray, tolerance: float,
+                interval_weights: Optional[np.ndarray] = None) -> frozenset:
     """The hinge rows (k, j) whose LEOCP multiplier (``penalties`` (K, P), as ``Duals.penalties``)
-    exceeds ``tolerance * omega * w_k``."""
-    if penalties is None or not penalties.size:
-        return frozenset()
-    return frozenset((int(k), int(j)) for k, j in zip(*np.nonzero(penalties > tolerance * omega * weights[:, None])))
+    exceeds ``tolerance * omega * w_k``; with ``penalties`` a pair (knots' (K, P), intervals' (K-1, Q),
+    as ``Duals.intervals``), also the rows between the knots, as (k, j, "interval") with weights
+    ``interval_weights`` (h_k)."""
+    intervals = None
+    if isinstance(penalties, tuple):
+        penalties, intervals = penalties
+    out = set()
+    if penalties is not None and penalties.size:
+        out |= {(int(k), int(j)) for k, j in zip(*np.nonzero(penalties > tolerance * omega * weights[:, None]))}
+    if intervals is not None and intervals.size:
+        out |= {(int(k), int(j), "interval")
+                for k, j in zip(*np.nonzero(intervals > tolerance * omega * interval_weights[:, None]))}
+    return frozenset(out)
 
 
 def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
@@ -233,9 +246,22 @@ class _Triplets:
         return np.bincount(self.cols, weights=self.vals * v[self.rows], minlength=self.shape[1])
 
 
+class Between(NamedTuple):
+    """The label of a row between the knots: sample ``sample`` of its interval, and the penalty's
+    own label of the row there. A candidate (k, (i, Between(a, label))) is the row of penalty i
+    at x_{k,s} = (1 - s) x_k + s x_{k+1} (escp_drake/between_knots.py)."""
+
+    sample: int
+    label: object
+
+
+def _is_between(label) -> bool:
+    return isinstance(label[1], Between)
+
+
 @dataclass
 class _ActiveSet:
-    candidates: list  # (k, j): penalised row j at knot k, under complementarity
+    candidates: list  # (k, (i, label)): penalised row of penalty i at knot k (or between k and k+1), under complementarity
     box: list  # (k, i, bound): u_ki = bound
     balls: list  # (k, b): ||u_k[ball b]|| = r_b
 
@@ -255,6 +281,8 @@ class KktNewton:
         self.xi = np.vstack([np.full((1, N), -1), np.arange(self.nx).reshape(K - 1, N)])
         self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
         self.n_con = sum(c.num_rows(N) for c in problem.constraints)
+        self.intervals = IntervalRows(problem.penalties, N)
+        self._start_rows: dict = {}
 
     def unsupported(self) -> str:
         c = self.p.cost
@@ -295,6 +323,44 @@ class KktNewton:
             return G, J
         return G, J, [sum((L[k] for L in Ls), []) for k in range(K)]
 
+    def _interval_labels(self, X: np.ndarray) -> tuple[np.ndarray, list]:
+        """Values (K-1, Q) of the rows between the knots and their candidate labels (i, Between(a, label))."""
+        if not self.intervals:
+            return np.zeros((self.K - 1, 0)), [[] for _ in range(self.K - 1)]
+        within = np.full(X.shape[0], max(_ROWS_WITHIN, 2.0 * self.params.contact_band))
+        G, lab = self.intervals.labelled(X, within)
+        return G, [[None if a is None else (a[0], Between(a[1], a[2])) for a in row] for row in lab]
+
+    def _candidate_states(self, X: np.ndarray, candidates: list) -> np.ndarray:
+        """The state each candidate's row reads: x_k, or x_{k,s} for a row between the knots."""
+        out = np.empty((len(candidates), self.N))
+        for r, (k, label) in enumerate(candidates):
+            if _is_between(label):
+                s = self.intervals.fraction(label[0], label[1].sample)
+                out[r] = (1.0 - s) * X[k] + s * X[k + 1]
+            else:
+                out[r] = X[k]
+        return out
+
+    def _candidate_weights(self, candidates: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(a, b, columns (nc, 2N)): d x_c = a d x_k + b d x_{k+1}, and the variables of (x_k, x_{k+1})
+        (-1 where fixed or absent)."""
+        nc = len(candidates)
+        a, b = np.ones(nc), np.zeros(nc)
+        cols = np.full((nc, 2 * self.N), -1, dtype=np.int64)
+        for r, (k, label) in enumerate(candidates):
+            cols[r, :self.N] = self.xi[k]
+            if _is_between(label):
+                s = self.intervals.fraction(label[0], label[1].sample)
+                a[r], b[r] = 1.0 - s, s
+                cols[r, self.N:] = self.xi[k + 1]
+        return a, b, cols
+
+    @staticmethod
+    def _inner(label):
+        """The (penalty index, the penalty's own label) a candidate's row is evaluated with."""
+        return (label[0], label[1].label) if _is_between(label) else label
+
     def _rows_at(self, pen_index: int, states: np.ndarray, labels: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(values, gradients (n, N), found) of row ``labels[i]`` of penalty ``pen_index`` at each
         ``states[i]``: one pair query each for a penalty with ``evaluate_pairs`` (signed distances),
@@ -317,15 +383,15 @@ class KktNewton:
         return g, Jo, found
 
     def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:
-        """Value and gradient (N,) of each candidate (k, label) at X; a candidate whose row has
-        gone gets g = -1 and a zero gradient."""
+        """Value and gradient (N,) of each candidate (k, label) at its state (x_k, or x_{k,s} between
+        the knots); a candidate whose row has gone gets g = -1 and a zero gradient."""
         nc = len(candidates)
         gc, cg = np.full(nc, -1.0), np.zeros((nc, self.N))
+        Xc = self._candidate_states(X, candidates)
         for pen_index in range(len(self.p.penalties)):
             members = [i for i, (_, label) in enumerate(candidates) if label[0] == pen_index]
             if members:
-                g, J, _ = self._rows_at(pen_index, X[[candidates[i][0] for i in members]],
-                                        [candidates[i][1] for i in members])
+                g, J, _ = self._rows_at(pen_index, Xc[members], [self._inner(candidates[i][1]) for i in members])
                 gc[members], cg[members] = g, J
         return gc, cg
 
@@ -361,8 +427,9 @@ class KktNewton:
         nc = len(active.candidates)
         gc, cg = self._at_candidates(X, active.candidates)
         if nc:
-            kk = np.array([k for k, _ in active.candidates])
-            Gc = _Triplets.of([_scatter(np.arange(nc)[:, None], self.xi[kk], cg[:, None, :])], (nc, self.n))
+            a, b, cols = self._candidate_weights(active.candidates)
+            vals = np.concatenate([a[:, None] * cg, b[:, None] * cg], axis=1)
+            Gc = _Triplets.of([_scatter(np.arange(nc)[:, None], cols, vals[:, None, :])], (nc, self.n))
         else:
             Gc = _Triplets.of([], (0, self.n))
         grad = np.zeros(self.n)
@@ -384,10 +451,10 @@ class KktNewton:
         H = np.zeros((len(candidates), N, N))
         nonlinear = [i for i, (k, label) in enumerate(candidates)
                      if lam[i] != 0.0 and not isinstance(self.p.penalties[label[0]], LinearPenalty)]
-        knots = sorted({candidates[i][0] for i in nonlinear})
-        if not knots:
+        if not nonlinear:
             return H
-        coords = self._coordinates(X[knots], {candidates[i][1][0] for i in nonlinear})
+        Xc = self._candidate_states(X, candidates)
+        coords = self._coordinates(Xc[nonlinear], {candidates[i][1][0] for i in nonlinear})
         ne = coords.size
         by_penalty: dict = {}
         for i in nonlinear:
@@ -397,13 +464,12 @@ class KktNewton:
             if hasattr(pen, "pair_hessians") and pen.num_positions < ne and pen.positions_are_coordinates:
                 # signed distances of a plant with fewer positions than state coordinates (the arm's
                 # 7 angles against 14): differences in the positions, through the chain rule
-                H[members] = pen.pair_hessians(X[[candidates[i][0] for i in members]],
-                                               [candidates[i][1][1] for i in members], eps)
+                H[members] = pen.pair_hessians(Xc[members], [self._inner(candidates[i][1])[1] for i in members], eps)
                 continue
-            # every candidate's own row at its knot, perturbed along each coordinate it can depend on
-            Xp = np.repeat(X[[candidates[i][0] for i in members]], ne, axis=0)
+            # every candidate's own row at its state, perturbed along each coordinate it can depend on
+            Xp = np.repeat(Xc[members], ne, axis=0)
             Xp[np.arange(len(members) * ne), np.tile(coords, len(members))] += eps
-            _, Jp, found = self._rows_at(pen_index, Xp, [candidates[i][1] for i in members for _ in range(ne)])
+            _, Jp, found = self._rows_at(pen_index, Xp, [self._inner(candidates[i][1]) for i in members for _ in range(ne)])
             for m, i in enumerate(members):
                 Hk = np.zeros((N, N))
                 rows = slice(m * ne, (m + 1) * ne)
@@ -434,8 +500,12 @@ class KktNewton:
                     Hc[:, e] = (con.evaluate(x + d)[1].T @ yc - con.evaluate(x - d)[1].T @ yc) / (2 * eps)
                 trip.append(_scatter(self.xi[k][None], self.xi[k][None], 0.5 * (Hc + Hc.T)[None]))
         if active.candidates:
-            kk = np.array([k for k, _ in active.candidates])
-            trip.append(_scatter(self.xi[kk], self.xi[kk], contact_H * lam[:, None, None]))
+            a, b, cols = self._candidate_weights(active.candidates)
+            Hl = contact_H * lam[:, None, None]
+            # d^2 g(x_c) over (x_k, x_{k+1}) = [[a^2, ab], [ab, b^2]] (x) grad^2 g (between_knots.py)
+            blocks = np.block([[(a * a)[:, None, None] * Hl, (a * b)[:, None, None] * Hl],
+                               [(a * b)[:, None, None] * Hl, (b * b)[:, None, None] * Hl]])
+            trip.append(_scatter(cols, cols, blocks))
         for (k, b), yb in zip(active.balls, y_ball):
             idx = self.ui[k, list(self.p.system.control_set.balls[b].indices)]
             trip.append((idx, idx, np.full(idx.size, yb)))
@@ -455,8 +525,8 @@ class KktNewton:
         return y_dyn, y_con, y[row: row + nb], y[row + nb:]
 
     def _sigma(self, active: _ActiveSet) -> np.ndarray:
-        """omega w_k per candidate: the hinge's largest multiplier, the scale of lambda."""
-        return np.array([self.omega * self.w[k] for k, _ in active.candidates])
+        """omega w_k per candidate (omega h_k between the knots): the hinge's largest multiplier, the scale of lambda."""
+        return np.array([self.omega * (self.h[k] if _is_between(label) else self.w[k]) for k, label in active.candidates])
 
     def _initial_multipliers(self, duals: Optional[Duals], active: _ActiveSet) -> tuple[np.ndarray, np.ndarray]:
         """y = -Drake's dual of each equality row, lambda = the hinge multiplier (0 for bounds, balls)."""
@@ -472,7 +542,10 @@ class KktNewton:
             row += d.size
         for i, cand in enumerate(active.candidates):
             j = self._start_rows.get(cand)
-            lam[i] = 0.0 if j is None else max(0.0, duals.penalties[cand[0], j])
+            if j is None:
+                continue
+            source = duals.intervals if _is_between(cand[1]) else duals.penalties
+            lam[i] = max(0.0, source[cand[0], j]) if source.size else 0.0
         return y, lam
 
     def _remap(self, y, lam, old: _ActiveSet, new: _ActiveSet):
@@ -495,6 +568,13 @@ class KktNewton:
         near[0] = False  # x_0 is fixed
         # candidates are (knot, label); the LEOCP's duals are by row, at the iterate
         self._start_rows = {(int(k), labels[k][j]): int(j) for k, j in zip(*np.nonzero(near)) if labels[k][j] is not None}
+        if self.intervals:
+            Gi, ilabels = self._interval_labels(X)
+            near_i = Gi > -tol.contact_band
+            if duals is not None and duals.intervals.size:
+                near_i |= duals.intervals > tol.contact_tolerance * self.omega * self.h[:, None]
+            self._start_rows.update({(int(k), ilabels[k][j]): int(j) for k, j in zip(*np.nonzero(near_i))
+                                     if ilabels[k][j] is not None})
         candidates = list(self._start_rows)
         cs = p.system.control_set
         box = []
@@ -610,7 +690,7 @@ class KktNewton:
             return None
         return zn, yn, ln, Xn, Un, evn, Fn, dnun, dgn, resn
 
-    def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet) -> tuple[_ActiveSet, str]:
+    def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet, Gi=None, ilabels=None) -> tuple[_ActiveSet, str]:
         """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""
         _, _, y_box, y_ball = self._split(y, active)
         tol = 1e-9
@@ -629,6 +709,13 @@ class KktNewton:
             if new:
                 candidates += new
                 notes.append(f"{len(new)} violated rows became candidates")
+        if Gi is not None and Gi.size:
+            ks, js = np.nonzero(Gi > tol)
+            new = [(int(k), ilabels[k][j]) for k, j in zip(ks, js)
+                   if ilabels[k][j] is not None and (int(k), ilabels[k][j]) not in known]
+            if new:
+                candidates += new
+                notes.append(f"{len(new)} violated rows between the knots became candidates")
         # bounds (c = u - bound): u = upper has y >= 0, u = lower has y <= 0; balls have y >= 0
         cs = self.p.system.control_set
         box = [(k, i, b) for (k, i, b), yb in zip(active.box, y_box) if (yb >= -tol if b == cs.upper[i] else yb <= tol)]
@@ -669,7 +756,8 @@ class KktNewton:
                 report.message = f"round {rnd + 1}: {msg}"
                 break
             G, _, labels = self._penalties(X, labelled=True)
-            new_active, note = self._corrections(X, U, y, lam, G, labels, active)
+            Gi, ilabels = self._interval_labels(X)
+            new_active, note = self._corrections(X, U, y, lam, G, labels, active, Gi, ilabels)
             if note.startswith("FAIL:"):
                 report.message = note[5:]
                 break
@@ -698,20 +786,22 @@ class KktNewton:
             report.message = f"cost {report.cost:.8g} above the SCP iterate's {scp_cost:.8g}"
             return report
         report.states, report.controls = X, U
-        report.duals = self._duals(X, U, y, lam, active, labels)
+        report.duals = self._duals(X, U, y, lam, active, labels, ilabels)
         report.wall_time = time.perf_counter() - start
         return report
 
-    def _duals(self, X, U, y, lam, active, labels) -> Duals:
+    def _duals(self, X, U, y, lam, active, labels, ilabels) -> Duals:
         """The KKT multipliers in the LEOCP's convention (Drake's dual of an equality row is -y)."""
         y_dyn, y_con, _, _ = self._split(y, active)
         lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h)
         initial = lin.jac_x0[0].T @ y_dyn[0]  # dJ*/dx0 = -(multiplier of x_0 - x0), from stationarity in x_0
         pen = np.zeros((self.K, int(sum(int(p.num_rows) for p in self.p.penalties))))
+        ints = np.zeros((self.K - 1, self.intervals.num_rows))
         for (k, label), v in zip(active.candidates, lam):
-            if label in labels[k]:
-                pen[k, labels[k].index(label)] = max(0.0, v)
-        return Duals(-y_dyn.copy(), initial, [-c.copy() for c in y_con], pen)
+            table, out = (ilabels, ints) if _is_between(label) else (labels, pen)
+            if label in table[k]:
+                out[k, table[k].index(label)] = max(0.0, v)
+        return Duals(-y_dyn.copy(), initial, [-c.copy() for c in y_con], pen, ints)
 
 
 def kkt_newton(problem: Problem, X: np.ndarray, U: np.ndarray, duals: Optional[Duals], omega: float,

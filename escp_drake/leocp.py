@@ -22,6 +22,13 @@ The trust-region term (parameters.trust_region) is
   Lorentz cone): exactly omega h(||x - x_k^-||^2 - Delta) with h = max(0, .);
 - "hard": ||x_k - x_k^-||^2 <= Delta;
 - "quadratic": sum_k (w_k / Delta) ||x_k - x_k^-||^2 (a QP, so OSQP can solve it).
+Elastic mode (``set_elastic``): far from a solution the linearisation can make the hard rows
+infeasible (a car linearised about zero speed cannot move sideways). There the dynamics and the
+pointwise rows get virtual controls, A z - b + V+ - V- = 0 with V+, V- >= 0 at cost
+``weight`` (V+ + V-), an exact l1 penalty: the LEOCP is feasible from any reference, and its
+slack is zero wherever the hard program is feasible and the weight exceeds its multipliers. The
+SCP engine turns it on only when a hard LEOCP fails, and off again (the slack variables leave
+the rows) once an accepted step needs none, so that the dynamics hold hard at convergence.
 Users may add their own Drake costs and constraints to ``builder.prog``.
 """
 
@@ -36,7 +43,8 @@ from pydrake.solvers import MathematicalProgram
 
 from .control_set import add_screened_control_set
 from .discretization import Linearization
-from .penalty_rows import PenaltyRowPool
+from .between_knots import IntervalRows
+from .penalty_rows import PenaltyRowPool, row_states
 from .problem import Problem
 from .solvers import ConvexSolver, failure_message
 
@@ -55,6 +63,8 @@ class Linearized:
     state_cost_grad: np.ndarray  # (K, N)
     f0u: np.ndarray  # (K, m)
     f0u_jac: np.ndarray  # (K, m, N)
+    interval_values: Optional[np.ndarray] = None  # (K-1, Q): the rows between the knots (between_knots.py)
+    interval_jacobians: Optional[np.ndarray] = None  # (K-1, Q, 2N), over (x_k, x_{k+1})
 
 
 @dataclass
@@ -65,6 +75,16 @@ class LeocpSolution:
     U: np.ndarray
     cost: float
     result: object
+    # elastic mode (LeocpBuilder.set_elastic): the virtual controls v = V+ - V- of the dynamics rows
+    # (K-1, N) and of the pointwise constraints' rows, so that linearised residual = -v
+    dynamics_slack: Optional[np.ndarray] = None
+    constraint_slack: Optional[list] = None
+
+    @property
+    def slack(self) -> float:
+        """max |v| over every elastic row: 0 when the program was hard."""
+        parts = [] if self.dynamics_slack is None else [self.dynamics_slack.reshape(-1), *self.constraint_slack]
+        return float(max((np.max(np.abs(p), initial=0.0) for p in parts), default=0.0))
 
 
 class _BlockSparse:
@@ -172,6 +192,8 @@ class LeocpBuilder:
         self.h = problem.steps
         self.w = problem.knot_weights
         self.P = int(sum(int(p.num_rows) for p in problem.penalties))
+        self.intervals = IntervalRows(problem.penalties, N)
+        self.Q = self.intervals.num_rows
 
         prog = MathematicalProgram()
         self.prog = prog
@@ -191,8 +213,15 @@ class LeocpBuilder:
         self.dynamics_rows = DynamicsRows(K, N, m)
         self.dynamics = None
         self.constraints = []
+        self.elastic = False
+        self._elastic_vars = None  # (V+, V-), made at the first set_elastic(True)
+        self._elastic_cost = None
+        self._elastic_weight = 0.0
+        self._last_AJ = None  # the last dynamics (A, b) and constraint (J, rhs), to rebind on a change of mode
+        self._constraint_rows = []
         for c, k in zip(problem.constraints, problem.constraint_knots):
             g, J = c.evaluate(problem.x0)
+            self._constraint_rows.append(g.size)
             self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
         self.control_box, self.control_balls = add_screened_control_set(prog, self.U, problem.system.control_set)
         self.screen_controls = True  # False keeps every bound and ball of U in (the tests compare the two)
@@ -209,6 +238,8 @@ class LeocpBuilder:
 
     def _add_penalty_rows(self) -> None:
         self.penalty_rows = PenaltyRowPool(self.prog, self.X, self.P, self.w) if self.P else None
+        # the rows between the knots, weighted h_k in the penalty integral (between_knots.py)
+        self.interval_rows = PenaltyRowPool(self.prog, self.X, self.Q, self.h, pairs=True) if self.Q else None
 
     def _add_trust_region(self) -> None:
         """The trust region's cones, one per knot after the first, each added only while its knot
@@ -255,22 +286,85 @@ class LeocpBuilder:
                 self.tr_bindings[k] = self.prog.AddRotatedLorentzConeConstraint(self._tr_A, b.copy(), v)
 
     # -- per-iteration update ---------------------------------------------------------------
+    # -- elastic mode -----------------------------------------------------------------------
+    def _slack_split(self):
+        """(V+, V-) of the dynamics rows and of each pointwise constraint's rows."""
+        vp, vn = self._elastic_vars
+        nd = (self.K - 1) * self.N
+        out, row = [], nd
+        for n in self._constraint_rows:
+            out.append((vp[row: row + n], vn[row: row + n]))
+            row += n
+        return (vp[:nd], vn[:nd]), out
+
+    def _bind_dynamics(self, A: sp.csc_matrix, b: np.ndarray) -> None:
+        if self.dynamics is not None:
+            self.prog.RemoveConstraint(self.dynamics)
+        z = np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
+        if self.elastic:
+            (dp, dn), _ = self._slack_split()
+            eye = sp.identity(A.shape[0], format="csc")
+            self.dynamics = self.prog.AddLinearEqualityConstraint(sp.hstack([A, eye, -eye], format="csc"), b,
+                                                                  np.concatenate([z, dp, dn]))
+        else:
+            self.dynamics = self.prog.AddLinearEqualityConstraint(A, b, z)
+
+    def _bind_constraints(self, coefficients: list) -> None:
+        _, parts = self._slack_split() if self.elastic else (None, [None] * len(self.constraints))
+        for i, ((J, rhs), k) in enumerate(zip(coefficients, self.problem.constraint_knots)):
+            self.prog.RemoveConstraint(self.constraints[i])
+            if self.elastic:
+                vp, vn = parts[i]
+                eye = np.eye(J.shape[0])
+                self.constraints[i] = self.prog.AddLinearEqualityConstraint(np.hstack([J, eye, -eye]), rhs,
+                                                                            np.concatenate([self.X[k], vp, vn]))
+            else:
+                self.constraints[i] = self.prog.AddLinearEqualityConstraint(J, rhs, self.X[k])
+
+    def set_elastic(self, on: bool, weight: float = 0.0) -> None:
+        """Virtual controls on the dynamics and pointwise rows (on) or none (off), at cost ``weight``
+        per unit of |v|; takes effect at once on the program's last coefficients."""
+        if on and self._elastic_vars is None:
+            n = (self.K - 1) * self.N + sum(self._constraint_rows)
+            vp = self.prog.NewContinuousVariables(n, "vp")
+            vn = self.prog.NewContinuousVariables(n, "vn")
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, vp)
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, vn)
+            self._elastic_vars = (vp, vn)
+            # a unit cost pins the slacks at 0 while they are in no row
+            self._elastic_cost = self.prog.AddLinearCost(np.ones(2 * n), 0.0, np.concatenate([vp, vn]))
+        if on:
+            self._elastic_weight = float(weight)
+            self._elastic_cost.evaluator().UpdateCoefficients(np.full(self._elastic_cost.variables().size, weight), 0.0)
+        elif self._elastic_cost is not None:
+            self._elastic_cost.evaluator().UpdateCoefficients(np.ones(self._elastic_cost.variables().size), 0.0)
+        if on == self.elastic:
+            return
+        self.elastic = on
+        if self._last_AJ is not None:
+            (A, b), coefficients = self._last_AJ
+            self._bind_dynamics(A, b)
+            self._bind_constraints(coefficients)
+
     def update(self, lin: Linearized, delta: float, omega: float, tr_weight: float) -> None:
         """Write the linearisation at ``lin`` with trust region ``delta``, penalty weight ``omega``
         and trust-region penalty weight ``tr_weight``."""
         K, N = self.K, self.N
         A, b = self.dynamics_rows.rows(lin.dynamics, lin.X, lin.U)
-        if self.dynamics_rows.changed:
-            if self.dynamics is not None:
-                self.prog.RemoveConstraint(self.dynamics)
-            self.dynamics = self.prog.AddLinearEqualityConstraint(
-                A, b, np.concatenate([self.X.reshape(-1), self.U.reshape(-1)]))
-        else:
-            self.dynamics.evaluator().UpdateCoefficients(A, b)
         Xr, Ur = lin.X, lin.U
-
-        for binding, k, g, J in zip(self.constraints, self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians):
-            binding.evaluator().UpdateCoefficients(J, J @ Xr[k] - g)
+        coefficients = [(J, J @ Xr[k] - g) for k, g, J in
+                        zip(self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians)]
+        self._last_AJ = ((A, b), coefficients)
+        if self.elastic:  # the slack columns ride along: rebinding is as cheap as a sparse update
+            self._bind_dynamics(A, b)
+            self._bind_constraints(coefficients)
+        else:
+            if self.dynamics_rows.changed:
+                self._bind_dynamics(A, b)
+            else:
+                self.dynamics.evaluator().UpdateCoefficients(A, b)
+            for binding, (J, rhs) in zip(self.constraints, coefficients):
+                binding.evaluator().UpdateCoefficients(J, rhs)
 
         self._lin, self._omega = lin, omega  # the reference the screened terms are checked against
         if self.P:
@@ -278,6 +372,11 @@ class LeocpBuilder:
             reach = None if self._last_step is None else 2.0 * self._last_step
             required, optional = pool.select(lin.penalty_values, lin.penalty_jacobians, reach)
             pool.write(lin.penalty_values, lin.penalty_jacobians, Xr, omega, required, optional)
+        if self.Q:
+            pool = self.interval_rows
+            reach = None if self._last_step is None else 2.0 * np.maximum(self._last_step[:-1], self._last_step[1:])
+            required, optional = pool.select(lin.interval_values, lin.interval_jacobians, reach)
+            pool.write(lin.interval_values, lin.interval_jacobians, row_states(Xr, True), omega, required, optional)
 
         c = np.zeros(self.all_vars.size)
         cx = self.w[:, None] * lin.state_cost_grad
@@ -343,6 +442,9 @@ class LeocpBuilder:
                 full = True
                 if pool is not None and lin is not None:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
+                if self.interval_rows is not None and lin is not None:
+                    self.interval_rows.write(lin.interval_values, lin.interval_jacobians, row_states(lin.X, True),
+                                             self._omega, np.arange((K - 1) * self.Q))
                 if cones:
                     self._set_cones(range(1, K), lin.X, self._tr_delta)
                 for part in (self.control_box, self.control_balls):
@@ -360,6 +462,10 @@ class LeocpBuilder:
             again = False
             if pool is not None and lin is not None:
                 again = pool.refill(lin.penalty_values, lin.penalty_jacobians, lin.X, X, self._omega, everything=last)
+            if self.interval_rows is not None and lin is not None:
+                if self.interval_rows.refill(lin.interval_values, lin.interval_jacobians, row_states(lin.X, True),
+                                             row_states(X, True), self._omega, everything=last):
+                    again = True
             if cones:
                 step_sq = np.sum((X - lin.X) ** 2, axis=1)
                 out = [k for k in range(1, K) if k not in self.tr_bindings and step_sq[k] >= self._tr_delta * (1.0 - 1e-6)]
@@ -374,7 +480,12 @@ class LeocpBuilder:
         if lin is not None:
             self._last_step = np.linalg.norm(X - lin.X, axis=1)  # for the next screening of rows and cones
         self._last_U = U
-        return LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
+        sol = LeocpSolution(True, "", X, U, float(result.get_optimal_cost()), result)
+        if self.elastic:
+            (dp, dn), parts = self._slack_split()
+            sol.dynamics_slack = (result.GetSolution(dp) - result.GetSolution(dn)).reshape(K - 1, N)
+            sol.constraint_slack = [result.GetSolution(vp) - result.GetSolution(vn) for vp, vn in parts]
+        return sol
 
     def assume_steps(self, steps: np.ndarray) -> None:
         """Screen the next LEOCP's penalty rows and trust-region cones as if the last solve had
@@ -387,18 +498,19 @@ class LeocpBuilder:
             raise ValueError(f"steps must be {self.K} finite non-negative numbers, got shape {steps.shape}")
         self._last_step = steps.copy()
 
-    def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
-        """(dynamics, initial, constraints, penalties): the duals of ``result``, the last solve."""
+    def duals(self, result) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]:
+        """(dynamics, initial, constraints, penalties, intervals): the duals of ``result``, the last solve."""
         return self.deferred_duals(result)()
 
-    def deferred_duals(self, result) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]]:
+    def deferred_duals(self, result) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]]:
         """The duals of ``result`` as a call for later: the bindings of this solve are kept, so the
         call stays right after the program has changed (a re-added dynamics binding, a grown pool).
         The dynamics' duals cost 2 ms per arm LEOCP, and the SCP needs them only when it hands an
         iterate to the KKT Newton finish or the shooting, or returns it."""
         dynamics, initial, constraints = self.dynamics, self.initial, list(self.constraints)
-        pool = self.penalty_rows
+        pool, ipool = self.penalty_rows, self.interval_rows
         pool_binding, pool_rows = (pool.binding, pool.rows.copy()) if pool is not None else (None, None)
+        ipool_binding, ipool_rows = (ipool.binding, ipool.rows.copy()) if ipool is not None else (None, None)
         K, N = self.K, self.N
         memo: dict = {}
 
@@ -406,19 +518,24 @@ class LeocpBuilder:
             # read once: the SCP reads them for the contact set as soon as the iterate is accepted
             if "pen" not in memo:
                 memo["pen"] = pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
-            return memo["pen"]
+                memo["int"] = (ipool.multipliers(result, ipool_binding, ipool_rows) if ipool is not None
+                               else np.zeros((K - 1, 0)))
+            return memo["pen"], memo["int"]
 
         def materialise():
             dyn = np.asarray(result.GetDualSolution(dynamics)).reshape(K - 1, N)
             ini = np.asarray(result.GetDualSolution(initial)).reshape(-1)
             cons = [np.asarray(result.GetDualSolution(b)).reshape(-1) for b in constraints]
-            return dyn, ini, cons, penalties()
+            return (dyn, ini, cons, *penalties())
 
         self._deferred = (result, penalties)
         return materialise
 
-    def penalty_multipliers(self, result) -> np.ndarray:
-        """(K, P): the hinge multipliers of ``result``, the last solve (see PenaltyRowPool.multipliers)."""
+    def penalty_multipliers(self, result) -> tuple[np.ndarray, np.ndarray]:
+        """((K, P), (K-1, Q)): the hinge multipliers of ``result``, the last solve, of the knots'
+        rows and of the rows between the knots (see PenaltyRowPool.multipliers)."""
         if self._deferred is not None and self._deferred[0] is result:
             return self._deferred[1]()
-        return self.penalty_rows.multipliers(result) if self.P else np.zeros((self.K, 0))
+        pen = self.penalty_rows.multipliers(result) if self.P else np.zeros((self.K, 0))
+        ints = self.interval_rows.multipliers(result) if self.Q else np.zeros((self.K - 1, 0))
+        return pen, ints

@@ -32,6 +32,12 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   method warm-started from the duals tries to finish the solve (escp_drake/shooting.py);
   use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
   The result's ``finished_by`` says which one finished.
+- virtual controls (``virtual_control``, on): when a hard LEOCP fails (its linearisation
+  about a poor iterate infeasible), the dynamics and pointwise rows get l1-penalised slacks at
+  ``virtual_weight * omega`` per unit (leocp.py, elastic mode), so that the SCP moves on; the
+  slacks leave the program again after the first accepted step whose slack is at most
+  ``slack_tolerance``, and a stationary point with slack raises omega, so a converged answer
+  has the dynamics hard (no slack variable in its rows).
 - the coarse start (on by default, ``coarse_start=CoarseStartParameters()``; ``None`` to
   start from the problem's guess): a problem of 50 knots or more is first solved on a grid of
   about 25, and the fine SCP starts from that trajectory (escp_drake/coarse_start.py).
@@ -98,6 +104,9 @@ class GustoParameters:
     newton: Optional[NewtonParameters] = field(default_factory=NewtonParameters)
     shooting: Optional[ShootingParameters] = None
     coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
+    virtual_control: bool = True
+    virtual_weight: float = 100.0
+    slack_tolerance: float = 1e-8
 
     def __post_init__(self) -> None:
         for name in ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance"):
@@ -117,6 +126,10 @@ class GustoParameters:
         if self.omega0 < 1.0 or self.omega0 > self.omega_max:
             raise ValueError(f"parameters.omega0 must be in [1, omega_max], got {self.omega0!r}")
         integer_at_least("parameters.max_iterations", self.max_iterations, 1)
+        if not isinstance(self.virtual_control, bool):
+            raise ValueError(f"parameters.virtual_control must be True or False, got {self.virtual_control!r}")
+        finite_positive("parameters.virtual_weight", self.virtual_weight)
+        finite_positive("parameters.slack_tolerance", self.slack_tolerance)
         if self.trust_region not in TRUST_REGIONS:
             raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
         if self.loose_tolerance is not None:

@@ -44,11 +44,18 @@ class StateConstraintPenalty(Protocol):
 
 @dataclass
 class FunctionPenalty:
-    """A penalty g(x) <= 0 from one function of a single state (float and AutoDiffXd)."""
+    """A penalty g(x) <= 0 from one function of a single state (float and AutoDiffXd).
+
+    With ``between_knots = n``, the rows are also imposed at n states on the chord between each
+    two knots (x_{k,s} = (1 - s) x_k + s x_{k+1}), so that an obstacle thinner than a step is not
+    jumped over.
+    """
 
     function: Callable[[np.ndarray], np.ndarray]
     num_rows: int
     name: str = "penalty"
+    between_knots: int = 0  # > 0: also at that many states between each two knots (escp_drake/between_knots.py)
+    violation_slack: float = 0.0  # how far a row may exceed 0 before the constraint itself fails (a margin built in)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         K, N = X.shape

@@ -27,12 +27,22 @@ import scipy.sparse as sp
 
 
 class PenaltyRowPool:
-    """The screened hinge rows of a LEOCP with states ``X`` (K, N) and P rows per knot."""
+    """The screened hinge rows of a LEOCP with states ``X`` (K, N) and P rows per knot.
+
+    With ``pairs``, the rows belong to the K-1 intervals and each reads the two knots
+    (x_k, x_{k+1}) (escp_drake/between_knots.py): its Jacobian has 2N columns, which are
+    contiguous in vec(X). The row states ``Xr`` and ``X`` the methods take are then the pairs
+    [x_k, x_{k+1}] (K-1, 2N) (see :func:`row_states`).
+    """
 
     def __init__(self, prog, X: np.ndarray, P: int, weights: np.ndarray, screen: float = 0.05,
-                 tolerance: float = 1e-9, capacity: int = 32):
+                 tolerance: float = 1e-9, capacity: int = 32, pairs: bool = False):
         self.prog, self.X = prog, X
-        self.K, self.N = X.shape
+        K, self.stride = X.shape
+        self.num_x = X.size
+        self.pairs = pairs
+        self.K = K - 1 if pairs else K  # the row groups: intervals or knots
+        self.N = 2 * self.stride if pairs else self.stride  # a row's width
         self.P, self.w = P, weights
         self.screen, self.tolerance = screen, tolerance
         self.capacity = 0
@@ -51,7 +61,7 @@ class PenaltyRowPool:
             self.prog.RemoveCost(self.cost)
         self.capacity = cap
         self.cost = self.prog.AddLinearCost(np.ones(cap), 0.0, self.slacks)
-        A = sp.hstack([sp.csc_matrix((cap, self.K * self.N)), -sp.identity(cap, format="csc")], format="csc")
+        A = sp.hstack([sp.csc_matrix((cap, self.num_x)), -sp.identity(cap, format="csc")], format="csc")
         self.binding = self.prog.AddLinearConstraint(A, np.full(cap, -np.inf), np.zeros(cap),
                                                      np.concatenate([self.X.reshape(-1), self.slacks]))
 
@@ -86,9 +96,9 @@ class PenaltyRowPool:
         k, j = rows // self.P, rows % self.P
         Jp = jacobians[k, j]
         r = np.concatenate([np.repeat(np.arange(n), N), np.arange(cap)])
-        c = np.concatenate([(k[:, None] * N + np.arange(N)[None, :]).reshape(-1), self.K * N + np.arange(cap)])
+        c = np.concatenate([(k[:, None] * self.stride + np.arange(N)[None, :]).reshape(-1), self.num_x + np.arange(cap)])
         v = np.concatenate([Jp.reshape(-1), -np.ones(cap)])
-        A = sp.csc_matrix((v, (r, c)), shape=(cap, self.K * N + cap))
+        A = sp.csc_matrix((v, (r, c)), shape=(cap, self.num_x + cap))
         ub = np.zeros(cap)
         ub[:n] = np.einsum("rn,rn->r", Jp, Xr[k]) - values[k, j]
         self.binding.evaluator().UpdateCoefficients(A, np.full(cap, -np.inf), ub)
@@ -125,3 +135,8 @@ class PenaltyRowPool:
         dual = -np.asarray(result.GetDualSolution(binding)).reshape(-1)
         lam[rows] = dual[: rows.size]
         return lam.reshape(self.K, self.P)
+
+
+def row_states(X: np.ndarray, pairs: bool) -> np.ndarray:
+    """The states a pool's rows read: X itself, or the pairs [x_k, x_{k+1}] (K-1, 2N)."""
+    return np.concatenate([X[:-1], X[1:]], axis=1) if pairs else X

@@ -51,7 +51,8 @@ class Problem:
             whose quaternion norm drifts by about h^2 |w|^2 / 16 between knots), or "gauss2"
             (two-stage Gauss-Legendre collocation, condensed: fourth order, and it keeps the
             quadratic invariants exactly like the midpoint rule; see discretization.py).
-        initial_guess: (X (K, N), U (K-1, m)); by default x0 at every knot and zero controls.
+        initial_guess: (X (K, N), U (K-1, m)); by default the interpolated guess on the manifold
+            (:func:`escp_drake.guesses.interpolated_guess`).
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
     """
 
@@ -167,8 +168,12 @@ class Problem:
         return w
 
     def default_guess(self) -> tuple[np.ndarray, np.ndarray]:
+        """``initial_guess``, or else the interpolated guess of escp_drake/guesses.py: through x0 and a
+        point of each pointwise constraint on the manifold, with fitted controls (made once)."""
         if self.initial_guess is not None:
             return self.initial_guess[0].copy(), self.initial_guess[1].copy()
-        X = np.tile(self.x0, (self.num_knots, 1))
-        U = np.zeros((self.num_knots - 1, self.system.control_dim))
-        return X, U
+        if getattr(self, "_interpolated", None) is None:
+            from .guesses import interpolated_guess
+
+            self._interpolated = interpolated_guess(self)
+        return self._interpolated[0].copy(), self._interpolated[1].copy()

@@ -9,6 +9,10 @@ from typing import Optional
 import numpy as np
 
 
+# a dynamics residual above this makes the states and controls no trajectory of the system
+DYNAMICS_SAYS_TRAJECTORY = 1e-6
+
+
 class Status(enum.Enum):
     """Termination of E-SCP. The first three are the outcomes of Corollary 1."""
 
@@ -17,6 +21,8 @@ class Status(enum.Enum):
     ITERATION_LIMIT = "iteration_limit"  # the sequence was still moving when the budget ran out
     TIME_LIMIT = "time_limit"
     SOLVER_FAILURE = "solver_failure"  # a convex subproblem failed; the last good iterate is returned
+    STALLED = "stalled"  # no candidate was ever accepted: the returned trajectory is the initial guess
+    UNSAFE = "unsafe"  # stationary, but a penalised row fails between the knots on a finer check than its rows
 
 
 @dataclass
@@ -39,6 +45,7 @@ class IterationRecord:
     time_update: float  # writing coefficients into the program
     time_solve: float
     note: str = ""
+    slack: float = 0.0  # max |v| of the LEOCP's virtual controls (elastic mode, leocp.py); 0 when hard
 
     @property
     def time_total(self) -> float:
@@ -61,12 +68,15 @@ class Duals:
       S_kj >= g_j(x_k) (linearised), i.e. minus Drake's dual; lambda_kj lies in
       [0, omega w_k], strictly inside on a contact (g_j = 0), and the penalty's share of the
       costate jump at knot k is sum_j lambda_kj grad g_j.
+    - ``intervals`` (K-1, Q): likewise for the rows between the knots (escp_drake/between_knots.py),
+      lambda in [0, omega h_k].
     """
 
     dynamics: np.ndarray
     initial: np.ndarray
     constraints: list[np.ndarray]
     penalties: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    intervals: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass
@@ -114,7 +124,9 @@ class ScpResult:
             f"status            {self.status.value}  ({self.message})" if self.message else f"status            {self.status.value}",
             f"iterations        {self.iterations}"
             + (f"  (and {self.coarse.iterations} on the coarse start's {self.coarse.times.size} knots)" if self.coarse is not None else ""),
-            f"cost              {self.cost:.6g}",
+            f"cost              {self.cost:.6g}" + (
+                f"  (NOT a trajectory: its dynamics are violated by {self.dynamics_error:.1e})"
+                if not self.dynamics_error <= DYNAMICS_SAYS_TRAJECTORY else ""),
             f"penalty (G_b)     {self.penalty:.3e}",
             f"dynamics error    {self.dynamics_error:.3e}",
             f"manifold error    {self.manifold_error:.3e}",

@@ -105,11 +105,16 @@ def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
     # joints limited to 1e-3 rad/s cannot travel 1 rad in 10 s: the first LEOCP is infeasible
     problem = make(system=torus_kinematics(N_J, 1e-3))
     X_guess, U_guess = problem.default_guess()
-    result = solve(problem)
+    result = solve(problem, GustoParameters(virtual_control=False))
     assert result.status is Status.SOLVER_FAILURE
     assert "Infeasible" in result.message or "infeasible" in result.message
     assert np.array_equal(result.states, X_guess) and np.array_equal(result.controls, U_guess)
     assert result.iterations == 1 and "solver failed" in result.history[-1].note
+    # with the virtual controls (the default) the LEOCPs are feasible, and the unreachable goal shows
+    # as virtual controls that no omega drives to zero
+    elastic = solve(problem)
+    assert elastic.status is Status.OMEGA_MAX_EXCEEDED and "could not be met" in elastic.message
+    assert elastic.history[-1].slack > 1e-3
 
 
 def test_iteration_limit_returns_the_last_accepted_iterate():

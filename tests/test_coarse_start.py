@@ -87,6 +87,8 @@ def test_a_coarse_solve_that_does_not_converge_leaves_the_fine_solve_as_it_was()
 
 def test_an_early_newton_attempt_after_the_coarse_start_finishes_without_a_settled_contact_set():
     problem = make_instance("manipulator", 1).problem
+    # the mechanism on the knots' rows alone (the rows between the knots add contacts of their own)
+    problem.penalties[0].between_knots = 0
     result = solve(problem)
     assert result.converged and result.finished_by == "newton"
     first = next(r for r in result.newton if not r.screened)

@@ -27,7 +27,7 @@ def _value(builder):
 
 
 def test_duals_are_sensitivities_of_the_optimal_cost():
-    problem, b, sol, (dyn, ini, cons, _) = _converged_leocp()
+    problem, b, sol, (dyn, ini, cons, *_) = _converged_leocp()
     assert np.abs(dyn).max() > 1e-3  # not trivially zero
     eps = 1e-5
 

@@ -13,7 +13,9 @@ from escp_drake.systems.spacecraft import spacecraft_problem
 
 
 def _run(problem, screen, iterations=4, cones=True):
-    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations))
+    # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
+    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations,
+                                                  virtual_control=False))
     solver.builder.penalty_rows.screen = screen
     solver.builder.screen_trust_region = cones
     return solver.solve(), solver.builder.penalty_rows
@@ -66,7 +68,9 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
 
 
 def _box_run(problem, screen, iterations=6):
-    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations))
+    # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
+    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations,
+                                                  virtual_control=False))
     builder = solver.builder
     builder.screen_controls = screen
     left_out, peaks, solve = [], [], builder.solve

@@ -201,6 +201,8 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
         ok = [r for r in rs if r["success"]]
         per[m] = {
             "trials": len(rs), "successes": len(ok), "success_rate": len(ok) / max(1, len(rs)),
+            # reported converged, but the Simulator's validation failed: an answer a user would trust wrongly
+            "false_successes": sum(r.get("status") == "converged" and not r["success"] for r in rs),
             "dynamics_error": _stats([r["dynamics_error"] for r in rs]),
             "manifold_error": _stats([r["manifold_error"] for r in rs]),
             "sim_manifold_error": _stats([r["sim_manifold_error"] for r in rs]),
@@ -282,15 +284,17 @@ def _fmt(x, spec):
 def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
     lines = [f"# Benchmark: {robot_kind}", "", f"Command: `{command}`", "",
              "| method | success | dynamics error (median) | manifold error (median) | sim. manifold error (median) | "
-             "cost (mean, normalised) | wall time median / p90 (s) | time (normalised) | iterations (mean) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "cost (mean, normalised) | wall time median / p90 (s) | time (normalised) | iterations (mean) | "
+             "false successes |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for m, v in summary["methods"].items():
         lines.append(
             f"| {m} | {v['successes']}/{v['trials']} | {_fmt(v['dynamics_error']['median'], '.1e')} | "
             f"{_fmt(v['manifold_error']['median'], '.1e')} | {_fmt(v['sim_manifold_error']['median'], '.1e')} | "
             f"{_fmt(v['cost']['mean'], '.4g')} ({_fmt(v['cost_normalized'], '.3f')}) | "
             f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
-            f"{_fmt(v['time_normalized'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} |")
+            f"{_fmt(v['time_normalized'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} | "
+            f"{v.get('false_successes', 0)} |")
     if summary["escp_cost_vs"]:
         lines += ["", "escp against each method, instance by instance (cost on the instances both solve, "
                   "the method's time over escp's on the instances both ran):", ""]

@@ -1,0 +1,111 @@
+"""Initial guesses that need nothing but the problem: interpolation on the manifold, fitted controls.
+
+``Problem``'s default guess (:func:`interpolated_guess`) runs through the start and, at each
+pointwise constraint's time, a point that meets that constraint on the manifold:
+
+- each point p_i solves G_i(x) = 0 and E(x) = 0 by minimum-norm Gauss-Newton steps from the
+  previous point (the nearest such point, to first order);
+- between two points the knots follow the chord in R^N, each projected back onto
+  M = E^{-1}(0) by minimum-norm Gauss-Newton steps on E (for circles, spheres and unit
+  quaternions this is the normalised chord: the geodesic, with another spacing);
+- the controls are the least-squares fit of the discrete dynamics along those knots, with the
+  state at the interval's midpoint, u_k = argmin |(x_{k+1} - x_k) / h_k - F(x_mid, u)|, which
+  for a control-affine F is linear, then brought into U (box clipped, balls scaled).
+
+Why: x0 at every knot with zero controls linearises a car or a pointing vector about zero
+speed, where the goal cannot be reached within the linearisation (the LEOCP is infeasible);
+the interpolated guess is on the manifold and moves towards the goal at every knot.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .problem import Problem
+    from .system import EmbeddedSystem
+
+
+def _residual_jacobian(fun, x: np.ndarray, eps: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
+    r = np.asarray(fun(x), dtype=float).reshape(-1)
+    J = np.empty((r.size, x.size))
+    for j in range(x.size):
+        d = np.zeros(x.size)
+        d[j] = eps
+        J[:, j] = (np.asarray(fun(x + d), dtype=float).reshape(-1) - np.asarray(fun(x - d), dtype=float).reshape(-1)) / (2 * eps)
+    return r, J
+
+
+def _gauss_newton(fun, x: np.ndarray, iterations: int = 30, tolerance: float = 1e-13) -> np.ndarray:
+    """Minimum-norm Gauss-Newton steps on fun(x) = 0 from x (the lstsq solution of each step)."""
+    x = np.asarray(x, dtype=float).copy()
+    for _ in range(iterations):
+        r, J = _residual_jacobian(fun, x)
+        if not r.size or np.max(np.abs(r)) <= tolerance:
+            break
+        if not np.any(J):  # a singular point of the residual (the centre of a sphere): nudge off it
+            x = x + 1e-3 * np.cos(np.arange(x.size) + 1.0)
+            continue
+        x = x - np.linalg.lstsq(J, r, rcond=None)[0]
+    return x
+
+
+def _manifold_fun(system: "EmbeddedSystem"):
+    return lambda x: np.asarray(system.manifold_residual(x[None, :]), dtype=float).reshape(-1)
+
+
+def project_to_manifold(system: "EmbeddedSystem", X: np.ndarray) -> np.ndarray:
+    """Each row of X (K, N) moved onto E(x) = 0 by minimum-norm Gauss-Newton steps (unchanged on R^N)."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    E = np.asarray(system.manifold_residual(X), dtype=float)
+    if E.size == 0 or np.max(np.abs(E)) <= 1e-13:
+        return X.copy()
+    fun = _manifold_fun(system)
+    return np.array([_gauss_newton(fun, x) for x in X])
+
+
+def constraint_point(problem: "Problem", index: int, start: np.ndarray) -> np.ndarray:
+    """A state on the manifold that meets ``problem.constraints[index]``, the nearest to ``start``
+    to first order."""
+    con, E = problem.constraints[index], _manifold_fun(problem.system)
+    return _gauss_newton(lambda x: np.concatenate([con.evaluate(x)[0], E(x)]), start)
+
+
+def fit_controls(system: "EmbeddedSystem", X: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """u_k = argmin |(x_{k+1} - x_k) / h_k - F((x_k + x_{k+1}) / 2, u)|, brought into U: (K-1, m)."""
+    mid = 0.5 * (X[:-1] + X[1:])
+    m = system.control_dim
+    F0 = system.f(mid, np.zeros((mid.shape[0], m)))
+    B = np.array(system.input_matrices(mid), dtype=float)  # a copy: it may be a read-only broadcast
+    target = (X[1:] - X[:-1]) / steps[:, None] - F0
+    bad = ~(np.isfinite(B).all(axis=(1, 2)) & np.isfinite(target).all(axis=1))
+    B[bad], target[bad] = 0.0, 0.0  # no fit where F is not finite: the solver then names the guess
+    U = np.einsum("kmn,kn->km", np.linalg.pinv(B), target)
+    cs = system.control_set
+    U = np.clip(U, cs.lower, cs.upper)
+    for ball in cs.balls:
+        idx = list(ball.indices)
+        n = np.linalg.norm(U[:, idx], axis=1)
+        scale = np.where(n > ball.radius, ball.radius / np.maximum(n, 1e-300), 1.0)
+        U[:, idx] *= scale[:, None]
+    return U
+
+
+def interpolated_guess(problem: "Problem") -> tuple[np.ndarray, np.ndarray]:
+    """(X (K, N), U (K-1, m)): through x0 and a point of each pointwise constraint at its knot,
+    along projected chords, with fitted controls (see the module's docstring)."""
+    sys, K = problem.system, problem.num_knots
+    knots = [0] + list(problem.constraint_knots)
+    points = [problem.x0]
+    for i in range(len(problem.constraints)):
+        points.append(constraint_point(problem, i, points[-1]))
+    X = np.empty((K, sys.state_dim))
+    X[0] = problem.x0
+    for (ka, kb), a, b in zip(zip(knots[:-1], knots[1:]), points[:-1], points[1:]):
+        s = (np.arange(ka, kb + 1) - ka) / max(kb - ka, 1)
+        X[ka: kb + 1] = (1.0 - s)[:, None] * a + s[:, None] * b
+    X[knots[-1]:] = points[-1]
+    X[1:] = project_to_manifold(sys, X[1:])
+    return X, fit_controls(sys, X, problem.steps)

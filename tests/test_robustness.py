@@ -1,0 +1,147 @@
+"""Answers off the tuned instances: rows between the knots, virtual controls, default guesses, statuses."""
+
+import numpy as np
+import pytest
+
+import escp_drake as ed
+from conftest import torus_problem
+from escp_drake import GustoParameters, Status, solve
+from escp_drake.benchmark.harness import make_instance, summarize
+from escp_drake.between_knots import IntervalRows
+from escp_drake.systems.torus import torus_kinematics
+from escp_drake.systems.unicycle import pose, straight_guess, unicycle_problem
+from escp_drake.validation import validate
+
+
+def _point_through_a_wall(between_knots: int) -> ed.Problem:
+    """x' = u in R^2 from (0, 0) to (1, 0.05) in 5 intervals; a wall 0.06 thick at x = 0.5 lies
+    between the knots x = 0.4 and 0.6 of the straight line, which a knot-only check never sees."""
+    system = ed.EmbeddedSystem("point", 2, 2, lambda x, u: u, lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+                               ed.ControlSet(dim=2, lower=[-3.0, -3.0], upper=[3.0, 3.0]))
+    wall = ed.FunctionPenalty(lambda x: np.array([1.0 - ((x[0] - 0.5) / 0.03) ** 2 - (x[1] / 0.4) ** 2]), 1, "wall",
+                              between_knots=between_knots)
+    goal = ed.PointwiseConstraint(1.0, matrix=np.eye(2), offset=[1.0, 0.05], name="goal")
+    s = np.linspace(0, 1, 6)[:, None]
+    guess = (s * np.array([1.0, 0.05]), np.tile([1.0, 0.05], (5, 1)))
+    return ed.Problem(system, 1.0, 6, np.zeros(2), [goal], penalties=[wall], initial_guess=guess)
+
+
+def _fine_chord_max(problem, X, samples=200):
+    rows = IntervalRows(problem.penalties, X.shape[1])
+    return rows.max_violation(X, samples, [0.0])[0]
+
+
+def test_a_thin_wall_between_two_knots_is_gone_round():
+    plain = solve(_point_through_a_wall(0))
+    assert plain.converged and _fine_chord_max(_point_through_a_wall(3), plain.states) > 0.5  # straight through it
+    problem = _point_through_a_wall(3)
+    result = solve(problem)
+    assert result.status in (Status.CONVERGED, Status.UNSAFE, Status.OMEGA_MAX_EXCEEDED, Status.ITERATION_LIMIT)
+    if result.converged:  # round it: clear on a chord grid far finer than the rows'
+        assert _fine_chord_max(problem, result.states) <= 1e-6
+        assert np.abs(result.states[:, 1]).max() > 0.3
+
+
+def test_the_arm_through_a_shelf_between_knots_now_goes_round_it():
+    """Benchmark instance 199007: with knot rows alone it was reported converged while a link
+    crossed a 2 cm shelf board 7 cm deep between two knots."""
+    inst = make_instance("manipulator", 199007)
+    result = solve(inst.problem)
+    assert result.status in (Status.CONVERGED, Status.UNSAFE, Status.ITERATION_LIMIT, Status.OMEGA_MAX_EXCEEDED)
+    if result.converged:
+        report = validate(inst.problem, result, inst.robot)
+        assert report.passed, report.failures
+        assert report.min_signed_distance >= 0.0
+
+
+def _pointing(default_guess: bool, goal=(0.0, 0.6, 0.8)):
+    system = ed.EmbeddedSystem(
+        "S^2", 3, 3, lambda x, u: np.cross(u, x),
+        lambda X: np.sum(np.asarray(X) ** 2, axis=-1, keepdims=True) - 1.0,
+        ed.ControlSet(dim=3, balls=[ed.Ball((0, 1, 2), 0.5)]))
+    T, K = 8.0, 50
+    p0, pf = np.array([1.0, 0.0, 0.0]), np.asarray(goal)
+    e1 = np.cross(pf, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(pf, e1)
+    goal = ed.PointwiseConstraint(T, matrix=np.vstack([e1, e2]), name="goal")
+    guess = None
+    if not default_guess:
+        s = np.linspace(0.0, 1.0, K)[:, None]
+        arc = np.arccos(p0 @ pf)
+        guess = ((np.sin((1 - s) * arc) * p0 + np.sin(s * arc) * pf) / np.sin(arc), np.zeros((K - 1, 3)))
+    return ed.Problem(system, T, K, p0, [goal], initial_guess=guess), np.arccos(p0 @ pf) ** 2 / T
+
+
+def test_s2_converges_from_the_default_guess_to_the_geodesic():
+    problem, geodesic = _pointing(default_guess=True)
+    X, U = problem.default_guess()
+    assert problem.system.manifold_error(X) < 1e-12  # the interpolated guess is on the sphere
+    result = solve(problem)
+    assert result.converged, result.message
+    assert result.cost == pytest.approx(geodesic, rel=2e-3)
+    assert result.manifold_error < 1e-12
+    given = solve(_pointing(default_guess=False)[0])
+    assert result.cost == pytest.approx(given.cost, rel=1e-8)
+
+
+def _unicycle(seed: int):
+    rng = np.random.default_rng(seed)
+    start, goal = pose(0, 0, rng.uniform(-np.pi, np.pi)), pose(*rng.uniform([6, -2], [8, 2]), rng.uniform(-np.pi, np.pi))
+    n = rng.integers(2, 4)
+    centres = [start[:2] + s * (goal[:2] - start[:2]) + rng.normal(0, 0.3, 2) for s in rng.uniform(0.25, 0.75, n)]
+    return unicycle_problem(start, goal, (centres, rng.uniform(0.3, 0.7, n)))
+
+
+def test_the_unicycle_converges_from_the_straight_line_with_zero_controls():
+    problem = _unicycle(1)
+    result = solve(problem)
+    assert result.converged, result.message
+    assert result.manifold_error < 1e-12 and result.dynamics_error < 1e-12
+    assert result.history[-1].slack == 0.0  # a hard LEOCP at the end: no virtual control in its rows
+    rows = IntervalRows(problem.penalties, 4)
+    assert rows.max_violation(result.states, 50, [0.05])[0] <= 1e-6  # clear between the knots too
+
+
+def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_converge():
+    """From the unicycle's straight line with zero speed the hard rows force the first steps out
+    of the trust region; the elastic rows carry it off, and their slack is gone at the end."""
+    problem = unicycle_problem(pose(0, 0, 0.0), pose(5, 1.0, 0.0), horizon=10.0, num_knots=30)
+    params = GustoParameters(coarse_start=None)
+    elastic = solve(problem, params)
+    assert elastic.converged, elastic.message
+    assert max(r.slack for r in elastic.history) > 1e-3  # the rows were elastic for a while
+    assert elastic.history[-1].slack == 0.0 and elastic.dynamics_error < 1e-12
+    # from the elastic answer's own trajectory, the hard SCP stays there
+    hard = solve(ed.Problem(problem.system, problem.horizon, problem.num_knots, problem.x0, problem.constraints,
+                            initial_guess=(elastic.states, elastic.controls)), params.replace(virtual_control=False))
+    assert hard.converged and hard.cost == pytest.approx(elastic.cost, rel=1e-8)
+
+
+def test_a_solve_where_no_step_is_ever_accepted_is_reported_stalled():
+    """The torus from a constant guess with rho1 = 0 rejects every candidate: nothing moved."""
+    problem, _, _ = torus_problem(seed=3)
+    result = solve(problem, GustoParameters(rho0=0.0, rho1=0.0, max_iterations=5, coarse_start=None, newton=None))
+    assert result.status is Status.STALLED
+    assert "no step accepted" in result.message and "dynamics residual" in result.message
+    assert "still moving" not in result.message
+
+
+def test_a_cost_of_states_that_violate_the_dynamics_is_flagged_in_the_summary():
+    system = torus_kinematics(2, 1.0)
+    X, U = straight_guess(pose(0, 0, 0), pose(1, 0, 0), 5)
+    result = ed.ScpResult(Status.STALLED, "x", np.linspace(0, 1, 5), X, U, 0, 0.0, 0.0, 0.1, 0.0, [0.0])
+    assert "NOT a trajectory" in result.summary()
+    assert system is not None
+
+
+def test_the_summary_counts_false_successes():
+    def rec(method, trial, status, success):
+        return {"method": method, "trial": trial, "status": status, "success": success, "dynamics_error": 0.0,
+                "manifold_error": 0.0, "sim_manifold_error": 0.0, "cost": 1.0, "solve_time_s": 0.1, "iterations": 1}
+    records = [rec("escp", 0, "converged", True), rec("escp", 1, "converged", False), rec("escp", 2, "unsafe", False),
+               rec("trajopt", 0, "converged", False), rec("trajopt", 1, "converged", False),
+               rec("trajopt", 2, "iteration_limit", False)]
+    summary = summarize(records, ["escp", "trajopt"])
+    assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
+    assert summary["methods"]["trajopt"]["false_successes"] == 2
