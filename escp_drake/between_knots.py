@@ -2,13 +2,15 @@
 
 A trajectory whose knots keep every penalised row can still cross a thin obstacle between two
 knots (an arm link through a 2 cm shelf board). A penalty that declares ``between_knots = n``
-(``SignedDistancePenalty`` does, with n = 3) gets, on each interval [t_k, t_{k+1}], the rows of
+(``SignedDistancePenalty`` does, with n = 1) gets, on each interval [t_k, t_{k+1}], the rows of
 its own evaluation at the n sub-knot states
 
     x_{k,s} = (1 - s) x_k + s x_{k+1},     s = 1/(n+1), ..., n/(n+1),
 
-so that its rows hold on a grid n + 1 times finer than the knots (the Simulator's validation
-samples 4 per interval: n = 3 puts a row at each of its samples). A row g(x_{k,s}) reads two
+so that its rows hold on a grid n + 1 times finer than the knots. A stationary answer is then
+checked on a grid of 8 points per interval (twice the Simulator's validation); where a row
+fails there, the SCP goes on from it with n raised to 2n + 1 (GustoSolver.solve), and reports
+UNSAFE if that fails too. A row g(x_{k,s}) reads two
 knots, and its gradient is the convex combination of TrajOpt's swept-volume rows:
 
     d g / d x_k = (1 - s) grad g(x_{k,s}),     d g / d x_{k+1} = s grad g(x_{k,s}),

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-SCENE_DEMOS = ("manipulator", "spacecraft")
+SCENE_DEMOS = ("manipulator", "spacecraft", "unicycle")
 SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", "gauss2": "two-stage Gauss step"}
 
 
@@ -22,6 +22,10 @@ def _build(example: str, seed: int, scene: str | None):
         from .systems.spacecraft import spacecraft_problem
 
         return spacecraft_problem(scene=scene or "iss_module", seed=seed)
+    if example == "unicycle":
+        from .systems.unicycle import unicycle_scene_problem
+
+        return unicycle_scene_problem(scene=scene or "unicycle_field", seed=seed)
     from .examples import EXAMPLES
 
     return EXAMPLES[example](seed=seed), None
@@ -104,7 +108,7 @@ def _bench(args: argparse.Namespace) -> int:
     command = "escp-drake " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("escp-drake") else "escp-drake bench ..."
     try:
         records = run_benchmark(args.robot, args.trials, args.seed, methods, jobs=args.jobs, scene=args.scene,
-                                time_limit=args.time_limit, max_iterations=args.max_iterations)
+                                time_limit=args.time_limit, max_iterations=args.max_iterations, init=args.init)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -123,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="solve a built-in problem and print a summary")
     demo.add_argument("example", nargs="?", default="manipulator",
-                      help="manipulator (default), spacecraft, torus, attitude or double-integrator")
+                      help="manipulator (default), spacecraft, unicycle, torus, attitude or double-integrator")
     demo.add_argument("--seed", type=int, default=1, help="instance seed (default 1)")
     demo.add_argument("--scene", default=None, help="scene name in models/scenes or path to a scene JSON file")
     demo.add_argument("--solver", default="clarabel")
@@ -134,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--html", metavar="PATH", help="write the animation as one self-contained HTML page")
     demo.add_argument("--plots", metavar="DIR", help="write convergence.png and trajectory.png")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
-    bench.add_argument("robot", choices=["manipulator", "spacecraft"])
+    bench.add_argument("robot", choices=["manipulator", "spacecraft", "unicycle"])
     bench.add_argument("--trials", type=int, default=50)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--methods", default="all", help="comma-separated, or 'all'")
@@ -143,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--time-limit", type=float, default=60.0, help="per-trial wall-time limit (s)")
     bench.add_argument("--max-iterations", type=int, default=100)
     bench.add_argument("--out", default="bench_out")
+    bench.add_argument("--init", choices=["roadmap", "straight"], default=None,
+                       help="the initial guess of every method: the robot's default (roadmap for the arm and the "
+                            "flyer, the straight line for the unicycle) or the straight line")
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4)
     if args.command == "demo":

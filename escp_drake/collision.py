@@ -161,7 +161,7 @@ class SignedDistancePenalty:
     cutoff: float = 0.15
     num_rows: int = 12
     name: str = "signed distance"
-    between_knots: int = 3  # rows at 3 sub-knot states per interval too (escp_drake/between_knots.py)
+    between_knots: int = 1  # rows at the interval's midpoint too (escp_drake/between_knots.py)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.margin) and self.margin >= 0):

@@ -11,12 +11,14 @@ or simply ``result = solve(problem)``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable, Optional
 
 import numpy as np
 
 from . import discretization
+from .between_knots import declared_samples
 from .coarse_start import coarse_grid, coarse_problem, refine
 from .kkt_newton import contact_set, kkt_newton
 from .leocp import LeocpBuilder, Linearized
@@ -46,8 +48,9 @@ def _relative_change(new: np.ndarray, ref: np.ndarray) -> float:
 
 
 # interior points per interval at which a stationary answer's rows between the knots are checked:
-# twice as fine as the rows of SignedDistancePenalty (3) and the Simulator's validation (4 per interval)
+# finer than the rows of SignedDistancePenalty (1) and twice as fine as the Simulator's validation (4 per interval)
 CHECK_SAMPLES = 7
+REFINEMENTS = 2  # times an UNSAFE answer is taken up again with more rows between the knots (GustoSolver.solve)
 
 
 class GustoSolver:
@@ -68,6 +71,7 @@ class GustoSolver:
         self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
         self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve (reset by solve)
+        self.check_between_knots = True  # the finer check of a stationary answer (off for a coarse start's solve)
 
     @property
     def prog(self):
@@ -142,7 +146,9 @@ class GustoSolver:
         distances) there makes the answer UNSAFE, never CONVERGED."""
         pens = self.problem.penalties
         slack = [float(getattr(pen, "violation_slack", self.params.constraint_tolerance)) for pen in pens]
-        worst, k, s = self.builder.intervals.max_violation(X, CHECK_SAMPLES, slack)
+        # always finer than the rows themselves, whose samples it would otherwise only repeat
+        rows = max(declared_samples(pen) for pen in pens)
+        worst, k, s = self.builder.intervals.max_violation(X, max(CHECK_SAMPLES, 2 * rows + 1), slack)
         if worst > self.params.constraint_tolerance:
             t = self.problem.times
             return Status.UNSAFE, (f"{message}, but a penalised row is violated by {worst:.3g} between knots {k} and "
@@ -182,7 +188,9 @@ class GustoSolver:
         limit = None if params.time_limit is None else max(params.time_limit - (time.perf_counter() - start), 1e-3)
         coarse_params = params.replace(step_tolerance=cs.step_tolerance, max_iterations=cs.max_iterations, newton=None,
                                        shooting=None, coarse_start=None, time_limit=limit, verbose=False)
-        coarse = GustoSolver(coarse_problem(p, knots, cs), coarse_params).solve()
+        coarse_solver = GustoSolver(coarse_problem(p, knots, cs), coarse_params)
+        coarse_solver.check_between_knots = False  # its answer only starts the fine solve, which is checked
+        coarse = coarse_solver._solve_once()
         if params.verbose:
             print(f"[escp] coarse start on {knots} knots: {coarse.status.value} after {coarse.iterations} iterations "
                   f"({coarse.wall_time * 1e3:.0f} ms)", flush=True)
@@ -193,6 +201,30 @@ class GustoSolver:
 
     # -- the loop ---------------------------------------------------------------------------
     def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
+        """Iterate to one of the outcomes of Corollary 1. An answer that fails the finer check
+        between the knots (UNSAFE) is taken up again with more rows between the knots (each such
+        penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
+        result = self._solve_once(callback)
+        start, problem = time.perf_counter() - result.wall_time, self.problem
+        for _ in range(REFINEMENTS):
+            if result.status is not Status.UNSAFE:
+                break
+            finer = []
+            for pen in problem.penalties:
+                n = declared_samples(pen)
+                finer.append(dataclasses.replace(pen, between_knots=2 * n + 1) if n and dataclasses.is_dataclass(pen) else pen)
+            problem = dataclasses.replace(problem, penalties=finer, initial_guess=(result.states, result.controls))
+            left = None if self.params.time_limit is None else max(self.params.time_limit - (time.perf_counter() - start), 1e-3)
+            again = GustoSolver(problem, self.params.replace(coarse_start=None, time_limit=left))._solve_once(callback)
+            again.history = result.history + again.history
+            again.iterations = len(again.history)
+            again.newton, again.shooting, again.coarse = result.newton + again.newton, result.shooting + again.shooting, result.coarse
+            again.message += f" (rows between the knots refined to {max(declared_samples(q) for q in finer)} per interval)"
+            again.wall_time = time.perf_counter() - start
+            result = again
+        return result
+
+    def _solve_once(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
         self._gradient_bound = 0.0
@@ -265,6 +297,8 @@ class GustoSolver:
                 status, message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
                 break
 
+            # the duals' bindings are this solve's: read before any change of mode rebinds the rows
+            sol_duals = builder.deferred_duals(sol.result)
             cand_within = self._penalty_within(sol.X, X)
             cand, t_lin, t_con = self._evaluate(sol.X, sol.U, cand_within)
             finite = self._finite(cand)
@@ -344,7 +378,7 @@ class GustoSolver:
                 last_step = step
                 X_prev = X
                 X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
-                duals, pending = None, builder.deferred_duals(sol.result)
+                duals, pending = None, sol_duals
                 if params.newton is not None:
                     now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance,
                                       p.steps)
@@ -411,7 +445,7 @@ class GustoSolver:
         if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
             lin = self._end_warmup(X, U, final=True)
         dyn_err = float(np.max(np.abs(lin.dynamics.residual), initial=0.0))
-        if status is Status.CONVERGED and builder.Q:
+        if status is Status.CONVERGED and builder.Q and self.check_between_knots:
             status, message = self._check_between_knots(X, status, message)
         elif status is not Status.CONVERGED:
             if last_accepted == 0 and status is Status.ITERATION_LIMIT:

@@ -14,12 +14,13 @@ from escp_drake.validation import validate
 
 
 def _point_through_a_wall(between_knots: int) -> ed.Problem:
-    """x' = u in R^2 from (0, 0) to (1, 0.05) in 5 intervals; a wall 0.06 thick at x = 0.5 lies
+    """x' = u in R^2 from (0, 0) to (1, 0.05) in 5 intervals; a wall 0.12 thick at x = 0.5 lies
     between the knots x = 0.4 and 0.6 of the straight line, which a knot-only check never sees."""
     system = ed.EmbeddedSystem("point", 2, 2, lambda x, u: u, lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
                                ed.ControlSet(dim=2, lower=[-3.0, -3.0], upper=[3.0, 3.0]))
-    wall = ed.FunctionPenalty(lambda x: np.array([1.0 - ((x[0] - 0.5) / 0.03) ** 2 - (x[1] / 0.4) ** 2]), 1, "wall",
-                              between_knots=between_knots)
+    # the rows keep a margin of 0.2 outside the wall (1 - (...) <= 0 inside): violation_slack says so
+    wall = ed.FunctionPenalty(lambda x: np.array([1.2 - ((x[0] - 0.5) / 0.06) ** 2 - (x[1] / 0.3) ** 2]), 1, "wall",
+                              between_knots=between_knots, violation_slack=0.2)
     goal = ed.PointwiseConstraint(1.0, matrix=np.eye(2), offset=[1.0, 0.05], name="goal")
     s = np.linspace(0, 1, 6)[:, None]
     guess = (s * np.array([1.0, 0.05]), np.tile([1.0, 0.05], (5, 1)))
@@ -27,19 +28,20 @@ def _point_through_a_wall(between_knots: int) -> ed.Problem:
 
 
 def _fine_chord_max(problem, X, samples=200):
+    """How deep the chords between the knots go into the wall itself (> 0: through it)."""
     rows = IntervalRows(problem.penalties, X.shape[1])
-    return rows.max_violation(X, samples, [0.0])[0]
+    return rows.max_violation(X, samples, [0.2])[0]
 
 
 def test_a_thin_wall_between_two_knots_is_gone_round():
     plain = solve(_point_through_a_wall(0))
     assert plain.converged and _fine_chord_max(_point_through_a_wall(3), plain.states) > 0.5  # straight through it
-    problem = _point_through_a_wall(3)
+    problem = _point_through_a_wall(1)
     result = solve(problem)
     assert result.status in (Status.CONVERGED, Status.UNSAFE, Status.OMEGA_MAX_EXCEEDED, Status.ITERATION_LIMIT)
     if result.converged:  # round it: clear on a chord grid far finer than the rows'
-        assert _fine_chord_max(problem, result.states) <= 1e-6
-        assert np.abs(result.states[:, 1]).max() > 0.3
+        assert _fine_chord_max(problem, result.states) <= 0.0
+        assert np.abs(result.states[:, 1]).max() > 0.29
 
 
 def test_the_arm_through_a_shelf_between_knots_now_goes_round_it():
@@ -145,3 +147,69 @@ def test_the_summary_counts_false_successes():
     summary = summarize(records, ["escp", "trajopt"])
     assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
     assert summary["methods"]["trajopt"]["false_successes"] == 2
+
+
+def test_rows_between_the_knots_have_the_chain_rule_jacobian():
+    """IntervalRows' Jacobian over (x_k, x_{k+1}) against central differences of its values."""
+    problem = _unicycle(2)
+    rows = IntervalRows(problem.penalties, 4)
+    X, _ = problem.default_guess()
+    X = X + 0.05 * np.random.default_rng(0).standard_normal(X.shape)
+    G, J = rows.evaluate(X)
+    k, eps = 20, 1e-6
+    for c in range(8):
+        d = np.zeros_like(X)
+        d[k + c // 4, c % 4] = eps
+        fd = (rows.evaluate(X + d)[0][k] - rows.evaluate(X - d)[0][k]) / (2 * eps)
+        assert np.allclose(fd, J[k, :, c], atol=1e-6)
+
+
+def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_differences():
+    """J_F v against differences of F on the arm instance whose answer rides a shelf between knots."""
+    from escp_drake.kkt_newton import KktNewton, NewtonParameters, _is_between
+
+    problem = make_instance("manipulator", 199007).problem
+    r = solve(problem, GustoParameters(newton=None, max_iterations=8))
+    kn = KktNewton(problem, r.omega, NewtonParameters())
+    act = kn.initial_active_set(r.states, r.controls, r.duals)
+    assert any(_is_between(c[1]) for c in act.candidates)
+    y, lam = kn._initial_multipliers(r.duals, act)
+    lam = lam + 1e-3  # every candidate's Hessian term in play
+    sigma = kn._sigma(act)
+    z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
+    ev = kn._evaluate(r.states, r.controls, act)
+    F, dnu, dg = kn._F(ev, y, lam, sigma)
+    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, ev[5]))
+    J = kn._jacobian(ev, H, dnu, dg, sigma)
+    n, ny = kn.n, y.size
+    v = np.random.default_rng(0).standard_normal(J.shape[0])
+
+    def F_at(w):
+        X, U = kn._unpack(z + w[:n])
+        return kn._F(kn._evaluate(X, U, act), y + w[n:n + ny], lam + w[n + ny:], sigma)[0]
+
+    eps = 1e-6
+    fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
+    Jv = J @ v
+    assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
+
+
+def test_cli_unicycle_demo_and_bench_with_the_straight_line(tmp_path, capsys):
+    from escp_drake.cli import main
+
+    assert main(["demo", "unicycle", "--seed", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "unicycle" in out and "validation" in out
+    assert main(["bench", "unicycle", "--trials", "1", "--methods", "escp", "--out", str(tmp_path / "u")]) == 0
+    assert "false successes" in capsys.readouterr().out
+    assert main(["bench", "manipulator", "--trials", "1", "--methods", "escp", "--init", "straight",
+                 "--out", str(tmp_path / "a")]) == 0
+    assert main(["bench", "unicycle", "--trials", "1", "--init", "roadmap", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_bench_init_straight_gives_every_method_the_straight_line():
+    roadmap = make_instance("manipulator", 3).problem.initial_guess[0]
+    straight = make_instance("manipulator", 3, init="straight").problem.initial_guess[0]
+    Q = np.arctan2(straight[:, 1::2], straight[:, 0::2])
+    assert np.allclose(np.diff(Q, 2, axis=0), 0.0, atol=1e-9)  # a line in the joint angles
+    assert not np.allclose(roadmap, straight)

@@ -46,14 +46,34 @@ class Instance:
 _ROBOTS: dict = {}  # robot models are built once per process and scene
 
 
-def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None) -> Instance:
+ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle")
+INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
+
+
+def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
+    """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
+    default, or "straight"; the unicycle has only "straight")."""
+    if init is not None and init not in INITIALIZATIONS:
+        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
+    guess = {} if init is None else {"initialization": init}
+    if robot_kind == "unicycle":
+        from ..scene import load_scene
+        from ..systems.unicycle import unicycle_scene_problem
+
+        if init == "roadmap":
+            raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+        key = (robot_kind, scene or "unicycle_field")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = load_scene(key[1])  # each instance adds its own discs to it
+        problem, model = unicycle_scene_problem(_ROBOTS[key], seed=seed)
+        return Instance(robot_kind, seed, problem, model)
     if robot_kind == "manipulator":
         from ..systems.arm import arm_problem, build_arm
 
         key = (robot_kind, scene or "table_shelves")
         if key not in _ROBOTS:
             _ROBOTS[key] = build_arm(key[1])
-        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key])
+        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key], **guess)
         return Instance(robot_kind, seed, problem, arm, problem.start_angles, problem.goal_angles)
     if robot_kind == "spacecraft":
         from ..systems.spacecraft import build_flyer, spacecraft_problem
@@ -61,13 +81,13 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None) -> In
         key = (robot_kind, scene or "iss_module")
         if key not in _ROBOTS:
             _ROBOTS[key] = build_flyer(key[1])
-        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key])
+        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key], **guess)
         return Instance(robot_kind, seed, problem, flyer)
-    raise ValueError(f"robot {robot_kind!r} is not one of ('manipulator', 'spacecraft')")
+    raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
 
 
 def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
-              max_iterations: int, grace: float = 60.0) -> dict:
+              max_iterations: int, grace: float = 60.0, init: Optional[str] = None) -> dict:
     """One (method, instance) record; never raises, never hangs.
 
     The trial runs in a child process that is killed past twice the time limit plus a grace for
@@ -79,7 +99,7 @@ def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Option
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_trial_in_child, args=(child, robot_kind, method, trial, seed, scene, time_limit,
-                                                      max_iterations))
+                                                      max_iterations, init))
     proc.start()
     child.close()
     deadline = 2.0 * time_limit + grace
@@ -107,14 +127,14 @@ def _trial_in_child(conn, *args) -> None:
 
 
 def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
-               max_iterations: int) -> dict:
+               max_iterations: int, init: Optional[str] = None) -> dict:
     from ..validation import validate
     from .methods import METHODS
 
     record = {k: None for k in RECORD_FIELDS}
     record.update(method=method, trial=trial, seed=seed, success=False)
     try:
-        instance = make_instance(robot_kind, seed, scene)
+        instance = make_instance(robot_kind, seed, scene, init)
         params = GustoParameters(time_limit=time_limit, max_iterations=max_iterations)
         out = METHODS[method](instance, params)
         p = instance.problem
@@ -141,7 +161,7 @@ def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optio
 
 def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str], jobs: int = 1,
                   scene: Optional[str] = None, time_limit: float = 60.0, max_iterations: int = 100,
-                  progress: bool = True, grace: float = 60.0) -> list[dict]:
+                  progress: bool = True, grace: float = 60.0, init: Optional[str] = None) -> list[dict]:
     from .methods import METHODS
 
     unknown = [m for m in methods if m not in METHODS]
@@ -151,9 +171,13 @@ def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str
         raise ValueError(f"--trials must be >= 1, got {trials}")
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    if robot_kind not in ("manipulator", "spacecraft"):
-        raise ValueError(f"robot {robot_kind!r} is not one of ('manipulator', 'spacecraft')")
-    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace)
+    if robot_kind not in ROBOT_KINDS:
+        raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
+    if init is not None and init not in INITIALIZATIONS:
+        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
+    if robot_kind == "unicycle" and init == "roadmap":
+        raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
              for i in range(trials) for m in methods]
     records: list[dict] = []
     start = time.perf_counter()
