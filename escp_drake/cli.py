@@ -31,6 +31,31 @@ def _build(example: str, seed: int, scene: str | None):
     return EXAMPLES[example](seed=seed), None
 
 
+def _unwritable(path: str, is_dir: bool) -> str:
+    """Why ``path`` cannot be written as a file (or made as a folder), '' when it can."""
+    import os
+    from pathlib import Path
+
+    p = Path(path)
+    if is_dir:
+        if p.exists() and not p.is_dir():
+            return "exists and is not a folder"
+        parent = p
+        while not parent.exists():
+            parent = parent.parent
+        if not parent.is_dir():
+            return f"{str(parent)!r} is not a folder"
+        return "" if os.access(parent, os.W_OK) else f"folder {str(parent)!r} is not writable"
+    if p.is_dir():
+        return "is a folder"
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.exists():
+        return f"folder {str(parent)!r} does not exist"
+    if not parent.is_dir():
+        return f"{str(parent)!r} is not a folder"
+    return "" if os.access(parent, os.W_OK) else f"folder {str(parent)!r} is not writable"
+
+
 def _demo(args: argparse.Namespace) -> int:
     from . import GustoParameters, solve
     from .shooting import ShootingParameters
@@ -46,15 +71,26 @@ def _demo(args: argparse.Namespace) -> int:
     if (args.meshcat or args.html) and args.example not in SCENE_DEMOS:
         print(f"--meshcat and --html apply to {SCENE_DEMOS} only", file=sys.stderr)
         return 2
+    # the output paths are checked before any work, so that a solve is never lost to them
+    for option, path, is_dir in (("--html", args.html, False), ("--plots", args.plots, True)):
+        why = _unwritable(path, is_dir) if path else ""
+        if why:
+            print(f"error: {option} {path!r}: {why}", file=sys.stderr)
+            return 2
     try:
         t0 = time.perf_counter()
         problem, robot = _build(args.example, args.seed, args.scene)
         t_build = time.perf_counter() - t0
-        # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish
+        # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish;
+        # OSQP solves QPs only: its trust region is the quadratic one
         params = GustoParameters(verbose=args.verbose, solver=args.solver,
                                  shooting=ShootingParameters() if args.shooting else None,
-                                 **({"newton": None} if args.shooting else {}))
-    except ValueError as exc:
+                                 **({"newton": None} if args.shooting else {}),
+                                 **({"trust_region": "quadratic"} if args.solver == "osqp" else {}))
+        from .gusto import GustoSolver
+
+        GustoSolver(problem, params)  # every remaining input error (a solver that cannot take U) before the solve
+    except (ValueError, RuntimeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     result = solve(problem, params)
@@ -106,12 +142,31 @@ def _bench(args: argparse.Namespace) -> int:
 
     methods = list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
     command = "escp-drake " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("escp-drake") else "escp-drake bench ..."
+    why = _bench_arguments(args, methods)
+    if why:
+        print(f"error: {why}", file=sys.stderr)
+        return 2
+    from .benchmark.harness import Interrupted, prepare_output
+
+    settings = {"robot": args.robot, "seed": args.seed, "scene": args.scene, "time_limit": args.time_limit,
+                "max_iterations": args.max_iterations, "init": args.init}
+    try:
+        stream, done = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
+    except (ValueError, OSError) as exc:
+        print(f"error: --out {args.out!r}: {exc}", file=sys.stderr)
+        return 2
+    interrupted = False
     try:
         records = run_benchmark(args.robot, args.trials, args.seed, methods, jobs=args.jobs, scene=args.scene,
-                                time_limit=args.time_limit, max_iterations=args.max_iterations, init=args.init)
+                                time_limit=args.time_limit, max_iterations=args.max_iterations, init=args.init,
+                                stream=stream, done=done)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        records, interrupted = exc.records, True
+        print(f"interrupted: {len(records)} finished trials kept in {stream}; the summary is of those "
+              f"(continue with --resume)", file=sys.stderr)
     summary = summarize(records, methods)
     peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
     summary["peak_memory_mib"] = peak / 1024.0
@@ -119,7 +174,32 @@ def _bench(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     print(summary_markdown(summary, args.robot, command))
     print(f"peak memory (largest process): {peak / 1024.0:.0f} MiB")
-    return 0
+    return 130 if interrupted else 0
+
+
+def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
+    """What is wrong with the bench's arguments, '' when nothing: all checked before the first trial."""
+    if not methods:
+        return f"--methods {args.methods!r} names no method"
+    if args.trials < 1:
+        return f"--trials must be >= 1, got {args.trials}"
+    if args.seed < 0:
+        return f"--seed must be >= 0 (instance seeds are 1000 S + i), got {args.seed}"
+    if args.jobs < 1:
+        return f"--jobs must be >= 1, got {args.jobs}"
+    if not (np.isfinite(args.time_limit) and args.time_limit > 0):
+        return f"--time-limit must be > 0 seconds, got {args.time_limit}"
+    if args.max_iterations < 1:
+        return f"--max-iterations must be >= 1, got {args.max_iterations}"
+    if args.scene is not None:
+        from .scene import load_scene
+
+        try:
+            load_scene(args.scene)
+        except (ValueError, OSError) as exc:
+            return f"--scene: {exc}"
+    why = _unwritable(args.out, True)
+    return f"--out {args.out!r}: {why}" if why else ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,8 +209,11 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("example", nargs="?", default="manipulator",
                       help="manipulator (default), spacecraft, unicycle, torus, attitude or double-integrator")
     demo.add_argument("--seed", type=int, default=1, help="instance seed (default 1)")
-    demo.add_argument("--scene", default=None, help="scene name in models/scenes or path to a scene JSON file")
-    demo.add_argument("--solver", default="clarabel")
+    demo.add_argument("--scene", default=None, help="scene name in escp_drake/data/scenes or path to a scene JSON file")
+    demo.add_argument("--solver", default="clarabel", choices=["clarabel", "osqp"],
+                      help="clarabel (default), or osqp (QPs only: the quadratic trust region, which may need more "
+                           "iterations than are given, and only for a control set without Euclidean balls: "
+                           "manipulator, unicycle, torus, double-integrator)")
     demo.add_argument("--verbose", "-v", action="store_true", help="one line per SCP iteration")
     demo.add_argument("--shooting", action="store_true",
                       help="let the shooting method of Section IV finish the solve once SCP's steps are small")
@@ -146,7 +229,10 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--scene", default=None, help="scene name or JSON path")
     bench.add_argument("--time-limit", type=float, default=60.0, help="per-trial wall-time limit (s)")
     bench.add_argument("--max-iterations", type=int, default=100)
-    bench.add_argument("--out", default="bench_out")
+    bench.add_argument("--out", default="bench_out", help="output folder: created and checked before the first "
+                       "trial; each finished trial is appended to OUT/results.jsonl at once")
+    bench.add_argument("--resume", action="store_true", help="continue the run in OUT (same settings), skipping its finished trials")
+    bench.add_argument("--overwrite", action="store_true", help="replace the results already in OUT")
     bench.add_argument("--init", choices=["roadmap", "straight"], default=None,
                        help="the initial guess of every method: the robot's default (roadmap for the arm and the "
                             "flyer, the straight line for the unicycle) or the straight line")

@@ -122,5 +122,9 @@ def coarse_problem(problem: Problem, knots: int, params: CoarseStartParameters) 
     X, U = problem.default_guess()
     coarse_times = np.linspace(0.0, problem.horizon, knots)
     scheme = params.discretization if params.discretization is not None else problem.discretization
+    from .guesses import project_to_manifold
+
+    Xc, Uc = restrict(problem.times, X, U, coarse_times)
+    # the fine guess interpolated between its knots leaves the manifold by O(h^2): back onto it
     return dataclasses.replace(problem, num_knots=knots, discretization=scheme,
-                               initial_guess=restrict(problem.times, X, U, coarse_times))
+                               initial_guess=(project_to_manifold(problem.system, Xc), Uc))

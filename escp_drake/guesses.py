@@ -58,19 +58,40 @@ def _manifold_fun(system: "EmbeddedSystem"):
 
 def project_to_manifold(system: "EmbeddedSystem", X: np.ndarray) -> np.ndarray:
     """Each row of X (K, N) moved onto E(x) = 0 by minimum-norm Gauss-Newton steps (unchanged on R^N)."""
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    E = np.asarray(system.manifold_residual(X), dtype=float)
-    if E.size == 0 or np.max(np.abs(E)) <= 1e-13:
-        return X.copy()
-    fun = _manifold_fun(system)
-    return np.array([_gauss_newton(fun, x) for x in X])
+    X = np.atleast_2d(np.asarray(X, dtype=float)).copy()
+    E_of = lambda Y: np.asarray(system.manifold_residual(Y), dtype=float).reshape(Y.shape[0], -1)
+    eps, N = 1e-7, X.shape[1]
+    for _ in range(30):  # all rows at once: batched residuals and differences
+        E = E_of(X)
+        if E.size == 0 or np.max(np.abs(E)) <= 1e-13:
+            break
+        J = np.stack([(E_of(X + eps * np.eye(N)[j]) - E_of(X - eps * np.eye(N)[j])) / (2 * eps) for j in range(N)], axis=2)
+        singular = ~np.any(J != 0.0, axis=(1, 2))
+        X[singular] += 1e-3 * np.cos(np.arange(N) + 1.0)  # the centre of a sphere: nudge off it
+        step = np.einsum("knr,kr->kn", np.linalg.pinv(J), E)
+        X[~singular] -= step[~singular]
+    return X
 
 
 def constraint_point(problem: "Problem", index: int, start: np.ndarray) -> np.ndarray:
     """A state on the manifold that meets ``problem.constraints[index]``, the nearest to ``start``
-    to first order."""
+    to first order. Where the steps from ``start`` stall at a least-squares point that meets
+    neither (the constraint's and the manifold's gradients parallel there), they are restarted
+    from ``start`` moved by 0.5 along each coordinate, both ways, and the nearest point that meets
+    both is taken."""
     con, E = problem.constraints[index], _manifold_fun(problem.system)
-    return _gauss_newton(lambda x: np.concatenate([con.evaluate(x)[0], E(x)]), start)
+    fun = lambda x: np.concatenate([con.evaluate(x)[0], E(x)])
+    x = _gauss_newton(fun, start)
+    if np.max(np.abs(fun(x)), initial=0.0) <= 1e-9:
+        return x
+    best, where = np.inf, x
+    for j in range(start.size):
+        for sign in (1.0, -1.0):
+            y = _gauss_newton(fun, start + sign * 0.5 * np.eye(start.size)[j])
+            d = float(np.linalg.norm(y - start))
+            if np.max(np.abs(fun(y)), initial=0.0) <= 1e-9 and d < best - 1e-12:
+                best, where = d, y
+    return where
 
 
 def fit_controls(system: "EmbeddedSystem", X: np.ndarray, steps: np.ndarray) -> np.ndarray:

@@ -70,13 +70,27 @@ class GustoSolver:
         self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
         self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
         self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
+        # the program's own terms: any a user adds to ``prog`` before solve() shows as more than these
+        self._own_terms = self._term_count()
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve (reset by solve)
         self.check_between_knots = True  # the finer check of a stationary answer (off for a coarse start's solve)
 
     @property
     def prog(self):
-        """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to."""
+        """The Drake MathematicalProgram of the LEOCP, to add costs and constraints to.
+
+        Terms added here are in every LEOCP of the solve. The coarse start and the KKT Newton and
+        shooting finishes are built from the ``Problem`` alone and cannot see them: a solve whose
+        program has such terms runs without them, and its message says so."""
         return self.builder.prog
+
+    def _term_count(self) -> int:
+        p = self.builder.prog
+        return len(p.GetAllCosts()) + len(p.GetAllConstraints()) + p.num_vars()
+
+    def user_terms(self) -> int:
+        """How many costs, constraints and variables a user has added to ``prog`` (0 if none)."""
+        return max(self._term_count() - self._own_terms, 0)
 
     def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None,
                     final: bool = False, within: Optional[np.ndarray] = None) -> Linearized:
@@ -204,6 +218,15 @@ class GustoSolver:
         """Iterate to one of the outcomes of Corollary 1. An answer that fails the finer check
         between the knots (UNSAFE) is taken up again with more rows between the knots (each such
         penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
+        added = self.user_terms()
+        if added and (self.params.coarse_start is not None or self.params.newton is not None
+                      or self.params.shooting is not None):
+            # the phases built from the Problem alone would drop the user's terms: off for this solve
+            self.params = self.params.replace(coarse_start=None, newton=None, shooting=None)
+            result = self._solve_once(callback)
+            result.message += (f"; the program has {added} terms added by the user, which the coarse start and the "
+                               f"Newton and shooting finishes cannot see: they were off")
+            return result
         result = self._solve_once(callback)
         start, problem = time.perf_counter() - result.wall_time, self.problem
         for _ in range(REFINEMENTS):

@@ -109,6 +109,23 @@ class GustoParameters:
     slack_tolerance: float = 1e-8
 
     def __post_init__(self) -> None:
+        # every number is a real number first (not a bool, not a string), so that each check below
+        # compares numbers and a wrong type names its field
+        numbers = ("delta0", "omega0", "omega_max", "rho0", "rho1", "beta_succ", "beta_fail", "gamma_fail",
+                   "step_tolerance", "trust_region_tolerance", "constraint_tolerance", "loose_step",
+                   "virtual_weight", "slack_tolerance")
+        optional = ("loose_tolerance", "time_limit")
+        for name in numbers + optional:
+            v = getattr(self, name)
+            if v is None and name in optional:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"parameters.{name} must be a number{' or None' if name in optional else ''}, got {v!r}")
+        for name in ("verbose", "virtual_control"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"parameters.{name} must be True or False, got {getattr(self, name)!r}")
+        if not isinstance(self.solver, str):
+            raise ValueError(f"parameters.solver must be a solver name, got {self.solver!r}")
         for name in ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance"):
             finite_positive(f"parameters.{name}", getattr(self, name))
         for name in ("trust_region_tolerance", "constraint_tolerance"):

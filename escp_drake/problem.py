@@ -95,6 +95,7 @@ class Problem:
             raise ValueError(
                 f"problem.x0 is off the manifold: max|E(x0)| = {e0:.3e} > manifold_tolerance = {tol:.1e} (x0 = {self.x0})"
             )
+        self._check_dynamics()
         self.cost_R = self.cost.resolved_R(m)
         self._check_constraints()
         for j, pen in enumerate(self.penalties):
@@ -104,6 +105,23 @@ class Problem:
                 raise ValueError(f"problem.penalties[{j}].num_rows must be >= 1, got {pen.num_rows}")
         if self.initial_guess is not None:
             self.initial_guess = self._check_guess(self.initial_guess, tol)
+
+    def _check_dynamics(self) -> None:
+        """F and its Jacobians at x0 (with the control in U nearest 0) have the system's shapes: a
+        dynamics of the wrong length would otherwise be broadcast and solved."""
+        sys = self.system
+        N, m = sys.state_dim, sys.control_dim
+        u0 = np.clip(np.zeros(m), sys.control_set.lower, sys.control_set.upper)
+        try:
+            F = np.asarray(sys.dynamics(self.x0, u0), dtype=float)
+        except Exception as exc:  # a user's function: whatever it raises is named here
+            raise ValueError(f"system.dynamics(x0, u) raised {type(exc).__name__}: {exc}") from None
+        if F.shape != (N,):
+            raise ValueError(f"system.dynamics(x0, u) returned shape {F.shape}, expected ({N},) (state_dim = {N})")
+        Fb, A, B = sys.f_and_jacobians(self.x0[None, :], u0[None, :])
+        for name, arr, shape in (("F", Fb, (1, N)), ("dF/dx", A, (1, N, N)), ("dF/du", B, (1, N, m))):
+            if np.shape(arr) != shape:
+                raise ValueError(f"system {name} at x0 has shape {np.shape(arr)}, expected {shape}")
 
     def _check_constraints(self) -> None:
         if len(self.constraints) == 0:
@@ -146,6 +164,14 @@ class Problem:
         K, N, m = self.num_knots, self.system.state_dim, self.system.control_dim
         X = _finite_array("problem.initial_guess[0] (states)", X, (K, N))
         U = _finite_array("problem.initial_guess[1] (controls)", U, (K - 1, m))
+        E = np.abs(np.asarray(self.system.manifold_residual(X), dtype=float)).reshape(K, -1)
+        if E.size:
+            off = np.flatnonzero(E.max(axis=1) > tol)
+            if off.size:
+                k = int(off[0])
+                raise ValueError(f"problem.initial_guess[0] (states): knot {k} is off the manifold, max|E(x_{k})| = "
+                                 f"{E[k].max():.3e} > manifold_tolerance = {tol:.1e} ({off.size} knots off it; "
+                                 f"escp_drake.guesses.project_to_manifold moves them onto it)")
         return X, U
 
     # -- the grid ---------------------------------------------------------------------------

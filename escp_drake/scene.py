@@ -13,6 +13,7 @@ penalties); keep-in boxes only say where starts and goals may be sampled.
 
 from __future__ import annotations
 
+import importlib.resources
 import json
 import os
 from dataclasses import dataclass, field
@@ -21,7 +22,8 @@ from typing import Optional, Union
 
 import numpy as np
 
-MODELS_DIR = Path(os.environ.get("ESCP_DRAKE_MODELS", Path(__file__).resolve().parents[1] / "models"))
+# the models and scenes ship inside the package (escp_drake/data), so a wheel finds them too
+MODELS_DIR = Path(os.environ.get("ESCP_DRAKE_MODELS", str(importlib.resources.files("escp_drake") / "data")))
 SCENES_DIR = MODELS_DIR / "scenes"
 
 
@@ -119,7 +121,7 @@ def scene_names() -> list[str]:
 
 
 def load_scene(name_or_path: Union[str, os.PathLike]) -> Scene:
-    """A scene by name (a file in models/scenes/) or by path to a JSON file."""
+    """A scene by name (a file in escp_drake/data/scenes/) or by path to a JSON file."""
     path = Path(name_or_path)
     if path.suffix != ".json":
         path = SCENES_DIR / f"{name_or_path}.json"
@@ -127,10 +129,16 @@ def load_scene(name_or_path: Union[str, os.PathLike]) -> Scene:
             raise ValueError(f"scene {str(name_or_path)!r} is not a known scene name {scene_names()} nor a .json file")
     if not path.exists():
         raise ValueError(f"scene file {str(path)!r} does not exist")
+    if not path.is_file():
+        raise ValueError(f"scene file {str(path)!r} is not a file")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"scene file {str(path)!r} is not valid JSON: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"scene file {str(path)!r} cannot be read: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"scene file {str(path)!r}: the top level must be a JSON object, got {type(data).__name__}")
     return Scene.from_dict(data, name=path.stem)
 
 

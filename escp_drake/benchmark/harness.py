@@ -17,9 +17,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+import threading
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
@@ -95,30 +96,48 @@ def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Option
     their own time options); it is then a failure with status "timeout".
     """
     import multiprocessing as mp
+    import signal
 
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(target=_trial_in_child, args=(child, robot_kind, method, trial, seed, scene, time_limit,
                                                       max_iterations, init))
     proc.start()
+    with _LIVE_LOCK:
+        _LIVE.add(proc)
     child.close()
     deadline = 2.0 * time_limit + grace
-    record = None
-    if parent.poll(deadline):
-        try:
-            record = parent.recv()
-        except EOFError:
-            record = None
-    if proc.is_alive():
-        proc.kill()
-    proc.join()
+    record, timed_out = None, False
+    try:
+        if parent.poll(deadline):
+            try:
+                record = parent.recv()
+            except EOFError:  # the process died: nothing was sent
+                record = None
+        else:
+            timed_out = True
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+        with _LIVE_LOCK:
+            _LIVE.discard(proc)
     if record is None:
         record = {k: None for k in RECORD_FIELDS}
-        status = "timeout" if proc.exitcode in (-9, None) else f"crashed (exit code {proc.exitcode})"
-        record.update(method=method, trial=trial, seed=seed, success=False, status=status,
-                      message=f"no answer within {deadline:.0f} s" if status == "timeout" else "the trial process died",
-                      solve_time_s=deadline if status == "timeout" else None)
+        if timed_out:
+            status, message, elapsed = "timeout", f"no answer within {deadline:.0f} s", deadline
+        else:  # died by itself: a signal (an out-of-memory kill, a user's kill) or an exit; no time to report
+            code = proc.exitcode
+            how = (f"killed by signal {signal.Signals(-code).name}" if code is not None and code < 0
+                   else f"exited with code {code}")
+            status, message, elapsed = "crashed", f"the trial process {how} before it answered", None
+        record.update(method=method, trial=trial, seed=seed, success=False, status=status, message=message,
+                      solve_time_s=elapsed)
     return record
+
+
+_LIVE: set = set()  # the trials' processes now running, killed on an interrupt (run_benchmark)
+_LIVE_LOCK = threading.Lock()
 
 
 def _trial_in_child(conn, *args) -> None:
@@ -159,9 +178,27 @@ def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optio
     return record
 
 
+class Interrupted(Exception):
+    """The run was interrupted (SIGINT); ``records`` are the trials that finished."""
+
+    def __init__(self, records: list[dict]):
+        super().__init__(f"interrupted after {len(records)} finished trials")
+        self.records = records
+
+
 def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str], jobs: int = 1,
                   scene: Optional[str] = None, time_limit: float = 60.0, max_iterations: int = 100,
-                  progress: bool = True, grace: float = 60.0, init: Optional[str] = None) -> list[dict]:
+                  progress: bool = True, grace: float = 60.0, init: Optional[str] = None,
+                  stream: Optional[os.PathLike] = None, done: Sequence[dict] = ()) -> list[dict]:
+    """Every (method, trial), each in a process of its own (run_trial), ``jobs`` at a time.
+
+    ``stream``: a JSON-lines file each record is appended to (and flushed) as it finishes, so that
+    an interrupted run keeps what it finished. ``done``: records of an earlier run with the same
+    settings; their (method, trial) pairs are not run again and they are part of the result.
+    On SIGINT the running trials are killed and :class:`Interrupted` carries the finished records.
+    The trials' processes are forked from threads of this process: a trial process that dies is
+    that trial's failure ("crashed"), never the run's.
+    """
     from .methods import METHODS
 
     unknown = [m for m in methods if m not in METHODS]
@@ -177,27 +214,45 @@ def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str
         raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
     if robot_kind == "unicycle" and init == "roadmap":
         raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+    finished = {(r["method"], r["trial"]) for r in done}
     tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
-             for i in range(trials) for m in methods]
-    records: list[dict] = []
+             for i in range(trials) for m in methods if (m, i) not in finished]
+    records: list[dict] = [r for r in done if r["method"] in methods and r["trial"] < trials]
+    total = len(records) + len(tasks)
     start = time.perf_counter()
+    sink = open(stream, "a") if stream is not None else None
 
-    def tick():
+    def keep(record: dict) -> None:
+        records.append(record)
+        if sink is not None:
+            sink.write(json.dumps(record, default=float) + "\n")
+            sink.flush()
         if progress:
             n = len(records)
-            bar = "#" * int(30 * n / len(tasks))
-            print(f"\r[{bar:<30s}] {n}/{len(tasks)} trials  {time.perf_counter() - start:.0f} s", end="", file=sys.stderr, flush=True)
+            bar = "#" * int(30 * n / max(total, 1))
+            print(f"\r[{bar:<30s}] {n}/{total} trials  {time.perf_counter() - start:.0f} s", end="", file=sys.stderr, flush=True)
 
-    tick()
-    if jobs == 1:
-        for t in tasks:
-            records.append(run_trial(*t))
-            tick()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for fut in as_completed([pool.submit(run_trial, *t) for t in tasks]):
-                records.append(fut.result())
-                tick()
+    pool = ThreadPoolExecutor(max_workers=jobs)
+    futures = [pool.submit(run_trial, *t) for t in tasks]
+    try:
+        for fut in as_completed(futures):
+            keep(fut.result())
+    except KeyboardInterrupt:
+        for f in futures:
+            f.cancel()
+        with _LIVE_LOCK:
+            for proc in list(_LIVE):
+                proc.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if sink is not None:
+            sink.close()
+        if progress:
+            print(file=sys.stderr)
+        records.sort(key=lambda r: (r["trial"], list(methods).index(r["method"])))
+        raise Interrupted(records) from None
+    pool.shutdown(wait=True)
+    if sink is not None:
+        sink.close()
     if progress:
         print(file=sys.stderr)
     records.sort(key=lambda r: (r["trial"], list(methods).index(r["method"])))
@@ -349,6 +404,44 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
                           f"higher on {w['shooting_cost_not_higher']}; SCP iterations ratio {_fmt(w['iteration_ratio'], '.2f')}; "
                           f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}."]
     return "\n".join(lines) + "\n"
+
+
+OUTPUT_FILES = ("results.jsonl", "results.json", "summary.json", "summary.md", "summary.png", "settings.json")
+
+
+def prepare_output(out: os.PathLike, settings: dict, resume: bool = False, overwrite: bool = False
+                   ) -> tuple[Path, list[dict]]:
+    """Make and check the output folder before any trial: (the results.jsonl to stream to, the records
+    to resume from). A folder that holds results is refused unless ``resume`` (same settings: its
+    finished trials are kept and skipped) or ``overwrite`` (they are removed)."""
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)  # raises for a path through a file
+    stream, saved = out / "results.jsonl", out / "settings.json"
+    probe = out / ".escp_write_check"
+    probe.write_text("")  # an unwritable folder fails here, before the first trial
+    probe.unlink()
+    held = [f for f in OUTPUT_FILES if (out / f).exists()]
+    done: list[dict] = []
+    if held and not (resume or overwrite):
+        raise ValueError(f"holds the results of a run ({', '.join(held)}): give --resume to continue it "
+                         f"or --overwrite to replace it")
+    if overwrite:
+        for f in held:
+            (out / f).unlink()
+    if resume and held:
+        before = json.loads(saved.read_text()) if saved.exists() else None
+        if before != settings:
+            raise ValueError(f"--resume: the run there had the settings {before}, not {settings}")
+        if stream.exists():
+            for line in stream.read_text().splitlines():
+                try:
+                    done.append(json.loads(line))
+                except json.JSONDecodeError:  # a line cut short by a kill: that trial runs again
+                    continue
+    saved.write_text(json.dumps(settings))
+    return stream, done
 
 
 def write_outputs(records: list[dict], summary: dict, out: os.PathLike, robot_kind: str, command: str) -> list[Path]:

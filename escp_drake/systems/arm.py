@@ -1,6 +1,6 @@
 """The paper's 7-DoF arm (Section V): kinematic joints on T^7 inside R^14, among obstacles.
 
-The robot is models/panda_spheres.sdf (Panda kinematics, joint and velocity limits, collision
+The robot is escp_drake/data/panda_spheres.sdf (Panda kinematics, joint and velocity limits, collision
 spheres), loaded by Drake's Parser into a MultibodyPlant with a SceneGraph together with a
 scene's boxes and spheres. Obstacle and self-collision avoidance (between non-adjacent links:
 links two apart do collide, e.g. the wrist folding back on the forearm) are signed-distance

@@ -1,0 +1,195 @@
+"""Nothing lost, nothing misreported: the bench under interrupts and kills, arguments and paths
+checked before any work, bad input named, a user's terms in the program honoured."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import escp_drake as ed
+from escp_drake import GustoParameters, GustoSolver, solve
+from escp_drake.cli import main
+
+CLI = [sys.executable, "-m", "escp_drake"]
+
+
+def _lines(path: Path) -> int:
+    return len(path.read_text().splitlines()) if path.exists() else 0
+
+
+def _wait_for(predicate, timeout: float = 120.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        if predicate():
+            return
+        time.sleep(0.2)
+    raise AssertionError("timed out")
+
+
+def test_an_unwritable_out_is_refused_before_the_first_trial(tmp_path, capsys):
+    (tmp_path / "F").write_text("a file")
+    start = time.perf_counter()
+    assert main(["bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(tmp_path / "F" / "sub")]) == 2
+    assert "--out" in capsys.readouterr().err
+    assert time.perf_counter() - start < 5.0  # no trial ran
+
+
+def test_a_second_run_into_the_same_out_is_refused_unless_resumed_or_overwritten(tmp_path, capsys):
+    out = str(tmp_path / "o")
+    args = ["bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", out]
+    assert main(args) == 0
+    assert main(args) == 2 and "--resume" in capsys.readouterr().err
+    assert main(args + ["--overwrite"]) == 0
+    assert _lines(Path(out) / "results.jsonl") == 1
+    assert main(["bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", out, "--resume"]) == 0
+    assert _lines(Path(out) / "results.jsonl") == 2  # the finished trial kept, one more run
+    assert main(["bench", "spacecraft", "--trials", "2", "--seed", "3", "--methods", "escp", "--out", out, "--resume"]) == 2
+
+
+def test_sigint_keeps_the_finished_trials_and_resume_completes_the_run(tmp_path):
+    out = tmp_path / "run"
+    cmd = CLI + ["bench", "spacecraft", "--trials", "12", "--methods", "escp", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: _lines(out / "results.jsonl") >= 2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    kept = _lines(out / "results.jsonl")
+    assert 2 <= kept < 12 and "interrupted" in stderr
+    assert (out / "summary.md").exists() and json.loads((out / "results.json").read_text())
+    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    records = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert sorted(r["trial"] for r in records) == list(range(12))  # nothing run twice, nothing lost
+
+
+def test_a_killed_trial_is_recorded_as_crashed_and_the_run_goes_on(tmp_path):
+    out = tmp_path / "kill"
+    cmd = CLI + ["bench", "spacecraft", "--trials", "4", "--methods", "escp", "--jobs", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def children():
+        r = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+        return [int(p) for p in r.stdout.split()]
+    _wait_for(lambda: bool(children()))
+    os.kill(children()[0], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    records = json.loads((out / "results.json").read_text())
+    assert len(records) == 4
+    crashed = [r for r in records if r["status"] == "crashed"]
+    assert len(crashed) == 1 and "SIGKILL" in crashed[0]["message"] and crashed[0]["solve_time_s"] is None
+    assert sum(r["success"] for r in records) == 3
+
+
+@pytest.mark.parametrize("methods", ["", ","])
+def test_no_method_is_exit_2(tmp_path, capsys, methods):
+    assert main(["bench", "spacecraft", "--trials", "1", "--methods", methods, "--out", str(tmp_path / "m")]) == 2
+    assert "--methods" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["--time-limit", "0"], ["--max-iterations", "0"], ["--seed", "-1"],
+                                  ["--scene", "nowhere"], ["--trials", "0"], ["--jobs", "0"]])
+def test_bench_arguments_are_checked_before_the_first_trial(tmp_path, capsys, args):
+    start = time.perf_counter()
+    assert main(["bench", "spacecraft", "--methods", "escp", "--out", str(tmp_path / "b")] + args) == 2
+    assert args[0] in capsys.readouterr().err
+    assert time.perf_counter() - start < 5.0
+    assert not (tmp_path / "b" / "results.jsonl").exists()
+
+
+def test_bad_scene_files_are_clear_errors(tmp_path, capsys):
+    listed = tmp_path / "list.json"
+    listed.write_text("[1, 2]")
+    folder = tmp_path / "x.json"
+    folder.mkdir()
+    closed = tmp_path / "closed.json"  # every configuration of the arm in collision
+    closed.write_text(json.dumps({"obstacle_spheres": [{"center": [0, 0, 0.5], "radius": 3.0}]}))
+    for path in (listed, folder, closed):
+        assert main(["demo", "manipulator", "--scene", str(path)]) == 2
+        assert "error:" in capsys.readouterr().err
+
+
+def test_unwritable_html_and_plots_paths_fail_before_the_solve(tmp_path, capsys):
+    (tmp_path / "F").write_text("a file")
+    for option in ("--html", "--plots"):
+        start = time.perf_counter()
+        assert main(["demo", "manipulator", option, str(tmp_path / "F" / "out")]) == 2
+        assert option in capsys.readouterr().err
+        assert time.perf_counter() - start < 3.0  # before the problem was even built
+
+
+@pytest.mark.parametrize("example", ["torus", "double-integrator", "attitude", "manipulator", "spacecraft", "unicycle"])
+@pytest.mark.parametrize("solver", ["clarabel", "osqp"])
+def test_every_documented_demo_option_runs_or_is_refused_clearly(capsys, example, solver):
+    code = main(["demo", example, "--solver", solver])
+    out, err = capsys.readouterr()
+    balls = example in ("attitude", "spacecraft")  # a control set with Euclidean balls: QPs cannot hold it
+    if solver == "osqp" and balls:
+        assert code == 2 and "clarabel" in err
+    else:  # it runs; the quadratic trust region OSQP needs may not converge in the iterations given (exit 1)
+        assert code in (0, 1), out + err
+        assert "validation" in out
+        if "status            converged" in out:
+            assert code == 0 and "validation        passed" in out
+
+
+@pytest.mark.parametrize("example", ["torus", "double-integrator", "attitude"])
+def test_the_shooting_option_runs(capsys, example):
+    assert main(["demo", example, "--shooting"]) in (0, 1)  # a failing shooting falls back to SCP
+    assert "status" in capsys.readouterr().out
+
+
+def test_a_dynamics_of_the_wrong_length_is_refused_when_the_problem_is_made():
+    system = ed.EmbeddedSystem("short", 3, 1, lambda x, u: np.array([u[0]]), lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+                               ed.ControlSet(dim=1))
+    with pytest.raises(ValueError, match=r"returned shape \(1,\), expected \(3,\)"):
+        ed.Problem(system, 1.0, 5, np.zeros(3), [ed.PointwiseConstraint(1.0, matrix=np.eye(3), offset=np.ones(3))])
+
+
+def test_a_guess_off_the_manifold_is_refused_naming_its_first_knot():
+    from escp_drake.systems.unicycle import pose, unicycle_problem
+
+    with pytest.raises(ValueError, match=r"knot 0 is off the manifold"):
+        unicycle_problem(pose(0, 0, 0), pose(2, 0, 0), num_knots=10, initial_guess=(np.full((10, 4), 5.0), np.zeros((9, 2))))
+
+
+@pytest.mark.parametrize("kwargs, field", [({"time_limit": True}, "time_limit"), ({"trust_region_tolerance": True}, "trust_region_tolerance"),
+                                           ({"verbose": "yes"}, "verbose"), ({"rho0": "0.1"}, "rho0"), ({"rho1": "a"}, "rho1"),
+                                           ({"beta_fail": "0.5"}, "beta_fail"), ({"time_limit": "1"}, "time_limit"),
+                                           ({"step_tolerance": "1e-6"}, "step_tolerance")])
+def test_parameter_types_are_named(kwargs, field):
+    with pytest.raises(ValueError, match=rf"parameters\.{field}"):
+        GustoParameters(**kwargs)
+
+
+def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are_off():
+    from escp_drake.benchmark.harness import make_instance
+
+    problem = make_instance("spacecraft", 3).problem
+    free = solve(problem)
+    solver = GustoSolver(problem)
+    k = problem.num_knots // 2
+    bound = free.states[k, 2] - 0.1  # the free answer violates it
+    solver.prog.AddBoundingBoxConstraint(-np.inf, bound, solver.builder.X[k, 2])
+    solver.prog.AddLinearCost(np.full(3, 1e-3), 0.0, solver.builder.U[0, :3])
+    assert solver.user_terms() == 2
+    result = solver.solve()
+    assert result.converged, result.message
+    assert result.states[k, 2] <= bound + 1e-7
+    assert result.finished_by == "scp" and result.coarse is None
+    assert "terms added by the user" in result.message
+
+
+def test_the_models_ship_inside_the_package():
+    from escp_drake.scene import MODELS_DIR, scene_names
+
+    assert Path(MODELS_DIR).resolve().is_relative_to(Path(ed.__file__).resolve().parent)
+    assert {"table_shelves", "iss_module", "unicycle_field"} <= set(scene_names())
+    assert (Path(MODELS_DIR) / "panda_spheres.sdf").exists()
