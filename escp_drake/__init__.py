@@ -6,6 +6,7 @@ Theoretically-Guaranteed Embedded Sequential Convex Programming Approach", RSS 2
 
 from .control_set import Ball, ControlSet
 from .cost import Cost
+from .guesses import constraint_point, fit_controls, interpolated_guess, project_to_manifold
 from .gusto import GustoSolver, solve
 from .kkt_newton import NewtonParameters, NewtonReport, kkt_newton
 from .parameters import GustoParameters
@@ -23,4 +24,5 @@ __all__ = [
     "GustoSolver", "IterationRecord", "NewtonParameters", "NewtonReport", "PointwiseConstraint", "Problem", "ScpResult", "ShootingParameters",
     "ShootingReport", "StateConstraintPenalty", "Status", "euclidean_rows", "linear_constraint", "quaternion_rows",
     "kkt_newton", "shoot", "solve", "torus_rows",
+    "constraint_point", "fit_controls", "interpolated_guess", "project_to_manifold",
 ]

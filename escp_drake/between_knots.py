@@ -10,17 +10,17 @@ its own evaluation at the n sub-knot states
 so that its rows hold on a grid n + 1 times finer than the knots. A stationary answer is then
 checked on a grid of 8 points per interval (twice the Simulator's validation); where a row
 fails there, the SCP goes on from it with n raised to 2n + 1 (GustoSolver.solve), and reports
-UNSAFE if that fails too. A row g(x_{k,s}) reads two
-knots, and its gradient is the convex combination of TrajOpt's swept-volume rows:
+UNSAFE if that fails too. A row g(x_{k,s}) reads two knots, and its gradient is the convex
+combination of TrajOpt's swept-volume rows:
 
     d g / d x_k = (1 - s) grad g(x_{k,s}),     d g / d x_{k+1} = s grad g(x_{k,s}),
     d^2 g / d(x_k, x_{k+1})^2 = [[(1-s)^2, s(1-s)], [s(1-s), s^2]] (x) grad^2 g(x_{k,s}).
 
 The chord is the straight line in the embedding. Mapped to the plant's positions (q_i = atan2
 for a joint on a circle) it runs along the joint's arc between the two knots; its spacing along
-the arc differs from the held control's by O(dq^3) (about 1 mm for a quarter-radian step at a
-metre's reach), which the penalty's margin covers. Interval k's rows carry the weight h_k in
-the penalty integral.
+the arc differs from the held control's by O(dq^3), which the penalty's margin covers; the
+check of a stationary answer is on the same chords, and the Simulator's validation on the
+held-control trajectory itself. Interval k's rows carry the weight h_k in the penalty integral.
 """
 
 from __future__ import annotations
@@ -146,7 +146,6 @@ class IntervalRows:
     def max_violation(self, X: np.ndarray, samples: int, slack: Sequence[float]) -> tuple[float, int, float]:
         """The largest g - slack_i over ``samples`` interior points of every interval (a finer grid
         than the rows', to check them), with the interval and fraction where it occurs."""
-        K = X.shape[0]
         s = sample_fractions(samples)
         worst, where, frac = -np.inf, -1, 0.0
         for i, _, P, _ in self.blocks:

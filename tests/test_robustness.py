@@ -213,3 +213,31 @@ def test_bench_init_straight_gives_every_method_the_straight_line():
     Q = np.arctan2(straight[:, 1::2], straight[:, 0::2])
     assert np.allclose(np.diff(Q, 2, axis=0), 0.0, atol=1e-9)  # a line in the joint angles
     assert not np.allclose(roadmap, straight)
+
+
+def test_the_guess_helpers_put_chords_on_the_manifolds_the_library_knows():
+    from escp_drake.manifolds import quat_slerp, torus_embed
+    from escp_drake.systems.double_integrator import double_integrator
+    from escp_drake.systems.spacecraft import free_flyer
+
+    rng = np.random.default_rng(5)
+    flyer = free_flyer()
+    a, b = rng.standard_normal(13), rng.standard_normal(13)
+    a[6:10] /= np.linalg.norm(a[6:10])
+    b[6:10] /= np.linalg.norm(b[6:10])
+    s = np.linspace(0, 1, 7)[:, None]
+    Y = ed.project_to_manifold(flyer, (1 - s) * a + s * b)
+    assert flyer.manifold_error(Y) < 1e-13
+    assert np.allclose(Y[:, :6], ((1 - s) * a + s * b)[:, :6]) and np.allclose(Y[:, 10:], ((1 - s) * a + s * b)[:, 10:])
+    q = Y[:, 6:10]  # the normalised chord: on the great circle of the SLERP, the same attitudes in order
+    arc = quat_slerp(a[6:10], b[6:10], np.linspace(0, 1, 200))
+    assert all(np.min(np.linalg.norm(arc - qi, axis=1)) < 2e-2 for qi in q)
+    torus = torus_kinematics(3, 1.0)
+    Yt = ed.project_to_manifold(torus, 0.5 * (torus_embed([0.1, 0.2, 0.3]) + torus_embed([0.5, -0.2, 1.0])))
+    assert np.allclose(Yt, torus_embed([0.3, 0.0, 0.65]))  # the circle's midpoint between the two angles
+    di = double_integrator(2)
+    X = rng.standard_normal((4, di.state_dim))
+    assert np.array_equal(ed.project_to_manifold(di, X), X)  # R^n: nothing to do
+    # the controls fitted along a chord of the torus stay within U
+    U = ed.fit_controls(torus, torus_embed(np.linspace(0, 1, 5)[:, None] * np.array([[0.2, -0.1, 0.3]])), np.full(4, 1.0))
+    assert U.shape == (4, 3) and np.all(np.abs(U) <= 1.0)
