@@ -46,3 +46,14 @@ def test_readme_shooting_example_finishes_by_shooting(capsys):
     result = scope["result"]
     assert result.status is Status.CONVERGED and result.finished_by == "shooting"
     assert capsys.readouterr().out.startswith(f"shooting {result.iterations}")
+
+
+def test_readme_unicycle_example_runs():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in blocks if "unicycle_problem" in b)
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)
+    result = scope["result"]
+    assert result.status is Status.CONVERGED and result.manifold_error < 1e-12
+    assert np.allclose(result.states[-1, :2], [6.0, 1.0], atol=1e-8)
+    assert scope["field"].penalties[0].between_knots == 1
