@@ -1,4 +1,4 @@
-"""The README's worked example runs as written and does what it says."""
+"""The README's worked examples (and the one in docs/design.md) run as written and do what they say."""
 
 import pathlib
 import re
@@ -39,7 +39,9 @@ def test_readme_scene_example_runs():
 
 
 def test_readme_shooting_example_finishes_by_shooting(capsys):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    """The shooting example of docs/design.md (moved there from the README) runs as written."""
+    text = README.read_text() + (README.parent / "docs" / "design.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     block = next(b for b in blocks if "ShootingParameters()" in b)
     scope: dict = {}
     exec(compile(block, "README.md", "exec"), scope)
