@@ -31,7 +31,9 @@ def _value_and_gradient(y, n: int, name: str) -> tuple[np.ndarray, np.ndarray]:
     return val, J
 
 
-def jacobian_xu(fun: Callable, x: np.ndarray, u: np.ndarray, name: str = "dynamics") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def jacobian_xu(
+    fun: Callable, x: np.ndarray, u: np.ndarray, name: str = "dynamics"
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Value f(x, u) and the Jacobians (df/dx, df/du) at one point, by AutoDiffXd."""
     n, m = x.shape[0], u.shape[0]
     seed = InitializeAutoDiff(np.concatenate([x, u])).reshape(-1)

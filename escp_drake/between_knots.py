@@ -44,7 +44,9 @@ def declared_samples(penalty) -> int:
     """How many sub-knot samples per interval ``penalty`` asks for (0 when it declares none)."""
     n = getattr(penalty, "between_knots", 0)
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ValueError(f"penalty {getattr(penalty, 'name', penalty)!r}: between_knots must be an integer >= 0, got {n!r}")
+        raise ValueError(
+            f"penalty {getattr(penalty, 'name', penalty)!r}: between_knots must be an integer >= 0, got {n!r}"
+        )
     return int(n)
 
 
@@ -94,8 +96,9 @@ class IntervalRows:
         """The sub-knot states of every interval and fraction, interval-major: ((K-1) n, N)."""
         return ((1.0 - s)[None, :, None] * X[:-1, None, :] + s[None, :, None] * X[1:, None, :]).reshape(-1, X.shape[1])
 
-    def evaluate(self, X: np.ndarray, within: Optional[np.ndarray] = None,
-                 with_gradient: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(
+        self, X: np.ndarray, within: Optional[np.ndarray] = None, with_gradient: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Values (K-1, Q) and Jacobians (K-1, Q, 2N) over (x_k, x_{k+1}). ``within`` (per knot) lets
         a penalty leave out rows deeper than that below their kink, as for the knots' rows."""
         K, N = X.shape
@@ -111,13 +114,13 @@ class IntervalRows:
             else:
                 g, dg = pen.evaluate(Xs)
             g = g.reshape(K - 1, n * P)
-            G[:, col: col + n * P] = g
+            G[:, col : col + n * P] = g
             if with_gradient:
                 dg = dg.reshape(K - 1, n * P, N)
                 a = np.repeat(1.0 - s, P)[None, :, None]
                 b = np.repeat(s, P)[None, :, None]
-                J[:, col: col + n * P, :N] = a * dg
-                J[:, col: col + n * P, N:] = b * dg
+                J[:, col : col + n * P, :N] = a * dg
+                J[:, col : col + n * P, N:] = b * dg
         return G, J
 
     def labelled(self, X: np.ndarray, within: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
@@ -136,7 +139,7 @@ class IntervalRows:
             else:
                 g, _ = pen.evaluate(Xs)
                 lab = [list(range(P))] * Xs.shape[0]
-            G[:, col: col + n * P] = g.reshape(K - 1, n * P)
+            G[:, col : col + n * P] = g.reshape(K - 1, n * P)
             for k in range(K - 1):
                 for a in range(n):
                     for j, label in enumerate(lab[k * n + a]):

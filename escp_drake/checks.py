@@ -14,6 +14,7 @@ def integer_at_least(field: str, value, minimum: int) -> None:
 
 def finite_positive(field: str, value) -> None:
     """``value`` must be a finite number (not a bool) > 0."""
-    if isinstance(value, bool) or not (isinstance(value, (int, float, np.floating, np.integer)) and np.isfinite(value)
-                                       and value > 0):
+    if isinstance(value, bool) or not (
+        isinstance(value, (int, float, np.floating, np.integer)) and np.isfinite(value) and value > 0
+    ):
         raise ValueError(f"{field} must be finite and > 0, got {value!r}")

@@ -83,10 +83,13 @@ def _demo(args: argparse.Namespace) -> int:
         t_build = time.perf_counter() - t0
         # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish;
         # OSQP solves QPs only: its trust region is the quadratic one
-        params = GustoParameters(verbose=args.verbose, solver=args.solver,
-                                 shooting=ShootingParameters() if args.shooting else None,
-                                 **({"newton": None} if args.shooting else {}),
-                                 **({"trust_region": "quadratic"} if args.solver == "osqp" else {}))
+        params = GustoParameters(
+            verbose=args.verbose,
+            solver=args.solver,
+            shooting=ShootingParameters() if args.shooting else None,
+            **({"newton": None} if args.shooting else {}),
+            **({"trust_region": "quadratic"} if args.solver == "osqp" else {}),
+        )
         from .gusto import GustoSolver
 
         GustoSolver(problem, params)  # every remaining input error (a solver that cannot take U) before the solve
@@ -95,14 +98,18 @@ def _demo(args: argparse.Namespace) -> int:
         return 2
     result = solve(problem, params)
     scene = f", scene {robot.scene.name}" if robot is not None else ""
-    print(f"example           {args.example} ({problem.system.name}, N = {problem.system.state_dim}, "
-          f"m = {problem.system.control_dim}, {problem.num_knots} knots, T = {problem.horizon:g} s, "
-          f"{SCHEME_NAMES.get(problem.discretization, problem.discretization)}{scene}, seed {args.seed})")
+    print(
+        f"example           {args.example} ({problem.system.name}, N = {problem.system.state_dim}, "
+        f"m = {problem.system.control_dim}, {problem.num_knots} knots, T = {problem.horizon:g} s, "
+        f"{SCHEME_NAMES.get(problem.discretization, problem.discretization)}{scene}, seed {args.seed})"
+    )
     print(result.summary())
     if robot is not None:
         collisions = problem.penalties[0]
-        print(f"min signed dist   {collisions.min_distance(result.states):.4f} m at the knots "
-              f"(initial guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)")
+        print(
+            f"min signed dist   {collisions.min_distance(result.states):.4f} m at the knots "
+            f"(initial guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)"
+        )
     print(f"solve time        {result.wall_time:.3f} s (building the problem: {t_build:.3f} s)")
 
     meshcat = None
@@ -140,7 +147,9 @@ def _bench(args: argparse.Namespace) -> int:
     from .benchmark import METHODS, run_benchmark, summarize
     from .benchmark.harness import summary_markdown, write_outputs
 
-    methods = list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
+    methods = (
+        list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
+    )
     command = "escp-drake " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("escp-drake") else "escp-drake bench ..."
     why = _bench_arguments(args, methods)
     if why:
@@ -148,8 +157,14 @@ def _bench(args: argparse.Namespace) -> int:
         return 2
     from .benchmark.harness import Interrupted, prepare_output
 
-    settings = {"robot": args.robot, "seed": args.seed, "scene": args.scene, "time_limit": args.time_limit,
-                "max_iterations": args.max_iterations, "init": args.init}
+    settings = {
+        "robot": args.robot,
+        "seed": args.seed,
+        "scene": args.scene,
+        "time_limit": args.time_limit,
+        "max_iterations": args.max_iterations,
+        "init": args.init,
+    }
     try:
         stream, done = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
     except (ValueError, OSError) as exc:
@@ -157,18 +172,33 @@ def _bench(args: argparse.Namespace) -> int:
         return 2
     interrupted = False
     try:
-        records = run_benchmark(args.robot, args.trials, args.seed, methods, jobs=args.jobs, scene=args.scene,
-                                time_limit=args.time_limit, max_iterations=args.max_iterations, init=args.init,
-                                stream=stream, done=done)
+        records = run_benchmark(
+            args.robot,
+            args.trials,
+            args.seed,
+            methods,
+            jobs=args.jobs,
+            scene=args.scene,
+            time_limit=args.time_limit,
+            max_iterations=args.max_iterations,
+            init=args.init,
+            stream=stream,
+            done=done,
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Interrupted as exc:
         records, interrupted = exc.records, True
-        print(f"interrupted: {len(records)} finished trials kept in {stream}; the summary is of those "
-              f"(continue with --resume)", file=sys.stderr)
+        print(
+            f"interrupted: {len(records)} finished trials kept in {stream}; the summary is of those "
+            f"(continue with --resume)",
+            file=sys.stderr,
+        )
     summary = summarize(records, methods)
-    peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+    peak = max(
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    )
     summary["peak_memory_mib"] = peak / 1024.0
     for path in write_outputs(records, summary, args.out, args.robot, command):
         print(f"wrote {path}")
@@ -206,17 +236,28 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="escp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="solve a built-in problem and print a summary")
-    demo.add_argument("example", nargs="?", default="manipulator",
-                      help="manipulator (default), spacecraft, unicycle, torus, attitude or double-integrator")
+    demo.add_argument(
+        "example",
+        nargs="?",
+        default="manipulator",
+        help="manipulator (default), spacecraft, unicycle, torus, attitude or double-integrator",
+    )
     demo.add_argument("--seed", type=int, default=1, help="instance seed (default 1)")
     demo.add_argument("--scene", default=None, help="scene name in escp_drake/data/scenes or path to a scene JSON file")
-    demo.add_argument("--solver", default="clarabel", choices=["clarabel", "osqp"],
-                      help="clarabel (default), or osqp (QPs only: the quadratic trust region, which may need more "
-                           "iterations than are given, and only for a control set without Euclidean balls: "
-                           "manipulator, unicycle, torus, double-integrator)")
+    demo.add_argument(
+        "--solver",
+        default="clarabel",
+        choices=["clarabel", "osqp"],
+        help="clarabel (default), or osqp (QPs only: the quadratic trust region, which may need more "
+        "iterations than are given, and only for a control set without Euclidean balls: "
+        "manipulator, unicycle, torus, double-integrator)",
+    )
     demo.add_argument("--verbose", "-v", action="store_true", help="one line per SCP iteration")
-    demo.add_argument("--shooting", action="store_true",
-                      help="let the shooting method of Section IV finish the solve once SCP's steps are small")
+    demo.add_argument(
+        "--shooting",
+        action="store_true",
+        help="let the shooting method of Section IV finish the solve once SCP's steps are small",
+    )
     demo.add_argument("--meshcat", action="store_true", help="show the animation in Meshcat and serve until Ctrl-C")
     demo.add_argument("--html", metavar="PATH", help="write the animation as one self-contained HTML page")
     demo.add_argument("--plots", metavar="DIR", help="write convergence.png and trajectory.png")
@@ -229,13 +270,23 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--scene", default=None, help="scene name or JSON path")
     bench.add_argument("--time-limit", type=float, default=60.0, help="per-trial wall-time limit (s)")
     bench.add_argument("--max-iterations", type=int, default=100)
-    bench.add_argument("--out", default="bench_out", help="output folder: created and checked before the first "
-                       "trial; each finished trial is appended to OUT/results.jsonl at once")
-    bench.add_argument("--resume", action="store_true", help="continue the run in OUT (same settings), skipping its finished trials")
+    bench.add_argument(
+        "--out",
+        default="bench_out",
+        help="output folder: created and checked before the first "
+        "trial; each finished trial is appended to OUT/results.jsonl at once",
+    )
+    bench.add_argument(
+        "--resume", action="store_true", help="continue the run in OUT (same settings), skipping its finished trials"
+    )
     bench.add_argument("--overwrite", action="store_true", help="replace the results already in OUT")
-    bench.add_argument("--init", choices=["roadmap", "straight"], default=None,
-                       help="the initial guess of every method: the robot's default (roadmap for the arm and the "
-                            "flyer, the straight line for the unicycle) or the straight line")
+    bench.add_argument(
+        "--init",
+        choices=["roadmap", "straight"],
+        default=None,
+        help="the initial guess of every method: the robot's default (roadmap for the arm and the "
+        "flyer, the straight line for the unicycle) or the straight line",
+    )
     args = parser.parse_args(argv)
     np.set_printoptions(precision=4)
     if args.command == "demo":

@@ -77,8 +77,9 @@ class CoarseStartParameters:
         if self.min_ratio < 1.0:
             raise ValueError(f"coarse_start.min_ratio must be >= 1, got {self.min_ratio!r}")
         if self.discretization is not None and self.discretization not in DISCRETIZATIONS:
-            raise ValueError(f"coarse_start.discretization must be one of {DISCRETIZATIONS} or None, "
-                             f"got {self.discretization!r}")
+            raise ValueError(
+                f"coarse_start.discretization must be one of {DISCRETIZATIONS} or None, got {self.discretization!r}"
+            )
 
 
 def coarse_grid(problem: Problem, params: CoarseStartParameters) -> Optional[int]:
@@ -97,7 +98,9 @@ def coarse_grid(problem: Problem, params: CoarseStartParameters) -> Optional[int
     return None
 
 
-def restrict(times: np.ndarray, X: np.ndarray, U: np.ndarray, coarse_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def restrict(
+    times: np.ndarray, X: np.ndarray, U: np.ndarray, coarse_times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(X, U) on the grid ``times`` carried to ``coarse_times`` (same span): states interpolated
     linearly, controls averaged over each coarse interval, weighted by time."""
     Xc = np.stack([np.interp(coarse_times, times, X[:, i]) for i in range(X.shape[1])], axis=1)
@@ -108,7 +111,9 @@ def restrict(times: np.ndarray, X: np.ndarray, U: np.ndarray, coarse_times: np.n
     return Xc, Uc
 
 
-def refine(coarse_times: np.ndarray, Xc: np.ndarray, Uc: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def refine(
+    coarse_times: np.ndarray, Xc: np.ndarray, Uc: np.ndarray, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(Xc, Uc) on ``coarse_times`` carried to the finer grid ``times``: states interpolated
     linearly, each fine interval taking the control of the coarse interval its midpoint lies in."""
     X = np.stack([np.interp(times, coarse_times, Xc[:, i]) for i in range(Xc.shape[1])], axis=1)
@@ -126,5 +131,6 @@ def coarse_problem(problem: Problem, knots: int, params: CoarseStartParameters) 
 
     Xc, Uc = restrict(problem.times, X, U, coarse_times)
     # the fine guess interpolated between its knots leaves the manifold by O(h^2): back onto it
-    return dataclasses.replace(problem, num_knots=knots, discretization=scheme,
-                               initial_guess=(project_to_manifold(problem.system, Xc), Uc))
+    return dataclasses.replace(
+        problem, num_knots=knots, discretization=scheme, initial_guess=(project_to_manifold(problem.system, Xc), Uc)
+    )

@@ -140,7 +140,9 @@ class CollisionModel:
         """ValueError naming ``name`` when positions q are closer than ``margin`` to collision."""
         d = self.min_distance(q)
         if d < margin:
-            raise ValueError(f"{name} = {np.round(value, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m")
+            raise ValueError(
+                f"{name} = {np.round(value, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m"
+            )
 
 
 @dataclass
@@ -170,8 +172,14 @@ class SignedDistancePenalty:
             raise ValueError(f"penalty {self.name!r}: cutoff must exceed margin = {self.margin}, got {self.cutoff!r}")
         if int(self.num_rows) < 1:
             raise ValueError(f"penalty {self.name!r}: num_rows must be >= 1, got {self.num_rows!r}")
-        if isinstance(self.between_knots, bool) or not isinstance(self.between_knots, (int, np.integer)) or self.between_knots < 0:
-            raise ValueError(f"penalty {self.name!r}: between_knots must be an integer >= 0, got {self.between_knots!r}")
+        if (
+            isinstance(self.between_knots, bool)
+            or not isinstance(self.between_knots, (int, np.integer))
+            or self.between_knots < 0
+        ):
+            raise ValueError(
+                f"penalty {self.name!r}: between_knots must be an integer >= 0, got {self.between_knots!r}"
+            )
 
     @property
     def violation_slack(self) -> float:
@@ -188,8 +196,9 @@ class SignedDistancePenalty:
         centimetres (pairs per arm knot: 3.9 within the 12 cm cut-off, 1.2 within 8 cm)."""
         return self.evaluate_labelled(X, within)[:2]
 
-    def evaluate_labelled(self, X: np.ndarray, within: np.ndarray | None = None,
-                          with_gradient: bool = True) -> tuple[np.ndarray, np.ndarray, list]:
+    def evaluate_labelled(
+        self, X: np.ndarray, within: np.ndarray | None = None, with_gradient: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, list]:
         """``evaluate`` (``evaluate_within`` with ``within``), and each row's geometry pair per knot
         (None for an unused row): the rows are the nearest pairs in order, so a row's pair may
         change between states. Without ``with_gradient`` the gradients are left at zero (a third
@@ -200,7 +209,11 @@ class SignedDistancePenalty:
         dQ = self.positions_jacobian(X) if with_gradient else None
         G = np.full((K, P), self.margin - self.cutoff)
         J = np.zeros((K, P, N))
-        cutoff = np.full(K, self.cutoff) if within is None else np.minimum(self.cutoff, self.margin + np.broadcast_to(within, (K,)))
+        cutoff = (
+            np.full(K, self.cutoff)
+            if within is None
+            else np.minimum(self.cutoff, self.margin + np.broadcast_to(within, (K,)))
+        )
         labels = []
         for k in range(K):
             dist, grad, pairs = self.model.signed_distances(Q[k], float(cutoff[k]), with_gradient, nearest=P)

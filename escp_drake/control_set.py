@@ -48,9 +48,7 @@ class ControlSet:
         bad = np.nonzero(self.lower > self.upper)[0]
         if bad.size:
             i = int(bad[0])
-            raise ValueError(
-                f"control_set is empty: lower[{i}] = {self.lower[i]} > upper[{i}] = {self.upper[i]}"
-            )
+            raise ValueError(f"control_set is empty: lower[{i}] = {self.lower[i]} > upper[{i}] = {self.upper[i]}")
         balls = []
         for j, ball in enumerate(self.balls):
             if not isinstance(ball, Ball):
@@ -59,9 +57,7 @@ class ControlSet:
             if len(idx) == 0:
                 raise ValueError(f"control_set.balls[{j}].indices is empty")
             if len(set(idx)) != len(idx) or min(idx) < 0 or max(idx) >= self.dim:
-                raise ValueError(
-                    f"control_set.balls[{j}].indices = {idx} must be distinct inputs in [0, {self.dim})"
-                )
+                raise ValueError(f"control_set.balls[{j}].indices = {idx} must be distinct inputs in [0, {self.dim})")
             r = float(ball.radius)
             if not np.isfinite(r) or r <= 0.0:
                 raise ValueError(f"control_set.balls[{j}].radius must be finite and > 0, got {ball.radius!r}")
@@ -81,7 +77,9 @@ class ControlSet:
         return arr
 
     @classmethod
-    def box(cls, lower: Sequence[float] | float, upper: Sequence[float] | float, dim: int | None = None) -> "ControlSet":
+    def box(
+        cls, lower: Sequence[float] | float, upper: Sequence[float] | float, dim: int | None = None
+    ) -> "ControlSet":
         """A box lower <= u <= upper (scalars broadcast when ``dim`` is given)."""
         if dim is None:
             dim = int(np.size(lower)) if np.ndim(lower) else int(np.size(upper))
@@ -98,7 +96,11 @@ class ControlSet:
     def violation(self, U: np.ndarray) -> float:
         """Largest violation of U over the rows of U (0 when every control is in the set)."""
         U = np.atleast_2d(U)
-        v = max(0.0, float(np.max(U - self.upper[None, :], initial=0.0)), float(np.max(self.lower[None, :] - U, initial=0.0)))
+        v = max(
+            0.0,
+            float(np.max(U - self.upper[None, :], initial=0.0)),
+            float(np.max(self.lower[None, :] - U, initial=0.0)),
+        )
         for ball in self.balls:
             v = max(v, float(np.max(np.linalg.norm(U[:, list(ball.indices)], axis=1) - ball.radius, initial=0.0)))
         return v
@@ -121,8 +123,13 @@ class ControlBox:
         self.lower = np.tile(control_set.lower, (K1, 1))
         self.upper = np.tile(control_set.upper, (K1, 1))
         span = control_set.upper - control_set.lower
-        finite = np.concatenate([np.abs(control_set.lower[np.isfinite(control_set.lower)]),
-                                 np.abs(control_set.upper[np.isfinite(control_set.upper)]), [1.0]])
+        finite = np.concatenate(
+            [
+                np.abs(control_set.lower[np.isfinite(control_set.lower)]),
+                np.abs(control_set.upper[np.isfinite(control_set.upper)]),
+                [1.0],
+            ]
+        )
         # "near a bound": within band of the box's width (of max(1, the largest finite bound) for a
         # one-sided input)
         self.band = band * np.where(np.isfinite(span), span, finite.max())[None, :]
@@ -166,8 +173,10 @@ class ControlBox:
         return True
 
     def _write(self) -> None:
-        self.binding.evaluator().set_bounds(np.where(self.in_lower, self.lower, -np.inf).reshape(-1),
-                                            np.where(self.in_upper, self.upper, np.inf).reshape(-1))
+        self.binding.evaluator().set_bounds(
+            np.where(self.in_lower, self.lower, -np.inf).reshape(-1),
+            np.where(self.in_upper, self.upper, np.inf).reshape(-1),
+        )
 
 
 class ControlBalls:
@@ -243,7 +252,9 @@ def add_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> "ControlB
     return box
 
 
-def add_screened_control_set(prog, U: np.ndarray, control_set: "ControlSet") -> "tuple[ControlBox | None, ControlBalls | None]":
+def add_screened_control_set(
+    prog, U: np.ndarray, control_set: "ControlSet"
+) -> "tuple[ControlBox | None, ControlBalls | None]":
     """u_k in U as (ControlBox with every bound in, ControlBalls with no cone yet): the caller
     selects and refills them around each solve (the LEOCP, leocp.py). None for an absent part."""
     box = None

@@ -40,7 +40,9 @@ class Cost:
         if not np.isfinite(R).all():
             raise ValueError("cost.R contains NaN or inf")
         if not np.allclose(R, R.T) or np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0.0:
-            raise ValueError(f"cost.R must be symmetric positive definite, got eigenvalues {np.linalg.eigvalsh(0.5 * (R + R.T))}")
+            raise ValueError(
+                f"cost.R must be symmetric positive definite, got eigenvalues {np.linalg.eigvalsh(0.5 * (R + R.T))}"
+            )
         return R
 
     def state_terms(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

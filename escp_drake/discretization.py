@@ -158,7 +158,7 @@ def _stage_matrix(A: np.ndarray, h: np.ndarray) -> np.ndarray:
     M = np.zeros(A.shape[:1] + A.shape[2:-2] + (2 * s, 2 * s))
     for i in range(2):
         for j in range(2):
-            M[..., i * s:(i + 1) * s, j * s:(j + 1) * s] = -hb * GAUSS2_A[i, j] * A[:, i]
+            M[..., i * s : (i + 1) * s, j * s : (j + 1) * s] = -hb * GAUSS2_A[i, j] * A[:, i]
     M[..., np.arange(2 * s), np.arange(2 * s)] += 1.0
     return M
 
@@ -175,8 +175,15 @@ def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
     return _StageInverse(blocks)
 
 
-def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, jacobians: bool = False,
-                  tolerance: float = 1e-14, max_iterations: int = 30) -> Gauss2Stages:
+def gauss2_stages(
+    system: EmbeddedSystem,
+    X0: np.ndarray,
+    U: np.ndarray,
+    h: np.ndarray,
+    jacobians: bool = False,
+    tolerance: float = 1e-14,
+    max_iterations: int = 30,
+) -> Gauss2Stages:
     """Solve the stage equations K_i = F(x + h sum_j a_ij K_j, u) of every interval at once by
     Newton's method from K_i = F(x, u); with ``jacobians``, also dK/dx and dK/du.
 
@@ -228,8 +235,9 @@ def gauss2_stages(system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.n
 _STAGES: list = []  # the last two (key, Gauss2Stages) of gauss2_stages
 
 
-def dynamics_hessian(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray,
-                     y: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+def dynamics_hessian(
+    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray, eps: float = 1e-6
+) -> np.ndarray:
     """d^2 (y_k' r_k) / d(x_k, x_{k+1}, u_k)^2 for every interval, (K-1, 2N + m, 2N + m).
 
     From the system's closed-form Gauss residual when it has one (``EmbeddedSystem.gauss2_residual_hessian``),
@@ -255,8 +263,9 @@ def dynamics_hessian(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.n
     return out
 
 
-def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray,
-                   y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def hessian_points(
+    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Where the second derivative of sum_k y_k' r_k(x_k, x_{k+1}, u_k) reads F.
 
     Returns triples (Z, T, c), one per evaluation point of F on each interval: the points Z
@@ -274,8 +283,8 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
 
     def T_of(dz_dx0, dz_dx1, dz_du):
         T = np.zeros((K1, N + m, 2 * N + m))
-        T[:, :N, :N], T[:, :N, N:2 * N], T[:, :N, 2 * N:] = dz_dx0, dz_dx1, dz_du
-        T[:, N:, 2 * N:] = np.eye(m)
+        T[:, :N, :N], T[:, :N, N : 2 * N], T[:, :N, 2 * N :] = dz_dx0, dz_dx1, dz_du
+        T[:, N:, 2 * N :] = np.eye(m)
         return T
 
     eye, zx, zu = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, N)), np.zeros((K1, N, m))
@@ -289,5 +298,5 @@ def hessian_points(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.nda
     for i in range(2):
         dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)
         dz_du = h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_du)
-        out.append((st.points[:, i], T_of(dz_dx, zx, dz_du), mu[:, i * N:(i + 1) * N]))
+        out.append((st.points[:, i], T_of(dz_dx, zx, dz_du), mu[:, i * N : (i + 1) * N]))
     return out

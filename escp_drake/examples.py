@@ -19,8 +19,15 @@ def torus_arm(seed: int = 0, n: int = 7, num_knots: int = 120, horizon: float = 
     q0, qf = rng.uniform(-2.0, 2.0, n), rng.uniform(-2.0, 2.0, n)
     s = np.linspace(0.0, 1.0, num_knots)[:, None]
     guess = (torus_embed(q0 + s * (qf - q0)), np.zeros((num_knots - 1, n)))
-    return Problem(torus_kinematics(n, velocity_limit=1.0), horizon, num_knots, torus_embed(q0),
-                   [linear_constraint(horizon, torus_rows(qf, 2 * n))], initial_guess=guess, **kwargs)
+    return Problem(
+        torus_kinematics(n, velocity_limit=1.0),
+        horizon,
+        num_knots,
+        torus_embed(q0),
+        [linear_constraint(horizon, torus_rows(qf, 2 * n))],
+        initial_guess=guess,
+        **kwargs,
+    )
 
 
 def attitude_slew(seed: int = 0, num_knots: int = 100, horizon: float = 50.0, **kwargs) -> Problem:

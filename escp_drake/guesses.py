@@ -34,7 +34,9 @@ def _residual_jacobian(fun, x: np.ndarray, eps: float = 1e-7) -> tuple[np.ndarra
     for j in range(x.size):
         d = np.zeros(x.size)
         d[j] = eps
-        J[:, j] = (np.asarray(fun(x + d), dtype=float).reshape(-1) - np.asarray(fun(x - d), dtype=float).reshape(-1)) / (2 * eps)
+        J[:, j] = (
+            np.asarray(fun(x + d), dtype=float).reshape(-1) - np.asarray(fun(x - d), dtype=float).reshape(-1)
+        ) / (2 * eps)
     return r, J
 
 
@@ -65,7 +67,9 @@ def project_to_manifold(system: "EmbeddedSystem", X: np.ndarray) -> np.ndarray:
         E = E_of(X)
         if E.size == 0 or np.max(np.abs(E)) <= 1e-13:
             break
-        J = np.stack([(E_of(X + eps * np.eye(N)[j]) - E_of(X - eps * np.eye(N)[j])) / (2 * eps) for j in range(N)], axis=2)
+        J = np.stack(
+            [(E_of(X + eps * np.eye(N)[j]) - E_of(X - eps * np.eye(N)[j])) / (2 * eps) for j in range(N)], axis=2
+        )
         singular = ~np.any(J != 0.0, axis=(1, 2))
         X[singular] += 1e-3 * np.cos(np.arange(N) + 1.0)  # the centre of a sphere: nudge off it
         step = np.einsum("knr,kr->kn", np.linalg.pinv(J), E)
@@ -126,7 +130,7 @@ def interpolated_guess(problem: "Problem") -> tuple[np.ndarray, np.ndarray]:
     X[0] = problem.x0
     for (ka, kb), a, b in zip(zip(knots[:-1], knots[1:]), points[:-1], points[1:]):
         s = (np.arange(ka, kb + 1) - ka) / max(kb - ka, 1)
-        X[ka: kb + 1] = (1.0 - s)[:, None] * a + s[:, None] * b
-    X[knots[-1]:] = points[-1]
+        X[ka : kb + 1] = (1.0 - s)[:, None] * a + s[:, None] * b
+    X[knots[-1] :] = points[-1]
     X[1:] = project_to_manifold(sys, X[1:])
     return X, fit_controls(sys, X, problem.steps)

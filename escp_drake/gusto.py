@@ -92,8 +92,14 @@ class GustoSolver:
         """How many costs, constraints and variables a user has added to ``prog`` (0 if none)."""
         return max(self._term_count() - self._own_terms, 0)
 
-    def _end_warmup(self, X: np.ndarray, U: np.ndarray, record: Optional[IterationRecord] = None,
-                    final: bool = False, within: Optional[np.ndarray] = None) -> Linearized:
+    def _end_warmup(
+        self,
+        X: np.ndarray,
+        U: np.ndarray,
+        record: Optional[IterationRecord] = None,
+        final: bool = False,
+        within: Optional[np.ndarray] = None,
+    ) -> Linearized:
         """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it, the penalties
         to the depth ``within`` (that of the iterate's own evaluation). ``final``: for the
         result's figures only, which read the penalty rows above their kink (its hinge)."""
@@ -115,7 +121,9 @@ class GustoSolver:
         step = np.linalg.norm(X_new - X_ref, axis=1)
         return pool.screen + 2.0 * step * 1.5 * self._gradient_bound
 
-    def _evaluate(self, X: np.ndarray, U: np.ndarray, within: Optional[np.ndarray] = None) -> tuple[Linearized, float, float]:
+    def _evaluate(
+        self, X: np.ndarray, U: np.ndarray, within: Optional[np.ndarray] = None
+    ) -> tuple[Linearized, float, float]:
         """The linearisation at (X, U); ``within`` (per knot) lets penalties leave out the rows
         deeper than that below their kink (see _penalty_within and StateConstraintPenalty)."""
         p = self.problem
@@ -128,8 +136,12 @@ class GustoSolver:
             gvals.append(g)
             gjacs.append(J)
         if p.penalties:
-            parts = [pen.evaluate_within(X, within) if within is not None and hasattr(pen, "evaluate_within")
-                     else pen.evaluate(X) for pen in p.penalties]
+            parts = [
+                pen.evaluate_within(X, within)
+                if within is not None and hasattr(pen, "evaluate_within")
+                else pen.evaluate(X)
+                for pen in p.penalties
+            ]
             pv = np.concatenate([q[0] for q in parts], axis=1)
             pj = np.concatenate([q[1] for q in parts], axis=1)
             if pj.size:
@@ -165,8 +177,10 @@ class GustoSolver:
         worst, k, s = self.builder.intervals.max_violation(X, max(CHECK_SAMPLES, 2 * rows + 1), slack)
         if worst > self.params.constraint_tolerance:
             t = self.problem.times
-            return Status.UNSAFE, (f"{message}, but a penalised row is violated by {worst:.3g} between knots {k} and "
-                                   f"{k + 1} (t = {t[k] + s * (t[k + 1] - t[k]):.3f} s) on the finer check")
+            return Status.UNSAFE, (
+                f"{message}, but a penalised row is violated by {worst:.3g} between knots {k} and "
+                f"{k + 1} (t = {t[k] + s * (t[k + 1] - t[k]):.3f} s) on the finer check"
+            )
         return status, message
 
     def true_cost(self, X: np.ndarray, U: np.ndarray) -> float:
@@ -185,8 +199,19 @@ class GustoSolver:
     @staticmethod
     def _finite(lin: Linearized) -> bool:
         d = lin.dynamics
-        arrays = [d.residual, d.jac_x0, d.jac_x1, d.jac_u, lin.penalty_values, lin.penalty_jacobians,
-                  lin.state_cost_grad, lin.f0u, lin.f0u_jac, *lin.constraint_values, *lin.constraint_jacobians]
+        arrays = [
+            d.residual,
+            d.jac_x0,
+            d.jac_x1,
+            d.jac_u,
+            lin.penalty_values,
+            lin.penalty_jacobians,
+            lin.state_cost_grad,
+            lin.f0u,
+            lin.f0u_jac,
+            *lin.constraint_values,
+            *lin.constraint_jacobians,
+        ]
         if lin.interval_values is not None:
             arrays += [lin.interval_values, lin.interval_jacobians]
         return all(np.isfinite(a).all() for a in arrays)
@@ -200,14 +225,24 @@ class GustoSolver:
         if knots is None:
             return (*p.default_guess(), None)
         limit = None if params.time_limit is None else max(params.time_limit - (time.perf_counter() - start), 1e-3)
-        coarse_params = params.replace(step_tolerance=cs.step_tolerance, max_iterations=cs.max_iterations, newton=None,
-                                       shooting=None, coarse_start=None, time_limit=limit, verbose=False)
+        coarse_params = params.replace(
+            step_tolerance=cs.step_tolerance,
+            max_iterations=cs.max_iterations,
+            newton=None,
+            shooting=None,
+            coarse_start=None,
+            time_limit=limit,
+            verbose=False,
+        )
         coarse_solver = GustoSolver(coarse_problem(p, knots, cs), coarse_params)
         coarse_solver.check_between_knots = False  # its answer only starts the fine solve, which is checked
         coarse = coarse_solver._solve_once()
         if params.verbose:
-            print(f"[escp] coarse start on {knots} knots: {coarse.status.value} after {coarse.iterations} iterations "
-                  f"({coarse.wall_time * 1e3:.0f} ms)", flush=True)
+            print(
+                f"[escp] coarse start on {knots} knots: {coarse.status.value} after {coarse.iterations} iterations "
+                f"({coarse.wall_time * 1e3:.0f} ms)",
+                flush=True,
+            )
         if not coarse.converged:
             return (*p.default_guess(), coarse)
         X, U = refine(coarse.times, coarse.states, coarse.controls, p.times)
@@ -219,13 +254,16 @@ class GustoSolver:
         between the knots (UNSAFE) is taken up again with more rows between the knots (each such
         penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
         added = self.user_terms()
-        if added and (self.params.coarse_start is not None or self.params.newton is not None
-                      or self.params.shooting is not None):
+        if added and (
+            self.params.coarse_start is not None or self.params.newton is not None or self.params.shooting is not None
+        ):
             # the phases built from the Problem alone would drop the user's terms: off for this solve
             self.params = self.params.replace(coarse_start=None, newton=None, shooting=None)
             result = self._solve_once(callback)
-            result.message += (f"; the program has {added} terms added by the user, which the coarse start and the "
-                               f"Newton and shooting finishes cannot see: they were off")
+            result.message += (
+                f"; the program has {added} terms added by the user, which the coarse start and the "
+                f"Newton and shooting finishes cannot see: they were off"
+            )
             return result
         result = self._solve_once(callback)
         start, problem = time.perf_counter() - result.wall_time, self.problem
@@ -235,14 +273,26 @@ class GustoSolver:
             finer = []
             for pen in problem.penalties:
                 n = declared_samples(pen)
-                finer.append(dataclasses.replace(pen, between_knots=2 * n + 1) if n and dataclasses.is_dataclass(pen) else pen)
+                finer.append(
+                    dataclasses.replace(pen, between_knots=2 * n + 1) if n and dataclasses.is_dataclass(pen) else pen
+                )
             problem = dataclasses.replace(problem, penalties=finer, initial_guess=(result.states, result.controls))
-            left = None if self.params.time_limit is None else max(self.params.time_limit - (time.perf_counter() - start), 1e-3)
+            left = (
+                None
+                if self.params.time_limit is None
+                else max(self.params.time_limit - (time.perf_counter() - start), 1e-3)
+            )
             again = GustoSolver(problem, self.params.replace(coarse_start=None, time_limit=left))._solve_once(callback)
             again.history = result.history + again.history
             again.iterations = len(again.history)
-            again.newton, again.shooting, again.coarse = result.newton + again.newton, result.shooting + again.shooting, result.coarse
-            again.message += f" (rows between the knots refined to {max(declared_samples(q) for q in finer)} per interval)"
+            again.newton, again.shooting, again.coarse = (
+                result.newton + again.newton,
+                result.shooting + again.shooting,
+                result.coarse,
+            )
+            again.message += (
+                f" (rows between the knots refined to {max(declared_samples(q) for q in finer)} per interval)"
+            )
             again.wall_time = time.perf_counter() - start
             result = again
         return result
@@ -271,7 +321,9 @@ class GustoSolver:
             lin_within = np.full(p.num_knots, builder.penalty_rows.screen)
         lin, _, _ = self._evaluate(X, U, lin_within)
         if not self._finite(lin):
-            raise ValueError("problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess")
+            raise ValueError(
+                "problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess"
+            )
         state = TrustRegionState(params.delta0, params.omega0, params.omega0)
         history: list[IterationRecord] = []
         duals: Optional[Duals] = None
@@ -282,6 +334,7 @@ class GustoSolver:
             if pending is not None:
                 duals, pending = Duals(*pending()), None
             return duals
+
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
         last_accepted = 0  # the last iteration whose candidate was accepted
@@ -315,8 +368,26 @@ class GustoSolver:
             t2 = time.perf_counter()
             delta_used, omega_used = state.delta, state.omega
             if not sol.success:
-                history.append(IterationRecord(it, False, np.nan, np.nan, np.nan, delta_used, omega_used, np.nan, np.nan,
-                                               np.nan, np.nan, 0.0, 0.0, t1 - t0, t2 - t1, f"solver failed: {sol.message}"))
+                history.append(
+                    IterationRecord(
+                        it,
+                        False,
+                        np.nan,
+                        np.nan,
+                        np.nan,
+                        delta_used,
+                        omega_used,
+                        np.nan,
+                        np.nan,
+                        np.nan,
+                        np.nan,
+                        0.0,
+                        0.0,
+                        t1 - t0,
+                        t2 - t1,
+                        f"solver failed: {sol.message}",
+                    )
+                )
                 status, message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
                 break
 
@@ -333,12 +404,16 @@ class GustoSolver:
             pen_new = _with_intervals(cand.penalty_values, cand.interval_values)
             slack = sol.slack
             # the linearised residual is -v in elastic mode: the model's error is r + v
-            dyn_model_error = cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
+            dyn_model_error = (
+                cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
+            )
             rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
             step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
             step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
             tr_excess = step_sq - state.delta
-            tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(state.delta, 1.0)
+            tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(
+                state.delta, 1.0
+            )
             tr_binding = tr_excess > -0.01 * state.delta
             # omega rises only when the subproblem itself chose to violate the linearised rows
             # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
@@ -346,7 +421,9 @@ class GustoSolver:
             lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > params.constraint_tolerance
             pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > params.constraint_tolerance
             # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
-            stationary = finite and step <= params.step_tolerance and not tr_violated and self.convex_solver.loose is None
+            stationary = (
+                finite and step <= params.step_tolerance and not tr_violated and self.convex_solver.loose is None
+            )
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
             # for ever (seen on the arm among obstacles): a candidate that returns next to the
             # iterate before the current one, with a step as long as the last, is a cycle and is
@@ -354,7 +431,8 @@ class GustoSolver:
             step_abs = float(np.max(np.abs(dX)))
             cycling = X_prev is not None and (
                 float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
-                and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev))))
+                and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev)))
+            )
 
             slack_left = slack > params.slack_tolerance
             if stationary:
@@ -367,13 +445,29 @@ class GustoSolver:
                     note += ", virtual controls non-zero: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
-                accepted, note = state.decide(params, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq)
+                accepted, note = state.decide(
+                    params, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq
+                )
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(
-                it, accepted, self.true_cost(sol.X, sol.U), self._penalty_total(cand) if finite else np.inf,
-                sol.cost, delta_used, omega_used, rho, step, dyn_err, p.system.manifold_error(sol.X),
-                t_lin, t_con, t1 - t0, t2 - t1, note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""), slack,
+                it,
+                accepted,
+                self.true_cost(sol.X, sol.U),
+                self._penalty_total(cand) if finite else np.inf,
+                sol.cost,
+                delta_used,
+                omega_used,
+                rho,
+                step,
+                dyn_err,
+                p.system.manifold_error(sol.X),
+                t_lin,
+                t_con,
+                t1 - t0,
+                t2 - t1,
+                note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""),
+                slack,
             )
             history.append(rec)
             if params.verbose:
@@ -403,15 +497,21 @@ class GustoSolver:
                 X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
                 duals, pending = None, sol_duals
                 if params.newton is not None:
-                    now = contact_set(builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance,
-                                      p.steps)
+                    now = contact_set(
+                        builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance, p.steps
+                    )
                     settled = settled + 1 if now == contacts else 0
                     contacts = now
             if state.omega > params.omega_max:
-                status, message = Status.OMEGA_MAX_EXCEEDED, f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold"
+                status, message = (
+                    Status.OMEGA_MAX_EXCEEDED,
+                    f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold",
+                )
                 if slack_left:
-                    message = (f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g} with the virtual controls at "
-                               f"{slack:.1e}: the linearised dynamics and goal rows could not be met")
+                    message = (
+                        f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g} with the virtual controls at "
+                        f"{slack:.1e}: the linearised dynamics and goal rows could not be met"
+                    )
                 break
             # converged only on a hard LEOCP: no virtual control in the rows at all
             if stationary and not pen_violated and sol.dynamics_slack is None:
@@ -425,17 +525,29 @@ class GustoSolver:
             # After a coarse start, early attempts need no settled contact set, and their failures
             # cost only their own time.
             ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated and not builder.elastic
-            regular = (ready and settled >= nw.settled and step <= 0.5 * newton_step
-                       and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts)
-            early = (ready and settled < nw.settled and coarse_started and step <= 0.5 * early_step
-                     and sum(not r.screened and r.early for r in newtons) < nw.early_attempts)
+            regular = (
+                ready
+                and settled >= nw.settled
+                and step <= 0.5 * newton_step
+                and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts
+            )
+            early = (
+                ready
+                and settled < nw.settled
+                and coarse_started
+                and step <= 0.5 * early_step
+                and sum(not r.screened and r.early for r in newtons) < nw.early_attempts
+            )
             if regular or early:
                 report = kkt_newton(p, X, U, iterate_duals(), state.omega, nw, step, self.true_cost(X, U), it)
                 report.early = early
                 newtons.append(report)
                 if params.verbose:
-                    print(f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
-                          f"{report.wall_time * 1e3:.0f} ms)", flush=True)
+                    print(
+                        f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
+                        f"{report.wall_time * 1e3:.0f} ms)",
+                        flush=True,
+                    )
                 if report.success:  # Newton's answer is in the problem's scheme, warm-up or not
                     X, U, duals, pending = report.states, report.controls, report.duals, None
                     lin = self._end_warmup(X, U, final=True)
@@ -452,12 +564,21 @@ class GustoSolver:
             sp = params.shooting
             # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
             # duals have settled (attempts from iterates violating rows were measured to fail)
-            if (sp is not None and accepted and step <= sp.trigger_step and not pen_violated and not builder.elastic
-                    and len(shots) < sp.max_attempts):
+            if (
+                sp is not None
+                and accepted
+                and step <= sp.trigger_step
+                and not pen_violated
+                and not builder.elastic
+                and len(shots) < sp.max_attempts
+            ):
                 report = shoot(p, iterate_duals(), X, state.omega, sp, U)
                 shots.append(report)
                 if params.verbose:
-                    print(f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)", flush=True)
+                    print(
+                        f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)",
+                        flush=True,
+                    )
                 if report.success:
                     X, U = report.states, report.controls
                     lin, _, _ = self._evaluate(X, U)
@@ -473,8 +594,7 @@ class GustoSolver:
         elif status is not Status.CONVERGED:
             if last_accepted == 0 and status is Status.ITERATION_LIMIT:
                 status = Status.STALLED
-                message = (f"no step accepted in {len(history)} iterations: "
-                           f"the returned trajectory is the initial guess")
+                message = f"no step accepted in {len(history)} iterations: the returned trajectory is the initial guess"
             elif last_accepted == 0 and history:
                 message += "; no step was accepted: the returned trajectory is the initial guess"
             elif status is Status.ITERATION_LIMIT:

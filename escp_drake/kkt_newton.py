@@ -23,7 +23,8 @@ Here:
 - g_c are the *contact candidates*: the rows within ``contact_band`` of their kink, or with a
   positive hinge multiplier in the LEOCP duals;
 - phi(a, b) = a + b - sqrt(a^2 + b^2) is the Fischer-Burmeister function (the shooting's,
-  escp_drake/shooting.py), zero exactly when a >= 0, b >= 0 and a b = 0. With it the method finds which candidates touch (the LEOCP's
+  escp_drake/shooting.py), zero exactly when a >= 0, b >= 0 and a b = 0. With it the method
+  finds which candidates touch (the LEOCP's
   linearised rows touch at more knots than the converged trajectory does), which a fixed
   active set cannot.
 
@@ -164,16 +165,36 @@ class NewtonParameters:
     warmup_discretization: Optional[str] = "midpoint"
 
     def __post_init__(self) -> None:
-        for name, minimum in (("settled", 0), ("early_attempts", 0), ("max_attempts", 1), ("max_iterations", 1), ("rounds", 1)):
+        for name, minimum in (
+            ("settled", 0),
+            ("early_attempts", 0),
+            ("max_attempts", 1),
+            ("max_iterations", 1),
+            ("rounds", 1),
+        ):
             integer_at_least(f"newton.{name}", getattr(self, name), minimum)
-        for name in ("trigger_step", "chord_residual", "tolerance", "floor_tolerance", "start_residual", "contact_band", "contact_tolerance", "bound_tolerance",
-                     "max_distance", "fd_step"):
+        for name in (
+            "trigger_step",
+            "chord_residual",
+            "tolerance",
+            "floor_tolerance",
+            "start_residual",
+            "contact_band",
+            "contact_tolerance",
+            "bound_tolerance",
+            "max_distance",
+            "fd_step",
+        ):
             finite_positive(f"newton.{name}", getattr(self, name))
         if self.warmup_discretization is not None and self.warmup_discretization not in ("midpoint", "trapezoidal"):
-            raise ValueError(f"newton.warmup_discretization must be 'midpoint', 'trapezoidal' or None, "
-                             f"got {self.warmup_discretization!r}")
+            raise ValueError(
+                f"newton.warmup_discretization must be 'midpoint', 'trapezoidal' or None, "
+                f"got {self.warmup_discretization!r}"
+            )
         if self.floor_tolerance < self.tolerance:
-            raise ValueError(f"newton.floor_tolerance must be >= newton.tolerance = {self.tolerance!r}, got {self.floor_tolerance!r}")
+            raise ValueError(
+                f"newton.floor_tolerance must be >= newton.tolerance = {self.tolerance!r}, got {self.floor_tolerance!r}"
+            )
 
 
 @dataclass
@@ -187,7 +208,9 @@ class NewtonReport:
     early: bool = False  # an early attempt (NewtonParameters.early_attempts)
     iterations: int = 0  # Newton iterations over all rounds
     chord_steps: int = 0  # of which chord steps (NewtonParameters.chord_residual)
-    residuals: list = field(default_factory=list)  # the scaled residual |F| at the start of each round and after each iteration
+    residuals: list = field(
+        default_factory=list
+    )  # the scaled residual |F| at the start of each round and after each iteration
     candidates: int = 0  # contact candidates in the last round
     contacts: int = 0  # candidates that touch (lambda > 0) at the answer
     cost: float = np.nan
@@ -197,8 +220,9 @@ class NewtonReport:
     wall_time: float = 0.0
 
 
-def contact_set(penalties, omega: float, weights: np.ndarray, tolerance: float,
-                interval_weights: Optional[np.ndarray] = None) -> frozenset:
+def contact_set(
+    penalties, omega: float, weights: np.ndarray, tolerance: float, interval_weights: Optional[np.ndarray] = None
+) -> frozenset:
     """The hinge rows (k, j) whose LEOCP multiplier (``penalties`` (K, P), as ``Duals.penalties``)
     exceeds ``tolerance * omega * w_k``; with ``penalties`` a pair (knots' (K, P), intervals' (K-1, Q),
     as ``Duals.intervals``), also the rows between the knots, as (k, j, "interval") with weights
@@ -210,8 +234,10 @@ def contact_set(penalties, omega: float, weights: np.ndarray, tolerance: float,
     if penalties is not None and penalties.size:
         out |= {(int(k), int(j)) for k, j in zip(*np.nonzero(penalties > tolerance * omega * weights[:, None]))}
     if intervals is not None and intervals.size:
-        out |= {(int(k), int(j), "interval")
-                for k, j in zip(*np.nonzero(intervals > tolerance * omega * interval_weights[:, None]))}
+        out |= {
+            (int(k), int(j), "interval")
+            for k, j in zip(*np.nonzero(intervals > tolerance * omega * interval_weights[:, None]))
+        }
     return frozenset(out)
 
 
@@ -238,8 +264,12 @@ class _Triplets:
     def of(cls, triplets: list, shape: tuple) -> "_Triplets":
         if not triplets:
             return cls(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), shape)
-        return cls(np.concatenate([t[0] for t in triplets]), np.concatenate([t[1] for t in triplets]),
-                   np.concatenate([t[2] for t in triplets]), shape)
+        return cls(
+            np.concatenate([t[0] for t in triplets]),
+            np.concatenate([t[1] for t in triplets]),
+            np.concatenate([t[2] for t in triplets]),
+            shape,
+        )
 
     def rmatvec(self, v: np.ndarray) -> np.ndarray:
         """M' v."""
@@ -261,7 +291,9 @@ def _is_between(label) -> bool:
 
 @dataclass
 class _ActiveSet:
-    candidates: list  # (k, (i, label)): penalised row of penalty i at knot k (or between k and k+1), under complementarity
+    candidates: (
+        list  # (k, (i, label)): penalised row of penalty i at knot k (or between k and k+1), under complementarity
+    )
     box: list  # (k, i, bound): u_ki = bound
     balls: list  # (k, b): ||u_k[ball b]|| = r_b
 
@@ -349,11 +381,11 @@ class KktNewton:
         a, b = np.ones(nc), np.zeros(nc)
         cols = np.full((nc, 2 * self.N), -1, dtype=np.int64)
         for r, (k, label) in enumerate(candidates):
-            cols[r, :self.N] = self.xi[k]
+            cols[r, : self.N] = self.xi[k]
             if _is_between(label):
                 s = self.intervals.fraction(label[0], label[1].sample)
                 a[r], b[r] = 1.0 - s, s
-                cols[r, self.N:] = self.xi[k + 1]
+                cols[r, self.N :] = self.xi[k + 1]
         return a, b, cols
 
     @staticmethod
@@ -401,8 +433,11 @@ class KktNewton:
         lin = discretization.linearize(p.system, p.discretization, X, U, self.h)
         K1 = self.K - 1
         drow = np.arange(K1 * N).reshape(K1, N)
-        blocks = [_scatter(drow, self.xi[:-1], lin.jac_x0), _scatter(drow, self.xi[1:], lin.jac_x1),
-                  _scatter(drow, self.ui, lin.jac_u)]
+        blocks = [
+            _scatter(drow, self.xi[:-1], lin.jac_x0),
+            _scatter(drow, self.xi[1:], lin.jac_x1),
+            _scatter(drow, self.ui, lin.jac_u),
+        ]
         c = [lin.residual.reshape(-1)]
         row = K1 * N
         for con, k in zip(p.constraints, p.constraint_knots):
@@ -433,14 +468,15 @@ class KktNewton:
         else:
             Gc = _Triplets.of([], (0, self.n))
         grad = np.zeros(self.n)
-        grad[self.nx:] = (2.0 * self.h[:, None] * (U @ self.R.T)).reshape(-1)
+        grad[self.nx :] = (2.0 * self.h[:, None] * (U @ self.R.T)).reshape(-1)
         return np.concatenate(c), A, gc, Gc, grad, cg
 
     def _dynamics_hessian(self, X, U, y_dyn):
         """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (discretization.dynamics_hessian)."""
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
-        blocks = discretization.dynamics_hessian(self.p.system, self.p.discretization, X, U, self.h, y_dyn,
-                                                 self.params.fd_step)
+        blocks = discretization.dynamics_hessian(
+            self.p.system, self.p.discretization, X, U, self.h, y_dyn, self.params.fd_step
+        )
         return [_scatter(var, var, blocks)]
 
     def _contact_hessians(self, X, candidates, lam, cg) -> np.ndarray:
@@ -449,8 +485,11 @@ class KktNewton:
         iteration (held over a round, they made Newton converge only linearly)."""
         N, eps = self.N, self.params.fd_step
         H = np.zeros((len(candidates), N, N))
-        nonlinear = [i for i, (k, label) in enumerate(candidates)
-                     if lam[i] != 0.0 and not isinstance(self.p.penalties[label[0]], LinearPenalty)]
+        nonlinear = [
+            i
+            for i, (k, label) in enumerate(candidates)
+            if lam[i] != 0.0 and not isinstance(self.p.penalties[label[0]], LinearPenalty)
+        ]
         if not nonlinear:
             return H
         Xc = self._candidate_states(X, candidates)
@@ -469,11 +508,15 @@ class KktNewton:
             # every candidate's own row at its state, perturbed along each coordinate it can depend on
             Xp = np.repeat(Xc[members], ne, axis=0)
             Xp[np.arange(len(members) * ne), np.tile(coords, len(members))] += eps
-            _, Jp, found = self._rows_at(pen_index, Xp, [self._inner(candidates[i][1]) for i in members for _ in range(ne)])
+            _, Jp, found = self._rows_at(
+                pen_index, Xp, [self._inner(candidates[i][1]) for i in members for _ in range(ne)]
+            )
             for m, i in enumerate(members):
                 Hk = np.zeros((N, N))
                 rows = slice(m * ne, (m + 1) * ne)
-                Hk[coords] = np.where(found[rows, None], (Jp[rows] - cg[i][None, :]) / eps, 0.0)  # row e: d grad / d x_e
+                Hk[coords] = np.where(
+                    found[rows, None], (Jp[rows] - cg[i][None, :]) / eps, 0.0
+                )  # row e: d grad / d x_e
                 H[i] = 0.5 * (Hk + Hk.T)
         return H
 
@@ -503,8 +546,12 @@ class KktNewton:
             a, b, cols = self._candidate_weights(active.candidates)
             Hl = contact_H * lam[:, None, None]
             # d^2 g(x_c) over (x_k, x_{k+1}) = [[a^2, ab], [ab, b^2]] (x) grad^2 g (between_knots.py)
-            blocks = np.block([[(a * a)[:, None, None] * Hl, (a * b)[:, None, None] * Hl],
-                               [(a * b)[:, None, None] * Hl, (b * b)[:, None, None] * Hl]])
+            blocks = np.block(
+                [
+                    [(a * a)[:, None, None] * Hl, (a * b)[:, None, None] * Hl],
+                    [(a * b)[:, None, None] * Hl, (b * b)[:, None, None] * Hl],
+                ]
+            )
             trip.append(_scatter(cols, cols, blocks))
         for (k, b), yb in zip(active.balls, y_ball):
             idx = self.ui[k, list(self.p.system.control_set.balls[b].indices)]
@@ -519,14 +566,17 @@ class KktNewton:
         y_con = []
         for c in self.p.constraints:
             n = c.num_rows(N)
-            y_con.append(y[row: row + n])
+            y_con.append(y[row : row + n])
             row += n
         nb = len(active.box)
-        return y_dyn, y_con, y[row: row + nb], y[row + nb:]
+        return y_dyn, y_con, y[row : row + nb], y[row + nb :]
 
     def _sigma(self, active: _ActiveSet) -> np.ndarray:
-        """omega w_k per candidate (omega h_k between the knots): the hinge's largest multiplier, the scale of lambda."""
-        return np.array([self.omega * (self.h[k] if _is_between(label) else self.w[k]) for k, label in active.candidates])
+        """omega w_k per candidate (omega h_k between the knots): the hinge's largest multiplier, the
+        scale of lambda."""
+        return np.array(
+            [self.omega * (self.h[k] if _is_between(label) else self.w[k]) for k, label in active.candidates]
+        )
 
     def _initial_multipliers(self, duals: Optional[Duals], active: _ActiveSet) -> tuple[np.ndarray, np.ndarray]:
         """y = -Drake's dual of each equality row, lambda = the hinge multiplier (0 for bounds, balls)."""
@@ -538,7 +588,7 @@ class KktNewton:
         y[: K1 * N] = -np.asarray(duals.dynamics).reshape(-1)
         row = K1 * N
         for d in duals.constraints:
-            y[row: row + d.size] = -d
+            y[row : row + d.size] = -d
             row += d.size
         for i, cand in enumerate(active.candidates):
             j = self._start_rows.get(cand)
@@ -567,14 +617,17 @@ class KktNewton:
             near |= duals.penalties > tol.contact_tolerance * self.omega * self.w[:, None]
         near[0] = False  # x_0 is fixed
         # candidates are (knot, label); the LEOCP's duals are by row, at the iterate
-        self._start_rows = {(int(k), labels[k][j]): int(j) for k, j in zip(*np.nonzero(near)) if labels[k][j] is not None}
+        self._start_rows = {
+            (int(k), labels[k][j]): int(j) for k, j in zip(*np.nonzero(near)) if labels[k][j] is not None
+        }
         if self.intervals:
             Gi, ilabels = self._interval_labels(X)
             near_i = Gi > -tol.contact_band
             if duals is not None and duals.intervals.size:
                 near_i |= duals.intervals > tol.contact_tolerance * self.omega * self.h[:, None]
-            self._start_rows.update({(int(k), ilabels[k][j]): int(j) for k, j in zip(*np.nonzero(near_i))
-                                     if ilabels[k][j] is not None})
+            self._start_rows.update(
+                {(int(k), ilabels[k][j]): int(j) for k, j in zip(*np.nonzero(near_i)) if ilabels[k][j] is not None}
+            )
         candidates = list(self._start_rows)
         cs = p.system.control_set
         box = []
@@ -589,7 +642,7 @@ class KktNewton:
 
     def _unpack(self, z: np.ndarray):
         X = np.vstack([self.p.x0[None, :], z[: self.nx].reshape(self.K - 1, self.N)])
-        return X, z[self.nx:].reshape(self.K - 1, self.m)
+        return X, z[self.nx :].reshape(self.K - 1, self.m)
 
     # -- the method -------------------------------------------------------------------------
     def _F(self, ev, y, lam, sigma):
@@ -607,8 +660,16 @@ class KktNewton:
         R = np.concatenate([H.rows, A.cols, Gc.cols, n + A.rows, n + ne + Gc.rows, diag])
         C = np.concatenate([H.cols, n + A.rows, n + ne + Gc.rows, A.cols, Gc.cols, diag])
         # _DUAL_REGULARIZATION keeps J regular where touching contacts have dependent gradients
-        V = np.concatenate([H.vals / scale, A.vals / scale, Gc.vals / scale, A.vals, d_g[Gc.rows] * Gc.vals,
-                            (d_nu + _DUAL_REGULARIZATION) / sigma])
+        V = np.concatenate(
+            [
+                H.vals / scale,
+                A.vals / scale,
+                Gc.vals / scale,
+                A.vals,
+                d_g[Gc.rows] * Gc.vals,
+                (d_nu + _DUAL_REGULARIZATION) / sigma,
+            ]
+        )
         size = n + ne + nc
         return sp.csc_matrix((V, (R, C)), shape=(size, size))
 
@@ -646,7 +707,7 @@ class KktNewton:
                 return False, X, U, y, lam, f"singular Newton matrix ({exc})"
             if not np.isfinite(d).all():
                 return False, X, U, y, lam, "non-finite Newton step"
-            dz, dy, dl = d[:n], d[n:n + ne], d[n + ne:]
+            dz, dy, dl = d[:n], d[n : n + ne], d[n + ne :]
             norm0 = float(F @ F)
             for alpha in (1.0, 0.5, 0.25, 0.125):
                 Xn, Un = self._unpack(z + alpha * dz)
@@ -670,7 +731,14 @@ class KktNewton:
                 # not halving over two iterations: outside Newton's fast basin, stop paying for it
                 return False, X, U, y, lam, f"residual {first:.1e} -> {res:.1e} in {it + 1} iterations"
         if res <= self.params.floor_tolerance:
-            return True, X, U, y, lam, f"residual {res:.1e}" + ("" if res <= self.params.tolerance else ", at its rounding floor")
+            return (
+                True,
+                X,
+                U,
+                y,
+                lam,
+                f"residual {res:.1e}" + ("" if res <= self.params.tolerance else ", at its rounding floor"),
+            )
         return False, X, U, y, lam, f"residual {res:.1e} after {self.params.max_iterations} iterations"
 
     def _chord_step(self, lu, z, y, lam, F, res, active, sigma):
@@ -681,7 +749,7 @@ class KktNewton:
         d = lu.solve(-F)
         if not np.isfinite(d).all():
             return None
-        zn, yn, ln = z + d[:n], y + d[n:n + ne], lam + d[n + ne:]
+        zn, yn, ln = z + d[:n], y + d[n : n + ne], lam + d[n + ne :]
         Xn, Un = self._unpack(zn)
         evn = self._evaluate(Xn, Un, active)
         Fn, dnun, dgn = self._F(evn, yn, ln, sigma)
@@ -690,29 +758,39 @@ class KktNewton:
             return None
         return zn, yn, ln, Xn, Un, evn, Fn, dnun, dgn, resn
 
-    def _corrections(self, X, U, y, lam, G, labels, active: _ActiveSet, Gi=None, ilabels=None) -> tuple[_ActiveSet, str]:
+    def _corrections(
+        self, X, U, y, lam, G, labels, active: _ActiveSet, Gi=None, ilabels=None
+    ) -> tuple[_ActiveSet, str]:
         """The corrected active set and what was wrong ('' at a KKT point; 'FAIL:...' when hopeless)."""
         _, _, y_box, y_ball = self._split(y, active)
         tol = 1e-9
         sigma = self._sigma(active)
         if lam.size and np.any(lam > sigma * (1.0 + 1e-6)):
             i = int(np.argmax(lam / sigma))
-            return active, (f"FAIL:contact multiplier {lam[i]:.3g} > omega w_k = {sigma[i]:.3g} at knot "
-                            f"{active.candidates[i][0]} (the hinge prefers to penetrate)")
+            return active, (
+                f"FAIL:contact multiplier {lam[i]:.3g} > omega w_k = {sigma[i]:.3g} at knot "
+                f"{active.candidates[i][0]} (the hinge prefers to penetrate)"
+            )
         notes = []
         candidates = list(active.candidates)
         known = set(candidates)
         if G.size:
             ks, js = np.nonzero(G[1:] > tol)
-            new = [(int(k) + 1, labels[k + 1][j]) for k, j in zip(ks, js)
-                   if labels[k + 1][j] is not None and (int(k) + 1, labels[k + 1][j]) not in known]
+            new = [
+                (int(k) + 1, labels[k + 1][j])
+                for k, j in zip(ks, js)
+                if labels[k + 1][j] is not None and (int(k) + 1, labels[k + 1][j]) not in known
+            ]
             if new:
                 candidates += new
                 notes.append(f"{len(new)} violated rows became candidates")
         if Gi is not None and Gi.size:
             ks, js = np.nonzero(Gi > tol)
-            new = [(int(k), ilabels[k][j]) for k, j in zip(ks, js)
-                   if ilabels[k][j] is not None and (int(k), ilabels[k][j]) not in known]
+            new = [
+                (int(k), ilabels[k][j])
+                for k, j in zip(ks, js)
+                if ilabels[k][j] is not None and (int(k), ilabels[k][j]) not in known
+            ]
             if new:
                 candidates += new
                 notes.append(f"{len(new)} violated rows between the knots became candidates")
@@ -739,8 +817,15 @@ class KktNewton:
                     notes.append("a ball became active")
         return _ActiveSet(candidates, box, balls), "; ".join(notes)
 
-    def run(self, X: np.ndarray, U: np.ndarray, duals: Optional[Duals], last_step: float, scp_cost: float,
-            scp_iteration: int = 0) -> NewtonReport:
+    def run(
+        self,
+        X: np.ndarray,
+        U: np.ndarray,
+        duals: Optional[Duals],
+        last_step: float,
+        scp_cost: float,
+        scp_iteration: int = 0,
+    ) -> NewtonReport:
         start = time.perf_counter()
         report = NewtonReport(False, "", scp_iteration)
         why = self.unsupported()
@@ -773,13 +858,17 @@ class KktNewton:
         report.wall_time = time.perf_counter() - start
         if not report.success:
             return report
-        distance = max(float(np.max(np.abs(X - X0))) / max(1.0, float(np.max(np.abs(X0)))),
-                       float(np.max(np.abs(U - U0))) / max(1.0, float(np.max(np.abs(U0)))))
+        distance = max(
+            float(np.max(np.abs(X - X0))) / max(1.0, float(np.max(np.abs(X0)))),
+            float(np.max(np.abs(U - U0))) / max(1.0, float(np.max(np.abs(U0)))),
+        )
         report.cost = float(np.einsum("k,ki,ij,kj->", self.h, U, self.R, U))
         if distance > self.params.max_distance * max(last_step, 1e-12):
             report.success = False
-            report.message = (f"moved {distance:.2e} from the iterate, more than {self.params.max_distance:g} x "
-                              f"the last step {last_step:.2e}")
+            report.message = (
+                f"moved {distance:.2e} from the iterate, more than {self.params.max_distance:g} x "
+                f"the last step {last_step:.2e}"
+            )
             return report
         if report.cost > scp_cost * (1.0 + 1e-4) + 1e-12:
             report.success = False
@@ -804,8 +893,16 @@ class KktNewton:
         return Duals(-y_dyn.copy(), initial, [-c.copy() for c in y_con], pen, ints)
 
 
-def kkt_newton(problem: Problem, X: np.ndarray, U: np.ndarray, duals: Optional[Duals], omega: float,
-               params: Optional[NewtonParameters] = None, last_step: float = 1.0, scp_cost: float = np.inf,
-               scp_iteration: int = 0) -> NewtonReport:
+def kkt_newton(
+    problem: Problem,
+    X: np.ndarray,
+    U: np.ndarray,
+    duals: Optional[Duals],
+    omega: float,
+    params: Optional[NewtonParameters] = None,
+    last_step: float = 1.0,
+    scp_cost: float = np.inf,
+    scp_iteration: int = 0,
+) -> NewtonReport:
     """One attempt of the KKT Newton finish from the SCP iterate (X, U) and its LEOCP duals."""
     return KktNewton(problem, omega, params or NewtonParameters()).run(X, U, duals, last_step, scp_cost, scp_iteration)

@@ -169,11 +169,13 @@ class LeocpBuilder:
             if trust_region != "quadratic":
                 raise ValueError(
                     f"parameters.trust_region = {trust_region!r} needs a conic solver; "
-                    f"parameters.solver = {solver.name!r} solves QPs only (use trust_region='quadratic' or solver='clarabel')"
+                    f"parameters.solver = {solver.name!r} solves QPs only "
+                    "(use trust_region='quadratic' or solver='clarabel')"
                 )
             if problem.system.control_set.needs_conic_solver:
                 raise ValueError(
-                    f"system.control_set has Euclidean balls, which parameters.solver = {solver.name!r} cannot handle; use 'clarabel'"
+                    f"system.control_set has Euclidean balls, which parameters.solver = {solver.name!r} "
+                    "cannot handle; use 'clarabel'"
                 )
         self.problem = problem
         self.trust_region = trust_region
@@ -259,8 +261,10 @@ class LeocpBuilder:
             # iteration, none after a coarse start: see assume_steps); built here, every one was
             # removed again at once after a coarse start
         else:
-            self.tr_bindings = {k: self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
-                                for k in range(1, self.K)}
+            self.tr_bindings = {
+                k: self.prog.AddQuadraticCost(np.eye(N), np.zeros(N), self.X[k], is_convex=True)
+                for k in range(1, self.K)
+            }
 
     def _slack(self, k: int):
         """T_k >= 0 with the cost tr_weight w_k T_k, made at its cone's first use and kept."""
@@ -293,7 +297,7 @@ class LeocpBuilder:
         nd = (self.K - 1) * self.N
         out, row = [], nd
         for n in self._constraint_rows:
-            out.append((vp[row: row + n], vn[row: row + n]))
+            out.append((vp[row : row + n], vn[row : row + n]))
             row += n
         return (vp[:nd], vn[:nd]), out
 
@@ -304,8 +308,9 @@ class LeocpBuilder:
         if self.elastic:
             (dp, dn), _ = self._slack_split()
             eye = sp.identity(A.shape[0], format="csc")
-            self.dynamics = self.prog.AddLinearEqualityConstraint(sp.hstack([A, eye, -eye], format="csc"), b,
-                                                                  np.concatenate([z, dp, dn]))
+            self.dynamics = self.prog.AddLinearEqualityConstraint(
+                sp.hstack([A, eye, -eye], format="csc"), b, np.concatenate([z, dp, dn])
+            )
         else:
             self.dynamics = self.prog.AddLinearEqualityConstraint(A, b, z)
 
@@ -316,8 +321,9 @@ class LeocpBuilder:
             if self.elastic:
                 vp, vn = parts[i]
                 eye = np.eye(J.shape[0])
-                self.constraints[i] = self.prog.AddLinearEqualityConstraint(np.hstack([J, eye, -eye]), rhs,
-                                                                            np.concatenate([self.X[k], vp, vn]))
+                self.constraints[i] = self.prog.AddLinearEqualityConstraint(
+                    np.hstack([J, eye, -eye]), rhs, np.concatenate([self.X[k], vp, vn])
+                )
             else:
                 self.constraints[i] = self.prog.AddLinearEqualityConstraint(J, rhs, self.X[k])
 
@@ -352,8 +358,10 @@ class LeocpBuilder:
         K, N = self.K, self.N
         A, b = self.dynamics_rows.rows(lin.dynamics, lin.X, lin.U)
         Xr, Ur = lin.X, lin.U
-        coefficients = [(J, J @ Xr[k] - g) for k, g, J in
-                        zip(self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians)]
+        coefficients = [
+            (J, J @ Xr[k] - g)
+            for k, g, J in zip(self.problem.constraint_knots, lin.constraint_values, lin.constraint_jacobians)
+        ]
         self._last_AJ = ((A, b), coefficients)
         if self.elastic:  # the slack columns ride along: rebinding is as cheap as a sparse update
             self._bind_dynamics(A, b)
@@ -443,8 +451,13 @@ class LeocpBuilder:
                 if pool is not None and lin is not None:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))
                 if self.interval_rows is not None and lin is not None:
-                    self.interval_rows.write(lin.interval_values, lin.interval_jacobians, row_states(lin.X, True),
-                                             self._omega, np.arange((K - 1) * self.Q))
+                    self.interval_rows.write(
+                        lin.interval_values,
+                        lin.interval_jacobians,
+                        row_states(lin.X, True),
+                        self._omega,
+                        np.arange((K - 1) * self.Q),
+                    )
                 if cones:
                     self._set_cones(range(1, K), lin.X, self._tr_delta)
                 for part in (self.control_box, self.control_balls):
@@ -452,7 +465,9 @@ class LeocpBuilder:
                         part.everything()
                 continue
             if not result.is_success():
-                return LeocpSolution(False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result)
+                return LeocpSolution(
+                    False, failure_message(result), np.empty((K, N)), np.empty((K - 1, m)), np.nan, result
+                )
             z = result.get_x_val()
             X = z[self._ix].reshape(K, N)
             U = z[self._iu].reshape(K - 1, m)
@@ -463,12 +478,20 @@ class LeocpBuilder:
             if pool is not None and lin is not None:
                 again = pool.refill(lin.penalty_values, lin.penalty_jacobians, lin.X, X, self._omega, everything=last)
             if self.interval_rows is not None and lin is not None:
-                if self.interval_rows.refill(lin.interval_values, lin.interval_jacobians, row_states(lin.X, True),
-                                             row_states(X, True), self._omega, everything=last):
+                if self.interval_rows.refill(
+                    lin.interval_values,
+                    lin.interval_jacobians,
+                    row_states(lin.X, True),
+                    row_states(X, True),
+                    self._omega,
+                    everything=last,
+                ):
                     again = True
             if cones:
                 step_sq = np.sum((X - lin.X) ** 2, axis=1)
-                out = [k for k in range(1, K) if k not in self.tr_bindings and step_sq[k] >= self._tr_delta * (1.0 - 1e-6)]
+                out = [
+                    k for k in range(1, K) if k not in self.tr_bindings and step_sq[k] >= self._tr_delta * (1.0 - 1e-6)
+                ]
                 if out:
                     self._set_cones(range(1, K) if last else list(self.tr_bindings) + out, lin.X, self._tr_delta)
                     again = True
@@ -502,7 +525,9 @@ class LeocpBuilder:
         """(dynamics, initial, constraints, penalties, intervals): the duals of ``result``, the last solve."""
         return self.deferred_duals(result)()
 
-    def deferred_duals(self, result) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]]:
+    def deferred_duals(
+        self, result
+    ) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]]:
         """The duals of ``result`` as a call for later: the bindings of this solve are kept, so the
         call stays right after the program has changed (a re-added dynamics binding, a grown pool).
         The dynamics' duals cost 2 ms per arm LEOCP, and the SCP needs them only when it hands an
@@ -517,9 +542,12 @@ class LeocpBuilder:
         def penalties():
             # read once: the SCP reads them for the contact set as soon as the iterate is accepted
             if "pen" not in memo:
-                memo["pen"] = pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
-                memo["int"] = (ipool.multipliers(result, ipool_binding, ipool_rows) if ipool is not None
-                               else np.zeros((K - 1, 0)))
+                memo["pen"] = (
+                    pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
+                )
+                memo["int"] = (
+                    ipool.multipliers(result, ipool_binding, ipool_rows) if ipool is not None else np.zeros((K - 1, 0))
+                )
             return memo["pen"], memo["int"]
 
         def materialise():

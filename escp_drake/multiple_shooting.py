@@ -31,8 +31,15 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .problem import Problem
-from .shooting import (Contact, ShootingParameters, ShootingReport, _common_setup, contact_terms,
-                       fischer_burmeister, waypoint_error)
+from .shooting import (
+    Contact,
+    ShootingParameters,
+    ShootingReport,
+    _common_setup,
+    contact_terms,
+    fischer_burmeister,
+    waypoint_error,
+)
 
 
 class MultipleShooter:
@@ -40,8 +47,13 @@ class MultipleShooter:
 
     max_rounds = 4
 
-    def __init__(self, problem: Problem, omega: float, params: Optional[ShootingParameters] = None,
-                 contacts: Optional[list[Contact]] = None):
+    def __init__(
+        self,
+        problem: Problem,
+        omega: float,
+        params: Optional[ShootingParameters] = None,
+        contacts: Optional[list[Contact]] = None,
+    ):
         _common_setup(self, problem, omega, params)
         self.K, self.m = problem.num_knots, problem.system.control_dim
         self.held = self.params.control == "held"
@@ -64,8 +76,14 @@ class MultipleShooter:
         self.n = self._c_off + len(self.contacts)
         self._contact_cols = {(c.knot, c.penalty): self._c_off + i for i, c in enumerate(self.contacts)}
 
-    def pack(self, X: np.ndarray, P: np.ndarray, jumps: list[np.ndarray], goal_nu: Optional[np.ndarray] = None,
-             U: Optional[np.ndarray] = None) -> np.ndarray:
+    def pack(
+        self,
+        X: np.ndarray,
+        P: np.ndarray,
+        jumps: list[np.ndarray],
+        goal_nu: Optional[np.ndarray] = None,
+        U: Optional[np.ndarray] = None,
+    ) -> np.ndarray:
         if goal_nu is None:  # least squares on p(T+) = dG/dx' nu
             goal_nu = np.linalg.lstsq(self.waypoints[-1][0].evaluate(X[-1])[1].T, P[-1], rcond=None)[0]
         parts = [X[1:].reshape(-1), P.reshape(-1)]
@@ -73,8 +91,9 @@ class MultipleShooter:
             if U is None:
                 raise ValueError("shooting.control = 'held' needs the iterate's controls U as the warm start")
             parts.append(np.asarray(U, dtype=float).reshape(-1))
-        return np.concatenate(parts + [np.asarray(j, dtype=float) for j in jumps]
-                              + [goal_nu, np.array([c.nu for c in self.contacts])])
+        return np.concatenate(
+            parts + [np.asarray(j, dtype=float) for j in jumps] + [goal_nu, np.array([c.nu for c in self.contacts])]
+        )
 
     def _unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
         N, K = self.N, self.K
@@ -130,8 +149,12 @@ class MultipleShooter:
             F, Pd, b, run, A, B = flow.rhs_held(x, p, u, with_jacobians=True)
             ex = 1e-7 * (1.0 + np.abs(x).max(axis=1))
             eu = 1e-7 * (1.0 + np.abs(u).max(axis=1))
-            Xp = np.concatenate([x[:, None, :] + ex[:, None, None] * np.eye(N), np.repeat(x[:, None, :], m, axis=1)], axis=1)
-            Up = np.concatenate([np.repeat(u[:, None, :], N, axis=1), u[:, None, :] + eu[:, None, None] * np.eye(m)], axis=1)
+            Xp = np.concatenate(
+                [x[:, None, :] + ex[:, None, None] * np.eye(N), np.repeat(x[:, None, :], m, axis=1)], axis=1
+            )
+            Up = np.concatenate(
+                [np.repeat(u[:, None, :], N, axis=1), u[:, None, :] + eu[:, None, None] * np.eye(m)], axis=1
+            )
             Pp = np.repeat(p[:, None, :], N + m, axis=1)
             _, Pd2, b2, _ = flow.rhs_held(Xp.reshape(-1, N), Pp.reshape(-1, N), Up.reshape(-1, m))
             step = np.concatenate([np.repeat(ex[:, None], N, axis=1), np.repeat(eu[:, None], m, axis=1)], axis=1)
@@ -174,7 +197,8 @@ class MultipleShooter:
         return Z[:, :N], Z[:, N : 2 * N], Um, Q, float(cost.sum()), S
 
     def _control_rows(self, U: np.ndarray, Q: np.ndarray, S: Optional[np.ndarray]):
-        """Sampled-data maximality u_k - Proj_U(R^{-1} b_k / 2), b_k = q_k / h_k, and its Jacobian over (x_k, p_k, u_k)."""
+        """Sampled-data maximality u_k - Proj_U(R^{-1} b_k / 2), b_k = q_k / h_k, and its Jacobian
+        over (x_k, p_k, u_k)."""
         N, m = self.N, self.m
         h = self.problem.steps[:, None]
         b = Q / h
@@ -223,7 +247,11 @@ class MultipleShooter:
             rows_r.append(X1[k] - X[k1])
             row += N
             # costate continuity with the jumps at t_{k+1}
-            c_jump, terms, gk = contact_terms(self.problem, self._contact_cols, k1, X[k1], z) if self.problem.penalties else (np.zeros(N), [], [])
+            c_jump, terms, gk = (
+                contact_terms(self.problem, self._contact_cols, k1, X[k1], z)
+                if self.problem.penalties
+                else (np.zeros(N), [], [])
+            )
             jump = c_jump
             if gk:
                 gmax[k1] = gk
@@ -284,16 +312,23 @@ class MultipleShooter:
             aN = np.arange(N)
             nr = 2 * N + (m if self.held else 0)  # rows per interval block; as many columns (x_k, p_k, u_k)
             rows2 = block_rows[:, None] + np.arange(nr)[None, :]
-            cols = [N * (k - 1)[:, None] + aN[None, :], self._p_off + N * k[:, None] + aN[None, :]]  # x_k invalid for k = 0
+            cols = [
+                N * (k - 1)[:, None] + aN[None, :],
+                self._p_off + N * k[:, None] + aN[None, :],
+            ]  # x_k invalid for k = 0
             if self.held:
                 cols.append(self._u_off + m * k[:, None] + np.arange(m)[None, :])
             cols = np.concatenate(cols, axis=1)
             blocks = np.concatenate([S[:, : 2 * N, :], Ju], axis=1) if self.held else S
             RR = np.broadcast_to(rows2[:, :, None], blocks.shape)
             CC = np.broadcast_to(cols[:, None, :], blocks.shape)
-            keep = np.broadcast_to((k[:, None, None] > 0) | (np.arange(nr)[None, None, :] >= N), RR.shape)  # x_0 is fixed
+            keep = np.broadcast_to(
+                (k[:, None, None] > 0) | (np.arange(nr)[None, None, :] >= N), RR.shape
+            )  # x_0 is fixed
             trip.append((RR[keep], CC[keep], blocks[keep]))
-            nxt = np.concatenate([N * k[:, None] + aN[None, :], self._p_off + N * (k + 1)[:, None] + aN[None, :]], axis=1)
+            nxt = np.concatenate(
+                [N * k[:, None] + aN[None, :], self._p_off + N * (k + 1)[:, None] + aN[None, :]], axis=1
+            )
             trip.append((rows2[:, : 2 * N].ravel(), nxt.ravel(), -np.ones((K - 1) * 2 * N)))
             ri = np.concatenate([t[0] for t in trip])
             ci = np.concatenate([t[1] for t in trip])
@@ -371,8 +406,11 @@ class MultipleShooter:
             if fail is not None:
                 break
             known = {(c.knot, c.penalty) for c in self.contacts}
-            entered = [Contact(int(k), int(j), 0.0) for k, j in zip(*np.nonzero(info["gmax"] > 1e-9))
-                       if (int(k), int(j)) not in known and k > 0]
+            entered = [
+                Contact(int(k), int(j), 0.0)
+                for k, j in zip(*np.nonzero(info["gmax"] > 1e-9))
+                if (int(k), int(j)) not in known and k > 0
+            ]
             if not entered:
                 break
             X, P, U = self._unpack(z)
@@ -393,19 +431,35 @@ class MultipleShooter:
         margins = np.array([float(getattr(pen, "margin", 0.0)) for pen in self.problem.penalties])
         worst = float((info["gmax"][1:] - margins[None]).max(initial=-np.inf)) if margins.size else -np.inf
         if margins.size:
-            worst = max(worst, max(float(pen.evaluate(X[:1])[0].max()) - m for pen, m in zip(self.problem.penalties, margins)))
+            worst = max(
+                worst, max(float(pen.evaluate(X[:1])[0].max()) - m for pen, m in zip(self.problem.penalties, margins))
+            )
         norm = self._norm(r, info)
         if fail is None and goal_err > params.goal_tolerance:
             fail = f"goal error {goal_err:.2e} > {params.goal_tolerance:.1e}"
         if fail is None and worst > 0:
             fail = f"in collision or outside a penalised limit at a knot (by {worst:.3e})"
         touching = int((nus > 0).sum())
-        message = fail or f"converged in {iterations} Gauss-Newton iterations (multiple shooting), residual {norm:.1e}, {touching} contacts"
+        message = (
+            fail
+            or f"converged in {iterations} Gauss-Newton iterations (multiple shooting), residual {norm:.1e}, "
+            f"{touching} contacts"
+        )
         costates = np.stack([info["Pminus"], P], axis=1)
         return ShootingReport(
-            success=fail is None, message=message, newton_iterations=iterations, residual=norm,
-            costate0=P[0].copy(), costate0_from_duals=p0_start, jumps=[z[s].copy() for s in self._nu_slices[:-1]],
+            success=fail is None,
+            message=message,
+            newton_iterations=iterations,
+            residual=norm,
+            costate0=P[0].copy(),
+            costate0_from_duals=p0_start,
+            jumps=[z[s].copy() for s in self._nu_slices[:-1]],
             contacts=[Contact(c.knot, c.penalty, float(nu)) for c, nu in zip(self.contacts, nus)],
-            continuous_cost=info["cost"], goal_error=goal_err, worst_violation=worst,
-            states=X, controls=info["U"], costates=costates, wall_time=time.perf_counter() - start,
+            continuous_cost=info["cost"],
+            goal_error=goal_err,
+            worst_violation=worst,
+            states=X,
+            controls=info["U"],
+            costates=costates,
+            wall_time=time.perf_counter() - start,
         )

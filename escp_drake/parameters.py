@@ -111,16 +111,31 @@ class GustoParameters:
     def __post_init__(self) -> None:
         # every number is a real number first (not a bool, not a string), so that each check below
         # compares numbers and a wrong type names its field
-        numbers = ("delta0", "omega0", "omega_max", "rho0", "rho1", "beta_succ", "beta_fail", "gamma_fail",
-                   "step_tolerance", "trust_region_tolerance", "constraint_tolerance", "loose_step",
-                   "virtual_weight", "slack_tolerance")
+        numbers = (
+            "delta0",
+            "omega0",
+            "omega_max",
+            "rho0",
+            "rho1",
+            "beta_succ",
+            "beta_fail",
+            "gamma_fail",
+            "step_tolerance",
+            "trust_region_tolerance",
+            "constraint_tolerance",
+            "loose_step",
+            "virtual_weight",
+            "slack_tolerance",
+        )
         optional = ("loose_tolerance", "time_limit")
         for name in numbers + optional:
             v = getattr(self, name)
             if v is None and name in optional:
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"parameters.{name} must be a number{' or None' if name in optional else ''}, got {v!r}")
+                raise ValueError(
+                    f"parameters.{name} must be a number{' or None' if name in optional else ''}, got {v!r}"
+                )
         for name in ("verbose", "virtual_control"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"parameters.{name} must be True or False, got {getattr(self, name)!r}")
@@ -159,10 +174,13 @@ class GustoParameters:
         if self.newton is not None and not isinstance(self.newton, NewtonParameters):
             raise ValueError(f"parameters.newton must be NewtonParameters or None, got {type(self.newton).__name__}")
         if self.shooting is not None and not isinstance(self.shooting, ShootingParameters):
-            raise ValueError(f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}")
+            raise ValueError(
+                f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}"
+            )
         if self.coarse_start is not None and not isinstance(self.coarse_start, CoarseStartParameters):
-            raise ValueError(f"parameters.coarse_start must be CoarseStartParameters or None, "
-                             f"got {type(self.coarse_start).__name__}")
+            raise ValueError(
+                f"parameters.coarse_start must be CoarseStartParameters or None, got {type(self.coarse_start).__name__}"
+            )
 
     def replace(self, **changes) -> "GustoParameters":
         values = {f.name: getattr(self, f.name) for f in fields(self)}

@@ -35,8 +35,17 @@ class PenaltyRowPool:
     [x_k, x_{k+1}] (K-1, 2N) (see :func:`row_states`).
     """
 
-    def __init__(self, prog, X: np.ndarray, P: int, weights: np.ndarray, screen: float = 0.05,
-                 tolerance: float = 1e-9, capacity: int = 32, pairs: bool = False):
+    def __init__(
+        self,
+        prog,
+        X: np.ndarray,
+        P: int,
+        weights: np.ndarray,
+        screen: float = 0.05,
+        tolerance: float = 1e-9,
+        capacity: int = 32,
+        pairs: bool = False,
+    ):
         self.prog, self.X = prog, X
         K, self.stride = X.shape
         self.num_x = X.size
@@ -62,11 +71,13 @@ class PenaltyRowPool:
         self.capacity = cap
         self.cost = self.prog.AddLinearCost(np.ones(cap), 0.0, self.slacks)
         A = sp.hstack([sp.csc_matrix((cap, self.num_x)), -sp.identity(cap, format="csc")], format="csc")
-        self.binding = self.prog.AddLinearConstraint(A, np.full(cap, -np.inf), np.zeros(cap),
-                                                     np.concatenate([self.X.reshape(-1), self.slacks]))
+        self.binding = self.prog.AddLinearConstraint(
+            A, np.full(cap, -np.inf), np.zeros(cap), np.concatenate([self.X.reshape(-1), self.slacks])
+        )
 
-    def select(self, values: np.ndarray, jacobians: np.ndarray, reach: np.ndarray | None = None
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def select(
+        self, values: np.ndarray, jacobians: np.ndarray, reach: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The rows worth solving with at a reference where the rows take ``values`` (K, P).
 
         Returns (required, optional): the rows above ``-screen``, and the rows that a step of
@@ -83,8 +94,15 @@ class PenaltyRowPool:
         optional = np.setdiff1d(np.flatnonzero(v > -self.screen), required, assume_unique=True)
         return required, optional[np.argsort(-v[optional], kind="stable")]
 
-    def write(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, omega: float, rows: np.ndarray,
-              optional: np.ndarray | None = None) -> None:
+    def write(
+        self,
+        values: np.ndarray,
+        jacobians: np.ndarray,
+        Xr: np.ndarray,
+        omega: float,
+        rows: np.ndarray,
+        optional: np.ndarray | None = None,
+    ) -> None:
         """Fill the slots with ``rows`` (and as many ``optional`` rows as there are free slots),
         linearised at Xr (values (K, P), jacobians (K, P, N))."""
         rows = np.unique(rows)
@@ -96,7 +114,9 @@ class PenaltyRowPool:
         k, j = rows // self.P, rows % self.P
         Jp = jacobians[k, j]
         r = np.concatenate([np.repeat(np.arange(n), N), np.arange(cap)])
-        c = np.concatenate([(k[:, None] * self.stride + np.arange(N)[None, :]).reshape(-1), self.num_x + np.arange(cap)])
+        c = np.concatenate(
+            [(k[:, None] * self.stride + np.arange(N)[None, :]).reshape(-1), self.num_x + np.arange(cap)]
+        )
         v = np.concatenate([Jp.reshape(-1), -np.ones(cap)])
         A = sp.csc_matrix((v, (r, c)), shape=(cap, self.num_x + cap))
         ub = np.zeros(cap)
@@ -113,8 +133,15 @@ class PenaltyRowPool:
         out = np.flatnonzero(lin.reshape(-1) > -self.tolerance)
         return np.setdiff1d(out, self.rows, assume_unique=True)
 
-    def refill(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, X: np.ndarray, omega: float,
-               everything: bool = False) -> bool:
+    def refill(
+        self,
+        values: np.ndarray,
+        jacobians: np.ndarray,
+        Xr: np.ndarray,
+        X: np.ndarray,
+        omega: float,
+        everything: bool = False,
+    ) -> bool:
         """After a solve at X: put the left-out rows that X touches into the pool (every row when
         ``everything``, which ends any re-solve loop for certain). True when the pool changed and
         the program must be solved again."""

@@ -93,7 +93,8 @@ class Problem:
         e0 = sys.manifold_error(self.x0)
         if not np.isfinite(e0) or e0 > tol:
             raise ValueError(
-                f"problem.x0 is off the manifold: max|E(x0)| = {e0:.3e} > manifold_tolerance = {tol:.1e} (x0 = {self.x0})"
+                f"problem.x0 is off the manifold: max|E(x0)| = {e0:.3e} > manifold_tolerance = {tol:.1e} "
+                f"(x0 = {self.x0})"
             )
         self._check_dynamics()
         self.cost_R = self.cost.resolved_R(m)
@@ -148,7 +149,8 @@ class Problem:
                 )
             if c.matrix is not None and c.matrix.shape[1] != self.system.state_dim:
                 raise ValueError(
-                    f"problem.constraints[{i}].matrix has {c.matrix.shape[1]} columns, expected state_dim = {self.system.state_dim}"
+                    f"problem.constraints[{i}].matrix has {c.matrix.shape[1]} columns, "
+                    f"expected state_dim = {self.system.state_dim}"
                 )
             g, J = c.evaluate(self.x0)
             if J.shape != (g.size, self.system.state_dim) or g.size == 0:
@@ -169,9 +171,11 @@ class Problem:
             off = np.flatnonzero(E.max(axis=1) > tol)
             if off.size:
                 k = int(off[0])
-                raise ValueError(f"problem.initial_guess[0] (states): knot {k} is off the manifold, max|E(x_{k})| = "
-                                 f"{E[k].max():.3e} > manifold_tolerance = {tol:.1e} ({off.size} knots off it; "
-                                 f"escp_drake.guesses.project_to_manifold moves them onto it)")
+                raise ValueError(
+                    f"problem.initial_guess[0] (states): knot {k} is off the manifold, max|E(x_{k})| = "
+                    f"{E[k].max():.3e} > manifold_tolerance = {tol:.1e} ({off.size} knots off it; "
+                    f"escp_drake.guesses.project_to_manifold moves them onto it)"
+                )
         return X, U
 
     # -- the grid ---------------------------------------------------------------------------

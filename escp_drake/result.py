@@ -121,21 +121,41 @@ class ScpResult:
     def summary(self) -> str:
         phases = self.phase_times()
         lines = [
-            f"status            {self.status.value}  ({self.message})" if self.message else f"status            {self.status.value}",
+            f"status            {self.status.value}  ({self.message})"
+            if self.message
+            else f"status            {self.status.value}",
             f"iterations        {self.iterations}"
-            + (f"  (and {self.coarse.iterations} on the coarse start's {self.coarse.times.size} knots)" if self.coarse is not None else ""),
-            f"cost              {self.cost:.6g}" + (
+            + (
+                f"  (and {self.coarse.iterations} on the coarse start's {self.coarse.times.size} knots)"
+                if self.coarse is not None
+                else ""
+            ),
+            f"cost              {self.cost:.6g}"
+            + (
                 f"  (NOT a trajectory: its dynamics are violated by {self.dynamics_error:.1e})"
-                if not self.dynamics_error <= DYNAMICS_SAYS_TRAJECTORY else ""),
+                if not self.dynamics_error <= DYNAMICS_SAYS_TRAJECTORY
+                else ""
+            ),
             f"penalty (G_b)     {self.penalty:.3e}",
             f"dynamics error    {self.dynamics_error:.3e}",
             f"manifold error    {self.manifold_error:.3e}",
             f"goal error        {max(self.constraint_errors, default=0.0):.3e}",
-            *([f"finished by       {self.finished_by} ("
-               + ", ".join(f"{sum(not a.success for a in attempts)} failed {name} attempts"
-                           for name, attempts in (("Newton", [a for a in self.newton if not a.screened]),
-                                                  ("shooting", self.shooting)) if attempts) + ")"]
-              if self.shooting or self.newton else []),
+            *(
+                [
+                    f"finished by       {self.finished_by} ("
+                    + ", ".join(
+                        f"{sum(not a.success for a in attempts)} failed {name} attempts"
+                        for name, attempts in (
+                            ("Newton", [a for a in self.newton if not a.screened]),
+                            ("shooting", self.shooting),
+                        )
+                        if attempts
+                    )
+                    + ")"
+                ]
+                if self.shooting or self.newton
+                else []
+            ),
             f"wall time         {self.wall_time:.3f} s  "
             + "  ".join(f"{k} {v * 1e3:.1f} ms" for k, v in phases.items()),
         ]

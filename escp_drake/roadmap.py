@@ -15,9 +15,17 @@ from typing import Callable, Optional
 import numpy as np
 
 
-def lazy_prm(a: np.ndarray, b: np.ndarray, sample: Callable[[], np.ndarray], point_free: Callable[[np.ndarray], bool],
-             edge_point_free: Callable[[np.ndarray], bool], step: float, nodes: int = 400, neighbours: int = 8,
-             max_tries: int = 20) -> Optional[np.ndarray]:
+def lazy_prm(
+    a: np.ndarray,
+    b: np.ndarray,
+    sample: Callable[[], np.ndarray],
+    point_free: Callable[[np.ndarray], bool],
+    edge_point_free: Callable[[np.ndarray], bool],
+    step: float,
+    nodes: int = 400,
+    neighbours: int = 8,
+    max_tries: int = 20,
+) -> Optional[np.ndarray]:
     """A polyline from a to b whose points are all free, or None.
 
     ``nodes`` samples with ``point_free``; each joined to its ``neighbours`` nearest

@@ -58,13 +58,26 @@ class Scene:
             except (KeyError, TypeError, ValueError):
                 raise ValueError(f"scene {name!r}: obstacle_spheres[{i}] needs center and radius, got {s!r}") from None
             if c.shape != (3,) or not np.isfinite(c).all() or not np.isfinite(r) or r <= 0:
-                raise ValueError(f"scene {name!r}: obstacle_spheres[{i}] must have a 3-vector center and radius > 0, got {s!r}")
+                raise ValueError(
+                    f"scene {name!r}: obstacle_spheres[{i}] must have a 3-vector center and radius > 0, got {s!r}"
+                )
             spheres.append((c, r))
-        unknown = set(data) - {"obstacle_boxes", "keepout_zones", "obstacle_spheres", "keepin_zones", "name", "description"}
+        unknown = set(data) - {
+            "obstacle_boxes",
+            "keepout_zones",
+            "obstacle_spheres",
+            "keepin_zones",
+            "name",
+            "description",
+        }
         if unknown:
             raise ValueError(f"scene {name!r}: unknown keys {sorted(unknown)}")
-        return cls(name=str(data.get("name", name)), boxes=boxes("keepout_zones") + boxes("obstacle_boxes"),
-                   spheres=spheres, keepin=boxes("keepin_zones"))
+        return cls(
+            name=str(data.get("name", name)),
+            boxes=boxes("keepout_zones") + boxes("obstacle_boxes"),
+            spheres=spheres,
+            keepin=boxes("keepin_zones"),
+        )
 
     def usable_keepin(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """The keep-in boxes not swallowed whole by a keep-out box (the authors' ISS corner has
@@ -105,15 +118,20 @@ class Scene:
         while prev[chain[-1]] is not None:
             chain.append(prev[chain[-1]])
         chain.reverse()
-        vias = [0.5 * (np.maximum(boxes[i][0], boxes[j][0]) + np.minimum(boxes[i][1], boxes[j][1]))
-                for i, j in zip(chain[:-1], chain[1:])]
+        vias = [
+            0.5 * (np.maximum(boxes[i][0], boxes[j][0]) + np.minimum(boxes[i][1], boxes[j][1]))
+            for i, j in zip(chain[:-1], chain[1:])
+        ]
         return np.array([a, *vias, b])
 
     def to_dict(self) -> dict:
         box = lambda b: {"corner1": b[0].tolist(), "corner2": b[1].tolist()}
-        return {"name": self.name, "obstacle_boxes": [box(b) for b in self.boxes],
-                "obstacle_spheres": [{"center": c.tolist(), "radius": r} for c, r in self.spheres],
-                "keepin_zones": [box(b) for b in self.keepin]}
+        return {
+            "name": self.name,
+            "obstacle_boxes": [box(b) for b in self.boxes],
+            "obstacle_spheres": [{"center": c.tolist(), "radius": r} for c, r in self.spheres],
+            "keepin_zones": [box(b) for b in self.keepin],
+        }
 
 
 def scene_names() -> list[str]:

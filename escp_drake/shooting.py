@@ -107,7 +107,9 @@ class ShootingParameters:
         if self.control not in ("held", "continuous"):
             raise ValueError(f"shooting.control must be 'held' or 'continuous', got {self.control!r}")
         if self.method == "single" and self.control == "held":
-            raise ValueError("shooting.control = 'held' needs shooting.method = 'multiple' (the held controls are unknowns)")
+            raise ValueError(
+                "shooting.control = 'held' needs shooting.method = 'multiple' (the held controls are unknowns)"
+            )
         for name in ("substeps", "max_newton", "max_attempts"):
             integer_at_least(f"shooting.{name}", getattr(self, name), 1)
         for name in ("tolerance", "trigger_step", "goal_tolerance", "contact_band", "divergence_factor", "contraction"):
@@ -148,11 +150,14 @@ class ShootingReport:
     @property
     def dual_agreement(self) -> float:
         """|p(0) from the duals - converged p(0)| / |converged p(0)|: how well the duals predicted it."""
-        return float(np.linalg.norm(self.costate0_from_duals - self.costate0) / max(np.linalg.norm(self.costate0), 1e-300))
+        return float(
+            np.linalg.norm(self.costate0_from_duals - self.costate0) / max(np.linalg.norm(self.costate0), 1e-300)
+        )
 
 
-def costate_from_duals(problem: Problem, duals: Duals, X: np.ndarray, omega: float,
-                       contact_band: float = 5e-3) -> tuple[np.ndarray, list[np.ndarray], list[Contact]]:
+def costate_from_duals(
+    problem: Problem, duals: Duals, X: np.ndarray, omega: float, contact_band: float = 5e-3
+) -> tuple[np.ndarray, list[np.ndarray], list[Contact]]:
     """The shooting's warm start (p(0-), [nu_i], contacts) from the LEOCP duals at the iterate X.
 
     p(0-) = -duals.initial. p(t_{k+1/2}) ~ -duals.dynamics[k], so the waypoint jump nu_i is the
@@ -227,7 +232,10 @@ class ControlLaw:
         for ball in cs.balls:
             idx = list(ball.indices)
             block = R[np.ix_(idx, idx)]
-            if not np.allclose(block, block[0, 0] * np.eye(len(idx))) or np.abs(np.delete(R[idx], idx, axis=1)).max(initial=0) > 0:
+            if (
+                not np.allclose(block, block[0, 0] * np.eye(len(idx)))
+                or np.abs(np.delete(R[idx], idx, axis=1)).max(initial=0) > 0
+            ):
                 raise ValueError(
                     f"shooting: cost.R must be a multiple of the identity on the ball inputs {idx} and "
                     f"uncoupled from the rest (the projection onto the ball is then radial); got R[{idx}] = {block}"
@@ -235,7 +243,9 @@ class ControlLaw:
             in_ball[idx] = True
         boxed = (np.isfinite(cs.lower) | np.isfinite(cs.upper)) & ~in_ball
         if boxed.any() and not np.allclose(R, np.diag(np.diag(R))):
-            raise ValueError(f"shooting: a box control set needs a diagonal cost.R (clip = R-metric projection); got R = {R}")
+            raise ValueError(
+                f"shooting: a box control set needs a diagonal cost.R (clip = R-metric projection); got R = {R}"
+            )
         self.cs, self.boxed = cs, boxed
         self.balls = [(np.array(b.indices), b.radius) for b in cs.balls]
 
@@ -327,8 +337,13 @@ class Shooter:
 
     max_rounds = 4
 
-    def __init__(self, problem: Problem, omega: float, params: Optional[ShootingParameters] = None,
-                 contacts: Optional[list[Contact]] = None):
+    def __init__(
+        self,
+        problem: Problem,
+        omega: float,
+        params: Optional[ShootingParameters] = None,
+        contacts: Optional[list[Contact]] = None,
+    ):
         _common_setup(self, problem, omega, params)
         self._waypoint_at = {k: i for i, (_, k) in enumerate(self.waypoints)}
         self.nu_sizes = [c.evaluate(problem.x0)[0].size for c, _ in self.waypoints[:-1]]
@@ -343,11 +358,15 @@ class Shooter:
         self._contact_cols = {(c.knot, c.penalty): base + i for i, c in enumerate(self.contacts)}
 
     def unknowns(self, p0: np.ndarray, jumps: list[np.ndarray]) -> np.ndarray:
-        return np.concatenate([np.asarray(p0, dtype=float)] + [np.asarray(j, dtype=float) for j in jumps]
-                              + [np.array([c.nu for c in self.contacts])])
+        return np.concatenate(
+            [np.asarray(p0, dtype=float)]
+            + [np.asarray(j, dtype=float) for j in jumps]
+            + [np.array([c.nu for c in self.contacts])]
+        )
 
-    def _knot_jumps(self, k: int, x: np.ndarray, p: np.ndarray, z: np.ndarray, S: Optional[np.ndarray],
-                    res: list, jac: list) -> tuple[np.ndarray, list]:
+    def _knot_jumps(
+        self, k: int, x: np.ndarray, p: np.ndarray, z: np.ndarray, S: Optional[np.ndarray], res: list, jac: list
+    ) -> tuple[np.ndarray, list]:
         """p(t_k+) from p(t_k-): contact and waypoint jumps; appends residual (and Jacobian) rows."""
         N = self.N
         gmax: list = []
@@ -366,8 +385,9 @@ class Shooter:
                     # the signed-distance Hessian (a contact's curvature times nu) is not negligible
                     eps = 1e-7 * (1.0 + np.abs(x).max()) / np.maximum(np.abs(Sx).max(axis=0), 1e-300)
                     for c in range(Sx.shape[1]):
-                        S[N:, c] += (contact_terms(self.problem, self._contact_cols, k, x + eps[c] * Sx[:, c], z)[0]
-                                     - jump) / eps[c]
+                        S[N:, c] += (
+                            contact_terms(self.problem, self._contact_cols, k, x + eps[c] * Sx[:, c], z)[0] - jump
+                        ) / eps[c]
                     for (col, _, grad), dn, dg in zip(terms, d_nu, d_g):
                         row = dg * (grad[None] @ Sx)
                         row[0, col] += dn
@@ -498,8 +518,11 @@ class Shooter:
             iterations += it
             if fail is not None:
                 break
-            entered = [Contact(int(k), int(j), 0.0) for k, j in zip(*np.nonzero(traj.gmax > 1e-9))
-                       if (int(k), int(j)) not in self._contact_cols]
+            entered = [
+                Contact(int(k), int(j), 0.0)
+                for k, j in zip(*np.nonzero(traj.gmax > 1e-9))
+                if (int(k), int(j)) not in self._contact_cols
+            ]
             if not entered:
                 break
             nus = [Contact(c.knot, c.penalty, float(z[self._contact_cols[(c.knot, c.penalty)]])) for c in self.contacts]
@@ -509,7 +532,11 @@ class Shooter:
         else:
             fail = f"new penetrating knots after {self.max_rounds} rounds"
         if fail is None:
-            over = [c.knot for c in self.contacts if z[self._contact_cols[(c.knot, c.penalty)]] > self.omega * w[c.knot] * (1 + 1e-9)]
+            over = [
+                c.knot
+                for c in self.contacts
+                if z[self._contact_cols[(c.knot, c.penalty)]] > self.omega * w[c.knot] * (1 + 1e-9)
+            ]
             if over:
                 fail = f"contact multiplier at knot {over[0]} above omega w_k: the penalised problem penetrates there"
         goal_err = waypoint_error(self.waypoints, traj.X)
@@ -528,18 +555,36 @@ class Shooter:
         return float((traj.gmax - margins[None]).max(initial=-np.inf)) if margins.size else -np.inf
 
     def _report(self, ok, message, it, norm, z, z_start, traj, goal_err, worst, start) -> ShootingReport:
-        contacts = [Contact(c.knot, c.penalty, float(z[self._contact_cols[(c.knot, c.penalty)]])) for c in self.contacts]
+        contacts = [
+            Contact(c.knot, c.penalty, float(z[self._contact_cols[(c.knot, c.penalty)]])) for c in self.contacts
+        ]
         return ShootingReport(
-            success=ok, message=message, newton_iterations=it, residual=float(norm),
-            costate0=z[: self.N].copy(), costate0_from_duals=z_start[: self.N].copy(),
-            jumps=[z[s].copy() for s in self._nu_slices], contacts=contacts,
-            continuous_cost=float(traj.cost), goal_error=goal_err, worst_violation=worst,
-            states=traj.X, controls=traj.U_mean, costates=traj.P, wall_time=time.perf_counter() - start,
+            success=ok,
+            message=message,
+            newton_iterations=it,
+            residual=float(norm),
+            costate0=z[: self.N].copy(),
+            costate0_from_duals=z_start[: self.N].copy(),
+            jumps=[z[s].copy() for s in self._nu_slices],
+            contacts=contacts,
+            continuous_cost=float(traj.cost),
+            goal_error=goal_err,
+            worst_violation=worst,
+            states=traj.X,
+            controls=traj.U_mean,
+            costates=traj.P,
+            wall_time=time.perf_counter() - start,
         )
 
 
-def shoot(problem: Problem, duals: Duals, X: np.ndarray, omega: float,
-          params: Optional[ShootingParameters] = None, U: Optional[np.ndarray] = None) -> ShootingReport:
+def shoot(
+    problem: Problem,
+    duals: Duals,
+    X: np.ndarray,
+    omega: float,
+    params: Optional[ShootingParameters] = None,
+    U: Optional[np.ndarray] = None,
+) -> ShootingReport:
     """One shooting attempt warm-started from the duals of the LEOCP solved at iterate (X, U)."""
     params = params if params is not None else ShootingParameters()
     p0, jumps, contacts = costate_from_duals(problem, duals, X, omega, params.contact_band)

@@ -91,8 +91,9 @@ def build_simulation_diagram(system: EmbeddedSystem, robot=None, meshcat=None) -
         if meshcat is not None:
             from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 
-            visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
-                                                        MeshcatVisualizerParams(role=Role.kIllustration))
+            visualizer = MeshcatVisualizer.AddToBuilder(
+                builder, scene_graph, meshcat, MeshcatVisualizerParams(role=Role.kIllustration)
+            )
     return SimulationDiagram(builder.Build(), dynamics, plant, scene_graph, visualizer, meshcat)
 
 
@@ -136,7 +137,11 @@ def simulate(
         x = dyn_context.get_continuous_state_vector().CopyToVector()
         d = None
         if sg_context is not None:
-            pairs = sim.scene_graph.get_query_output_port().Eval(sg_context).ComputeSignedDistancePairwiseClosestPoints(distance_cutoff)
+            pairs = (
+                sim.scene_graph.get_query_output_port()
+                .Eval(sg_context)
+                .ComputeSignedDistancePairwiseClosestPoints(distance_cutoff)
+            )
             d = min((p.distance for p in pairs), default=distance_cutoff)
         return x, d
 

@@ -23,8 +23,9 @@ BatchDynamicsFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 BatchJacobianFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 BatchInputMatrixFn = Callable[[np.ndarray], np.ndarray]
 BatchWeightedHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-Gauss2ResidualFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-                            tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+Gauss2ResidualFn = Callable[
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+]
 Gauss2ResidualHessianFn = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 ResidualFn = Callable[[np.ndarray], np.ndarray]
 
@@ -120,8 +121,9 @@ class EmbeddedSystem:
             return np.asarray(self.batch_jacobian(X, U0)[1], dtype=float)
         return self.autodiff_jacobians(X, U0)[2]
 
-    def weighted_hessians(self, X: np.ndarray, U: np.ndarray, C: np.ndarray, eps: float = 1e-6
-                          ) -> tuple[np.ndarray, np.ndarray]:
+    def weighted_hessians(
+        self, X: np.ndarray, U: np.ndarray, C: np.ndarray, eps: float = 1e-6
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(d^2 (c_k'F) / dx^2 (K, N, N), d^2 (c_k'F) / du dx (K, m, N)) at each row of (X, U):
         analytic when given, else central differences of the Jacobians (step ``eps``)."""
         if self.batch_weighted_hessian is not None:

@@ -75,7 +75,11 @@ class TrustRegionState:
             # that did not bind returns the same candidate, and the rejection is repeated
             ball = params.trust_region != "quadratic"  # there Delta is a weight, not a radius
             self.delta = params.beta_fail * (min(self.delta, step_sq) if ball else self.delta)
-            note = f"rho {rho:.3g} > rho1: Delta shrunk" if rho > params.rho1 else "back to the previous iterate: Delta shrunk"
+            note = (
+                f"rho {rho:.3g} > rho1: Delta shrunk"
+                if rho > params.rho1
+                else "back to the previous iterate: Delta shrunk"
+            )
             if trust_region_violated:
                 # capped: past omega_max the subproblem only gets ill-conditioned
                 self.tr_weight = min(self.tr_weight * params.gamma_fail, params.omega_max)

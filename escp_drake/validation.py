@@ -56,7 +56,8 @@ class ValidationReport:
         sd = "n/a" if self.min_signed_distance is None else f"{self.min_signed_distance:.4f} m (>= 0)"
         lines = [
             f"validation        {'passed' if self.passed else 'FAILED: ' + '; '.join(self.failures)}",
-            f"  knot deviation  {self.knot_deviation:.3e} (tolerance {self.knot_tolerance:.1e}), at the end {self.final_deviation:.3e}",
+            f"  knot deviation  {self.knot_deviation:.3e} (tolerance {self.knot_tolerance:.1e}), "
+            f"at the end {self.final_deviation:.3e}",
             f"  goal error      {self.goal_error:.3e} (tolerance {self.goal_tolerance:.1e})",
             f"  manifold error  {self.sim_manifold_error:.3e} (tolerance {self.manifold_tolerance:.0e}), simulated",
             f"  min signed dist {sd}, simulated, {len(self.trajectory.times)} samples",
@@ -91,8 +92,9 @@ def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.nda
     return cost
 
 
-def validate(problem: Problem, result: ScpResult, robot=None, substeps: int = 4, meshcat=None,
-             record: bool = False) -> ValidationReport:
+def validate(
+    problem: Problem, result: ScpResult, robot=None, substeps: int = 4, meshcat=None, record: bool = False
+) -> ValidationReport:
     """Replay ``result.controls`` from x0 in the Simulator diagram and check the figures above."""
     start = time.perf_counter()
     sim = build_simulation_diagram(problem.system, robot, meshcat)
@@ -106,16 +108,28 @@ def validate(problem: Problem, result: ScpResult, robot=None, substeps: int = 4,
     tol = knot_tolerance(problem, result.states, result.controls)
     sim_cost = simulated_cost(problem, traj, result.controls)
     report = ValidationReport(
-        knot_deviation=float(dev.max()), final_deviation=float(dev[-1]), goal_error=goal_err,
-        sim_manifold_error=problem.system.manifold_error(traj.states), min_signed_distance=traj.min_signed_distance,
-        cost=result.cost, sim_cost=sim_cost, knot_tolerance=tol, goal_tolerance=tol * goal_gain,
-        manifold_tolerance=1e-8, cost_tolerance=1e-3, wall_time=0.0, trajectory=traj)
+        knot_deviation=float(dev.max()),
+        final_deviation=float(dev[-1]),
+        goal_error=goal_err,
+        sim_manifold_error=problem.system.manifold_error(traj.states),
+        min_signed_distance=traj.min_signed_distance,
+        cost=result.cost,
+        sim_cost=sim_cost,
+        knot_tolerance=tol,
+        goal_tolerance=tol * goal_gain,
+        manifold_tolerance=1e-8,
+        cost_tolerance=1e-3,
+        wall_time=0.0,
+        trajectory=traj,
+    )
     if report.knot_deviation > report.knot_tolerance:
         report.failures.append(f"knot deviation {report.knot_deviation:.2e} > {report.knot_tolerance:.1e}")
     if report.goal_error > report.goal_tolerance:
         report.failures.append(f"goal error {report.goal_error:.2e} > {report.goal_tolerance:.1e}")
     if not report.sim_manifold_error <= report.manifold_tolerance:
-        report.failures.append(f"simulated manifold error {report.sim_manifold_error:.2e} > {report.manifold_tolerance:.0e}")
+        report.failures.append(
+            f"simulated manifold error {report.sim_manifold_error:.2e} > {report.manifold_tolerance:.0e}"
+        )
     if report.min_signed_distance is not None and report.min_signed_distance < 0.0:
         report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0")
     if abs(sim_cost - result.cost) > report.cost_tolerance * max(1.0, abs(result.cost)):

@@ -73,15 +73,19 @@ def write_plots(result: ScpResult, directory: os.PathLike, name: str = "solution
     hist = result.history
     it = [r.iteration for r in hist]
     fig, axes = plt.subplots(2, 2, figsize=(10, 7))
-    series = [("cost (true, without penalty)", [r.cost for r in hist], False),
-              ("trust region Delta", [r.delta for r in hist], True),
-              ("penalty weight omega", [r.omega for r in hist], True),
-              ("manifold error max|E(x)|", [max(r.manifold_error, 1e-17) for r in hist], True)]
+    series = [
+        ("cost (true, without penalty)", [r.cost for r in hist], False),
+        ("trust region Delta", [r.delta for r in hist], True),
+        ("penalty weight omega", [r.omega for r in hist], True),
+        ("manifold error max|E(x)|", [max(r.manifold_error, 1e-17) for r in hist], True),
+    ]
     for ax, (title, ys, log) in zip(axes.flat, series):
         acc = [r.accepted for r in hist]
         ax.plot(it, ys, "-", color="0.6", lw=1)
         ax.plot([i for i, a in zip(it, acc) if a], [y for y, a in zip(ys, acc) if a], "o", ms=3, label="accepted")
-        ax.plot([i for i, a in zip(it, acc) if not a], [y for y, a in zip(ys, acc) if not a], "x", ms=4, label="rejected")
+        ax.plot(
+            [i for i, a in zip(it, acc) if not a], [y for y, a in zip(ys, acc) if not a], "x", ms=4, label="rejected"
+        )
         if log:
             ax.set_yscale("log")
         ax.set_title(title)

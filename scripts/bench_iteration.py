@@ -64,13 +64,19 @@ def main() -> None:
     seeds = list(range(args.seeds))
     configs = CONFIGS[:1] if args.quick else CONFIGS
     print(f"{len(seeds)} seeded solves per configuration; times are medians over all iterations (ms)")
-    print(f"{'configuration':42s} {'linearize':>9s} {'constr':>7s} {'update':>7s} {'solve':>7s} {'outside':>8s} "
-          f"{'iters':>6s} {'wall s':>7s} {'dyn err':>8s} {'man err':>8s}  status")
+    print(
+        f"{'configuration':42s} {'linearize':>9s} {'constr':>7s} {'update':>7s} {'solve':>7s} {'outside':>8s} "
+        f"{'iters':>6s} {'wall s':>7s} {'dyn err':>8s} {'man err':>8s}  status"
+    )
     for name, make, pkw, prm in configs:
         med, outside, iters, walls, dyn, man, st = run(make, pkw, prm, seeds)
-        print(f"{name:42s} {med['linearize']:9.2f} {med['constraints']:7.2f} {med['update']:7.2f} {med['solve']:7.2f} "
-              f"{outside:8.2f} {np.median(iters):6.1f} {np.median(walls):7.3f} {np.median(dyn):8.1e} {np.median(man):8.1e}  "
-              f"{sum(s == 'converged' for s in st)}/{len(st)} converged", flush=True)
+        print(
+            f"{name:42s} {med['linearize']:9.2f} {med['constraints']:7.2f} {med['update']:7.2f} {med['solve']:7.2f} "
+            f"{outside:8.2f} {np.median(iters):6.1f} {np.median(walls):7.3f} "
+            f"{np.median(dyn):8.1e} {np.median(man):8.1e}  "
+            f"{sum(s == 'converged' for s in st)}/{len(st)} converged",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -33,13 +33,18 @@ def main() -> None:
         coarse.append(result.coarse.iterations if result.coarse is not None else 0)
         walls.append(result.wall_time)
     wall, its = sum(walls), sum(iterations)
-    print(f"{args.robot}, {args.instances} instances: wall {wall:.2f} s in all, median {np.median(walls):.3f} s, "
-          f"mean SCP iterations {np.mean(iterations):.1f} (and {np.mean(coarse):.1f} on the coarse grid)")
+    print(
+        f"{args.robot}, {args.instances} instances: wall {wall:.2f} s in all, median {np.median(walls):.3f} s, "
+        f"mean SCP iterations {np.mean(iterations):.1f} (and {np.mean(coarse):.1f} on the coarse grid)"
+    )
     for phase, seconds in totals.items():
         per = "" if phase in ("newton", "shooting", "coarse") else f"  ({1e3 * seconds / its:.1f} ms per SCP iteration)"
         print(f"  {phase:12s} {seconds:7.2f} s  {100 * seconds / wall:5.1f} %{per}")
     rest = wall - sum(totals.values())
-    print(f"  {'elsewhere':12s} {rest:7.2f} s  {100 * rest / wall:5.1f} %  (evaluations for the result, duals, bookkeeping)")
+    print(
+        f"  {'elsewhere':12s} {rest:7.2f} s  {100 * rest / wall:5.1f} %  "
+        "(evaluations for the result, duals, bookkeeping)"
+    )
 
 
 if __name__ == "__main__":

@@ -41,12 +41,19 @@ def bench_solve(name: str, make, repeats: int) -> None:
     phases = r.phase_times()
     total = sum(phases.values())
     pen = problem.penalties[0]
-    print(f"{name}: status {r.status.value}, {r.iterations} iterations, median wall {np.median(walls):.3f} s "
-          f"(min {min(walls):.3f}, max {max(walls):.3f}, {repeats} runs); cost {r.cost:.5g}; "
-          f"dynamics error {r.dynamics_error:.1e}; manifold error {r.manifold_error:.1e}; "
-          f"min signed distance {pen.min_distance(r.states):.4f} m")
-    print("    per phase (one solve): " + ", ".join(
-        f"{k} {v * 1e3:.1f} ms ({100 * v / total:.0f} %, {v / r.iterations * 1e3:.2f} ms/iteration)" for k, v in phases.items()))
+    print(
+        f"{name}: status {r.status.value}, {r.iterations} iterations, median wall {np.median(walls):.3f} s "
+        f"(min {min(walls):.3f}, max {max(walls):.3f}, {repeats} runs); cost {r.cost:.5g}; "
+        f"dynamics error {r.dynamics_error:.1e}; manifold error {r.manifold_error:.1e}; "
+        f"min signed distance {pen.min_distance(r.states):.4f} m"
+    )
+    print(
+        "    per phase (one solve): "
+        + ", ".join(
+            f"{k} {v * 1e3:.1f} ms ({100 * v / total:.0f} %, {v / r.iterations * 1e3:.2f} ms/iteration)"
+            for k, v in phases.items()
+        )
+    )
 
 
 def main() -> None:
@@ -63,8 +70,11 @@ def main() -> None:
     bench_solve("arm, table_shelves, seed 1", lambda: arm_problem(seed=1, arm=arm)[0], args.repeats)
     bench_solve("spacecraft, iss_module, seed 1", lambda: spacecraft_problem(seed=1)[0], args.repeats)
     if SHARED_ISS.exists():
-        bench_solve("spacecraft, shared iss_corner, seed 2", lambda: spacecraft_problem(scene=str(SHARED_ISS), seed=2)[0],
-                    max(3, args.repeats // 2))
+        bench_solve(
+            "spacecraft, shared iss_corner, seed 2",
+            lambda: spacecraft_problem(scene=str(SHARED_ISS), seed=2)[0],
+            max(3, args.repeats // 2),
+        )
 
 
 if __name__ == "__main__":

@@ -52,26 +52,43 @@ def main() -> int:
 
     t = time.perf_counter()
     r = cli("bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(tmp / "F" / "sub"))
-    probe("1 bench --out through a file", f"exit {r.returncode} in {time.perf_counter() - t:.1f} s: {last_line(r.stderr)}",
-          r.returncode == 2 and time.perf_counter() - t < 10)
+    probe(
+        "1 bench --out through a file",
+        f"exit {r.returncode} in {time.perf_counter() - t:.1f} s: {last_line(r.stderr)}",
+        r.returncode == 2 and time.perf_counter() - t < 10,
+    )
 
     out = tmp / "sigint"
-    p = subprocess.Popen(CLI + ["bench", "spacecraft", "--trials", "8", "--methods", "escp", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        CLI + ["bench", "spacecraft", "--trials", "8", "--methods", "escp", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     while lines(out / "results.jsonl") < 3 and p.poll() is None:
         time.sleep(0.2)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     kept = lines(out / "results.jsonl")
-    probe("2 SIGINT at 3 of 8 trials", f"exit {p.returncode}, {kept} trials kept, summary {'written' if (out / 'summary.md').exists() else 'missing'}",
-          p.returncode == 130 and kept >= 3 and (out / "summary.md").exists())
+    probe(
+        "2 SIGINT at 3 of 8 trials",
+        f"exit {p.returncode}, {kept} trials kept, summary {'written' if (out / 'summary.md').exists() else 'missing'}",
+        p.returncode == 130 and kept >= 3 and (out / "summary.md").exists(),
+    )
     r = cli("bench", "spacecraft", "--trials", "8", "--methods", "escp", "--out", str(out), "--resume")
-    probe("2b --resume after it", f"exit {r.returncode}, {lines(out / 'results.jsonl')} trials in all",
-          r.returncode == 0 and lines(out / "results.jsonl") == 8)
+    probe(
+        "2b --resume after it",
+        f"exit {r.returncode}, {lines(out / 'results.jsonl')} trials in all",
+        r.returncode == 0 and lines(out / "results.jsonl") == 8,
+    )
 
     out = tmp / "kill"
-    p = subprocess.Popen(CLI + ["bench", "spacecraft", "--trials", "4", "--methods", "escp", "--jobs", "2", "--out", str(out)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        CLI + ["bench", "spacecraft", "--trials", "4", "--methods", "escp", "--jobs", "2", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     child = []
     while not child and p.poll() is None:
         child = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
@@ -81,67 +98,114 @@ def main() -> int:
     p.communicate(timeout=300)
     records = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else []
     crashed = [x for x in records if x["status"] == "crashed"]
-    probe("3 kill -9 of a trial's process (--jobs 2)", f"exit {p.returncode}, {len(records)} records, crashed: "
-          f"{crashed[0]['message'] if crashed else 'none'}", p.returncode == 0 and len(records) == 4 and len(crashed) == 1)
-    probe("4 the killed trial's record", f"status {crashed[0]['status'] if crashed else '-'}, time "
-          f"{crashed[0]['solve_time_s'] if crashed else '-'}", bool(crashed) and crashed[0]["solve_time_s"] is None)
+    probe(
+        "3 kill -9 of a trial's process (--jobs 2)",
+        f"exit {p.returncode}, {len(records)} records, crashed: {crashed[0]['message'] if crashed else 'none'}",
+        p.returncode == 0 and len(records) == 4 and len(crashed) == 1,
+    )
+    probe(
+        "4 the killed trial's record",
+        f"status {crashed[0]['status'] if crashed else '-'}, time {crashed[0]['solve_time_s'] if crashed else '-'}",
+        bool(crashed) and crashed[0]["solve_time_s"] is None,
+    )
 
     out = tmp / "twice"
     cli("bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", str(out))
     r = cli("bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", str(out))
     probe("5 two runs into one --out", f"second: exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2)
 
-    r = api("import numpy as np, escp_drake as ed\n"
-            "s = ed.EmbeddedSystem('s', 3, 1, lambda x, u: np.array([u[0]]), lambda X: np.zeros(np.shape(X)[:-1] + (0,)), ed.ControlSet(dim=1))\n"
-            "ed.Problem(s, 1.0, 5, np.zeros(3), [ed.PointwiseConstraint(1.0, matrix=np.eye(3), offset=np.ones(3))])")
+    r = api(
+        "import numpy as np, escp_drake as ed\n"
+        "s = ed.EmbeddedSystem('s', 3, 1, lambda x, u: np.array([u[0]]), "
+        "lambda X: np.zeros(np.shape(X)[:-1] + (0,)), ed.ControlSet(dim=1))\n"
+        "ed.Problem(s, 1.0, 5, np.zeros(3), [ed.PointwiseConstraint(1.0, matrix=np.eye(3), offset=np.ones(3))])"
+    )
     probe("6 dynamics of length 1 for N = 3", last_line(r.stderr), "expected (3,)" in r.stderr)
-    r = api("import numpy as np\nfrom escp_drake.systems.unicycle import unicycle_problem, pose\n"
-            "unicycle_problem(pose(0, 0, 0), pose(2, 0, 0), num_knots=10, initial_guess=(np.full((10, 4), 5.0), np.zeros((9, 2))))")
+    r = api(
+        "import numpy as np\nfrom escp_drake.systems.unicycle import unicycle_problem, pose\n"
+        "unicycle_problem(pose(0, 0, 0), pose(2, 0, 0), num_knots=10, "
+        "initial_guess=(np.full((10, 4), 5.0), np.zeros((9, 2))))"
+    )
     probe("7 a guess of all 5.0", last_line(r.stderr), "knot 0 is off the manifold" in r.stderr)
-    r = api("import numpy as np\nfrom escp_drake import GustoSolver, solve\nfrom escp_drake.benchmark.harness import make_instance\n"
-            "p = make_instance('spacecraft', 3).problem; free = solve(p); s = GustoSolver(p); k = p.num_knots // 2\n"
-            "b = free.states[k, 2] - 0.1; s.prog.AddBoundingBoxConstraint(-np.inf, b, s.builder.X[k, 2])\n"
-            "r = s.solve(); print(r.status.value, r.states[k, 2] <= b + 1e-7, 'terms added by the user' in r.message)")
+    r = api(
+        "import numpy as np\nfrom escp_drake import GustoSolver, solve\n"
+        "from escp_drake.benchmark.harness import make_instance\n"
+        "p = make_instance('spacecraft', 3).problem; free = solve(p); s = GustoSolver(p); k = p.num_knots // 2\n"
+        "b = free.states[k, 2] - 0.1; s.prog.AddBoundingBoxConstraint(-np.inf, b, s.builder.X[k, 2])\n"
+        "r = s.solve(); print(r.status.value, r.states[k, 2] <= b + 1e-7, 'terms added by the user' in r.message)"
+    )
     probe("8 a constraint added to GustoSolver.prog", r.stdout.strip()[:120], r.stdout.strip() == "converged True True")
 
     r = cli("demo", "torus", "--solver", "osqp")
     probe("9 demo torus --solver osqp", f"exit {r.returncode}", r.returncode == 0)
     r = cli("demo", "spacecraft", "--solver", "osqp")
-    probe("9b demo spacecraft --solver osqp (balls in U)", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2)
+    probe(
+        "9b demo spacecraft --solver osqp (balls in U)",
+        f"exit {r.returncode}: {last_line(r.stderr)}",
+        r.returncode == 2,
+    )
 
     for m in ("", ","):
         r = cli("bench", "spacecraft", "--methods", m, "--out", str(tmp / "m"))
-        probe(f"10 --methods {m!r}", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2 and "Traceback" not in r.stderr)
+        probe(
+            f"10 --methods {m!r}",
+            f"exit {r.returncode}: {last_line(r.stderr)}",
+            r.returncode == 2 and "Traceback" not in r.stderr,
+        )
 
     listed = tmp / "list.json"
     listed.write_text("[1, 2]")
     (tmp / "x.json").mkdir()
     closed = tmp / "closed.json"
     closed.write_text(json.dumps({"obstacle_spheres": [{"center": [0, 0, 0.5], "radius": 3.0}]}))
-    for name, path in (("a list at the top", listed), ("a folder x.json", tmp / "x.json"), ("no free configuration", closed)):
+    for name, path in (
+        ("a list at the top", listed),
+        ("a folder x.json", tmp / "x.json"),
+        ("no free configuration", closed),
+    ):
         r = cli("demo", "manipulator", "--scene", str(path))
-        probe(f"11 scene: {name}", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2 and "Traceback" not in r.stderr)
+        probe(
+            f"11 scene: {name}",
+            f"exit {r.returncode}: {last_line(r.stderr)}",
+            r.returncode == 2 and "Traceback" not in r.stderr,
+        )
 
     for option in ("--html", "--plots"):
         t = time.perf_counter()
         r = cli("demo", "manipulator", option, str(tmp / "F" / "out"))
-        probe(f"12 demo {option} through a file", f"exit {r.returncode} in {time.perf_counter() - t:.1f} s",
-              r.returncode == 2 and "Traceback" not in r.stderr)
+        probe(
+            f"12 demo {option} through a file",
+            f"exit {r.returncode} in {time.perf_counter() - t:.1f} s",
+            r.returncode == 2 and "Traceback" not in r.stderr,
+        )
 
     for args in (("--time-limit", "0"), ("--max-iterations", "0"), ("--scene", "nowhere"), ("--seed", "-1")):
         r = cli("bench", "spacecraft", "--methods", "escp", "--out", str(tmp / "b"), *args)
         probe(f"13 bench {' '.join(args)}", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2)
 
-    for kw in ("time_limit=True", "trust_region_tolerance=True", "verbose='yes'", "rho0='a'", "beta_fail='0.5'", "time_limit='1'"):
+    for kw in (
+        "time_limit=True",
+        "trust_region_tolerance=True",
+        "verbose='yes'",
+        "rho0='a'",
+        "beta_fail='0.5'",
+        "time_limit='1'",
+    ):
         r = api(f"from escp_drake import GustoParameters\nGustoParameters({kw})")
-        probe(f"14 GustoParameters({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr)
+        probe(
+            f"14 GustoParameters({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr
+        )
 
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"
-        subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)], check=True)
+        subprocess.run(
+            [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheels), str(ROOT)], check=True
+        )
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
         subprocess.run([str(venv / "bin" / "pip"), "install", "-q", *map(str, wheels.glob("*.whl"))], check=True)
-        r = subprocess.run([str(venv / "bin" / "escp-drake"), "demo"], capture_output=True, text=True, cwd="/", timeout=600)
+        r = subprocess.run(
+            [str(venv / "bin" / "escp-drake"), "demo"], capture_output=True, text=True, cwd="/", timeout=600
+        )
         probe("15 escp-drake demo from a wheel, in /", f"exit {r.returncode}", r.returncode == 0)
 
     defects = sum(not ok for _, _, ok in rows)

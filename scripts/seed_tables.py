@@ -22,12 +22,14 @@ def main(argv: list[str]) -> int:
     if "--method" in argv:
         i = argv.index("--method")
         method = argv[i + 1]
-        argv = argv[:i] + argv[i + 2:]
+        argv = argv[:i] + argv[i + 2 :]
     if not argv:
         print(__doc__, file=sys.stderr)
         return 2
-    print("| robot | guess | seed | success | false successes | manifold error (median) | wall time median / p90 (s) "
-          "| fine iterations (mean) |")
+    print(
+        "| robot | guess | seed | success | false successes | manifold error (median) | wall time median / p90 (s) "
+        "| fine iterations (mean) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for folder in map(Path, argv):
         settings = json.loads((folder / "settings.json").read_text())
@@ -36,10 +38,12 @@ def main(argv: list[str]) -> int:
         if v is None:
             continue
         guess = settings.get("init") or ("straight" if settings["robot"] == "unicycle" else "roadmap")
-        print(f"| {settings['robot']} | {guess} | {settings['seed']} | {v['successes']}/{v['trials']} | "
-              f"{v.get('false_successes', 0)} | {_fmt(v['manifold_error']['median'], '.1e')} | "
-              f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
-              f"{_fmt(v['iterations']['mean'], '.1f')} |")
+        print(
+            f"| {settings['robot']} | {guess} | {settings['seed']} | {v['successes']}/{v['trials']} | "
+            f"{v.get('false_successes', 0)} | {_fmt(v['manifold_error']['median'], '.1e')} | "
+            f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
+            f"{_fmt(v['iterations']['mean'], '.1f')} |"
+        )
     return 0
 
 

@@ -14,8 +14,15 @@ def torus_problem(n=3, K=40, T=10.0, seed=0, **kwargs):
     system = kwargs.pop("system", torus_kinematics(n))
     s = np.linspace(0.0, 1.0, K)[:, None]
     guess = (torus_embed(q0 + s * (qf - q0)), np.zeros((K - 1, n)))
-    problem = Problem(system, T, K, torus_embed(q0), [linear_constraint(T, torus_rows(qf, 2 * n))],
-                      initial_guess=kwargs.pop("initial_guess", guess), **kwargs)
+    problem = Problem(
+        system,
+        T,
+        K,
+        torus_embed(q0),
+        [linear_constraint(T, torus_rows(qf, 2 * n))],
+        initial_guess=kwargs.pop("initial_guess", guess),
+        **kwargs,
+    )
     return problem, q0, qf
 
 

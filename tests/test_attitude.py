@@ -101,7 +101,9 @@ def test_mrp_chart_flow_is_the_quaternion_flow():
     x0 = np.concatenate([rng.standard_normal(6), q0 / np.linalg.norm(q0), 0.3 * rng.standard_normal(3)])
     u = lambda t: np.array([0.1 * np.sin(t), 0.2, -0.1, 0.01 * np.cos(t), 0.02, -0.01])
     xq = solve_ivp(lambda t, x: fq.dynamics(x, u(t)), (0, 5), x0, rtol=1e-12, atol=1e-12).y[:, -1]
-    ym = solve_ivp(lambda t, y: fm.dynamics(y, u(t)), (0, 5), to_mrp_states(x0[None])[0], rtol=1e-12, atol=1e-12).y[:, -1]
+    ym = solve_ivp(lambda t, y: fm.dynamics(y, u(t)), (0, 5), to_mrp_states(x0[None])[0], rtol=1e-12, atol=1e-12).y[
+        :, -1
+    ]
     back = to_quaternion_states(ym[None])[0]
     assert min(np.abs(xq[6:10] - back[6:10]).max(), np.abs(xq[6:10] + back[6:10]).max()) < 1e-9
     assert np.abs(np.delete(xq - back, range(6, 10))).max() < 1e-9

@@ -4,8 +4,19 @@ a failing subproblem or an exhausted budget ends the solve with a status and the
 import numpy as np
 import pytest
 
-from escp_drake import (Ball, ControlSet, Cost, GustoParameters, GustoSolver, PointwiseConstraint, Problem,
-                        Status, linear_constraint, solve, torus_rows)
+from escp_drake import (
+    Ball,
+    ControlSet,
+    Cost,
+    GustoParameters,
+    GustoSolver,
+    PointwiseConstraint,
+    Problem,
+    Status,
+    linear_constraint,
+    solve,
+    torus_rows,
+)
 from escp_drake.manifolds import torus_embed
 from escp_drake.systems import torus_kinematics
 
@@ -36,17 +47,42 @@ def make(**over):
         (dict(num_knots=1), r"problem\.num_knots must be at least 2, got 1"),
         (dict(num_knots=3.5), r"problem\.num_knots must be an integer"),
         (dict(constraints=[]), r"problem\.constraints is empty"),
-        (dict(constraints=[linear_constraint(12.0, torus_rows(np.ones(N_J), 6))]), r"constraints\[0\]\.time = 12\.0 is outside \(0, T\]"),
-        (dict(constraints=[linear_constraint(0.0, torus_rows(np.ones(N_J), 6))]), r"constraints\[0\]\.time = 0\.0 is outside"),
-        (dict(constraints=[linear_constraint(6.0, torus_rows(np.ones(N_J), 6)), linear_constraint(4.0, torus_rows(np.ones(N_J), 6))]),
-         r"constraints\[1\]\.time = 4\.0 is not after the previous time 6\.0"),
-        (dict(constraints=[linear_constraint(4.5, torus_rows(np.ones(N_J), 6)), GOAL]), r"constraints\[0\]\.time = 4\.5 is not a knot time"),
-        (dict(constraints=[linear_constraint(10.0, torus_rows(np.ones(2), 4))]), r"constraints\[0\]\.matrix has 4 columns"),
+        (
+            dict(constraints=[linear_constraint(12.0, torus_rows(np.ones(N_J), 6))]),
+            r"constraints\[0\]\.time = 12\.0 is outside \(0, T\]",
+        ),
+        (
+            dict(constraints=[linear_constraint(0.0, torus_rows(np.ones(N_J), 6))]),
+            r"constraints\[0\]\.time = 0\.0 is outside",
+        ),
+        (
+            dict(
+                constraints=[
+                    linear_constraint(6.0, torus_rows(np.ones(N_J), 6)),
+                    linear_constraint(4.0, torus_rows(np.ones(N_J), 6)),
+                ]
+            ),
+            r"constraints\[1\]\.time = 4\.0 is not after the previous time 6\.0",
+        ),
+        (
+            dict(constraints=[linear_constraint(4.5, torus_rows(np.ones(N_J), 6)), GOAL]),
+            r"constraints\[0\]\.time = 4\.5 is not a knot time",
+        ),
+        (
+            dict(constraints=[linear_constraint(10.0, torus_rows(np.ones(2), 4))]),
+            r"constraints\[0\]\.matrix has 4 columns",
+        ),
         (dict(discretization="euler"), r"problem\.discretization must be one of .* got 'euler'"),
         (dict(cost=Cost(R=-np.eye(N_J))), r"cost\.R must be symmetric positive definite"),
         (dict(cost=Cost(R=np.eye(2))), r"cost\.R must have shape \(3, 3\)"),
-        (dict(initial_guess=(np.zeros((11, 6)), np.zeros((9, 3)))), r"initial_guess\[1\] \(controls\) must have shape \(10, 3\)"),
-        (dict(initial_guess=(np.full((11, 6), np.nan), np.zeros((10, 3)))), r"initial_guess\[0\] \(states\) contains a non-finite"),
+        (
+            dict(initial_guess=(np.zeros((11, 6)), np.zeros((9, 3)))),
+            r"initial_guess\[1\] \(controls\) must have shape \(10, 3\)",
+        ),
+        (
+            dict(initial_guess=(np.full((11, 6), np.nan), np.zeros((10, 3)))),
+            r"initial_guess\[0\] \(states\) contains a non-finite",
+        ),
     ],
 )
 def test_problem_errors_name_the_field(over, match):
@@ -57,7 +93,10 @@ def test_problem_errors_name_the_field(over, match):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(dim=2, lower=[0.0, 1.0], upper=[1.0, 0.0]), r"control_set is empty: lower\[1\] = 1\.0 > upper\[1\] = 0\.0"),
+        (
+            dict(dim=2, lower=[0.0, 1.0], upper=[1.0, 0.0]),
+            r"control_set is empty: lower\[1\] = 1\.0 > upper\[1\] = 0\.0",
+        ),
         (dict(dim=2, lower=[0.0, 0.0, 0.0]), r"control_set\.lower must have shape \(2,\)"),
         (dict(dim=2, upper=[np.nan, 1.0]), r"control_set\.upper contains NaN"),
         (dict(dim=0), r"control_set\.dim must be a positive integer"),
@@ -137,8 +176,14 @@ def test_time_limit_status():
 def test_non_finite_dynamics_at_the_guess_is_refused():
     from escp_drake import EmbeddedSystem
 
-    bad = EmbeddedSystem("bad", 2, 1, lambda x, u: np.array([np.log(x[0] - 2.0) * u[0], 0.0 * x[1]]),
-                         lambda X: np.zeros(np.shape(X)[:-1] + (0,)), ControlSet(dim=1))
+    bad = EmbeddedSystem(
+        "bad",
+        2,
+        1,
+        lambda x, u: np.array([np.log(x[0] - 2.0) * u[0], 0.0 * x[1]]),
+        lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+        ControlSet(dim=1),
+    )
     problem = Problem(bad, 1.0, 3, np.zeros(2), [PointwiseConstraint(1.0, matrix=np.eye(2), offset=np.ones(2))])
     with pytest.raises(ValueError, match=r"not finite at the initial guess"):
         solve(problem)

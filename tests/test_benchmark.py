@@ -76,8 +76,16 @@ def _easy_instance(discretization):
     p, _ = arm_problem(seed=5, arm=arm, require_collision=False, num_knots=40, discretization=discretization)
     assert p.penalties[0].min_distance(p.initial_guess[0]) > 0
     X, U = p.initial_guess
-    easy = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, penalties=p.penalties,
-                   initial_guess=(X, np.zeros_like(U)), discretization=p.discretization)
+    easy = Problem(
+        p.system,
+        p.horizon,
+        p.num_knots,
+        p.x0,
+        p.constraints,
+        penalties=p.penalties,
+        initial_guess=(X, np.zeros_like(U)),
+        discretization=p.discretization,
+    )
     return Instance("manipulator", 5, easy, arm, p.start_angles, p.goal_angles)
 
 
@@ -130,16 +138,33 @@ def test_scp_chart_on_the_spacecraft_validates_against_the_quaternion_simulator(
 def test_summary_compares_escp_instance_by_instance():
     """Synthetic records: 'slow' takes 3x escp's time on every trial but the first, where it takes
     half; 'cheap' is cheaper than escp on trial 2 only and fails on trial 3."""
+
     def rec(method, trial, t, cost, success=True):
-        return {"method": method, "trial": trial, "seed": trial, "status": "converged", "success": success,
-                "iterations": 1, "cost": cost, "sim_cost": cost, "dynamics_error": 0.0, "manifold_error": 0.0,
-                "sim_manifold_error": 0.0, "min_signed_distance": 0.1, "goal_error": 0.0, "solve_time_s": t}
+        return {
+            "method": method,
+            "trial": trial,
+            "seed": trial,
+            "status": "converged",
+            "success": success,
+            "iterations": 1,
+            "cost": cost,
+            "sim_cost": cost,
+            "dynamics_error": 0.0,
+            "manifold_error": 0.0,
+            "sim_manifold_error": 0.0,
+            "min_signed_distance": 0.1,
+            "goal_error": 0.0,
+            "solve_time_s": t,
+        }
 
     records = []
     for t in range(5):
         e = 0.1 * (t + 1)
-        records += [rec("escp", t, e, 1.0), rec("slow", t, 0.5 * e if t == 0 else 3.0 * e, 1.0),
-                    rec("cheap", t, e, 0.9 if t == 2 else 1.1, success=t != 3)]
+        records += [
+            rec("escp", t, e, 1.0),
+            rec("slow", t, 0.5 * e if t == 0 else 3.0 * e, 1.0),
+            rec("cheap", t, e, 0.9 if t == 2 else 1.1, success=t != 3),
+        ]
     # a trial that raised has no time and no cost: it is left out of the comparisons
     records.append(dict(rec("raised", 0, None, None, success=False), status="error"))
     records += [rec("raised", t, 0.2 * (t + 1), 1.0) for t in range(1, 5)]
@@ -151,6 +176,7 @@ def test_summary_compares_escp_instance_by_instance():
     assert s["escp_cost_vs"]["cheap"] == {"both_solved": 4, "escp_cost_not_higher": 3}
     assert s["escp_cost_lowest"] == {"escp_solved": 5, "lowest": 4}
     from escp_drake.benchmark.harness import summary_markdown
+
     md = summary_markdown(s, "spacecraft", "test")
     assert "- slow: escp's cost not higher on 5 of 5; time 3.000 x escp's (median), escp faster on 4 of 5" in md
     assert "lowest of all methods' (to 1e-6) on 4 of the 5 instances" in md

@@ -6,7 +6,14 @@ from escp_drake.cli import main
 def test_demo_prints_the_summary(capsys):
     assert main(["demo", "double-integrator"]) == 0
     out = capsys.readouterr().out
-    for field in ("status            converged", "iterations", "cost", "dynamics error", "manifold error", "solve time"):
+    for field in (
+        "status            converged",
+        "iterations",
+        "cost",
+        "dynamics error",
+        "manifold error",
+        "solve time",
+    ):
         assert field in out
 
 

@@ -81,9 +81,19 @@ def test_deferred_duals_are_those_of_their_solve_after_the_program_changed():
     U = sol.U + 0.05 * rng.standard_normal(sol.U.shape)
     solver_lin = b._lin
     from escp_drake import discretization
-    lin = type(solver_lin)(X, U, discretization.linearize(problem.system, problem.discretization, X, U, problem.steps),
-                           solver_lin.constraint_values, solver_lin.constraint_jacobians, solver_lin.penalty_values,
-                           solver_lin.penalty_jacobians, solver_lin.state_cost_grad, solver_lin.f0u, solver_lin.f0u_jac)
+
+    lin = type(solver_lin)(
+        X,
+        U,
+        discretization.linearize(problem.system, problem.discretization, X, U, problem.steps),
+        solver_lin.constraint_values,
+        solver_lin.constraint_jacobians,
+        solver_lin.penalty_values,
+        solver_lin.penalty_jacobians,
+        solver_lin.state_cost_grad,
+        solver_lin.f0u,
+        solver_lin.f0u_jac,
+    )
     b.dynamics_rows._pattern_A[:] = False  # force the dynamics binding to be removed and re-added
     b.update(lin, 1.0, 10.0, 10.0)
     assert b.dynamics_rows.changed

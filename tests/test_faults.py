@@ -35,7 +35,9 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
 def test_an_unwritable_out_is_refused_before_the_first_trial(tmp_path, capsys):
     (tmp_path / "F").write_text("a file")
     start = time.perf_counter()
-    assert main(["bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(tmp_path / "F" / "sub")]) == 2
+    assert (
+        main(["bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(tmp_path / "F" / "sub")]) == 2
+    )
     assert "--out" in capsys.readouterr().err
     assert time.perf_counter() - start < 5.0  # no trial ran
 
@@ -49,7 +51,10 @@ def test_a_second_run_into_the_same_out_is_refused_unless_resumed_or_overwritten
     assert _lines(Path(out) / "results.jsonl") == 1
     assert main(["bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", out, "--resume"]) == 0
     assert _lines(Path(out) / "results.jsonl") == 2  # the finished trial kept, one more run
-    assert main(["bench", "spacecraft", "--trials", "2", "--seed", "3", "--methods", "escp", "--out", out, "--resume"]) == 2
+    assert (
+        main(["bench", "spacecraft", "--trials", "2", "--seed", "3", "--methods", "escp", "--out", out, "--resume"])
+        == 2
+    )
 
 
 def test_sigint_keeps_the_finished_trials_and_resume_completes_the_run(tmp_path):
@@ -77,6 +82,7 @@ def test_a_killed_trial_is_recorded_as_crashed_and_the_run_goes_on(tmp_path):
     def children():
         r = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
         return [int(p) for p in r.stdout.split()]
+
     _wait_for(lambda: bool(children()))
     os.kill(children()[0], signal.SIGKILL)
     _, stderr = proc.communicate(timeout=300)
@@ -94,8 +100,17 @@ def test_no_method_is_exit_2(tmp_path, capsys, methods):
     assert "--methods" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("args", [["--time-limit", "0"], ["--max-iterations", "0"], ["--seed", "-1"],
-                                  ["--scene", "nowhere"], ["--trials", "0"], ["--jobs", "0"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--time-limit", "0"],
+        ["--max-iterations", "0"],
+        ["--seed", "-1"],
+        ["--scene", "nowhere"],
+        ["--trials", "0"],
+        ["--jobs", "0"],
+    ],
+)
 def test_bench_arguments_are_checked_before_the_first_trial(tmp_path, capsys, args):
     start = time.perf_counter()
     assert main(["bench", "spacecraft", "--methods", "escp", "--out", str(tmp_path / "b")] + args) == 2
@@ -147,8 +162,9 @@ def test_the_shooting_option_runs(capsys, example):
 
 
 def test_a_dynamics_of_the_wrong_length_is_refused_when_the_problem_is_made():
-    system = ed.EmbeddedSystem("short", 3, 1, lambda x, u: np.array([u[0]]), lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
-                               ed.ControlSet(dim=1))
+    system = ed.EmbeddedSystem(
+        "short", 3, 1, lambda x, u: np.array([u[0]]), lambda X: np.zeros(np.shape(X)[:-1] + (0,)), ed.ControlSet(dim=1)
+    )
     with pytest.raises(ValueError, match=r"returned shape \(1,\), expected \(3,\)"):
         ed.Problem(system, 1.0, 5, np.zeros(3), [ed.PointwiseConstraint(1.0, matrix=np.eye(3), offset=np.ones(3))])
 
@@ -157,13 +173,24 @@ def test_a_guess_off_the_manifold_is_refused_naming_its_first_knot():
     from escp_drake.systems.unicycle import pose, unicycle_problem
 
     with pytest.raises(ValueError, match=r"knot 0 is off the manifold"):
-        unicycle_problem(pose(0, 0, 0), pose(2, 0, 0), num_knots=10, initial_guess=(np.full((10, 4), 5.0), np.zeros((9, 2))))
+        unicycle_problem(
+            pose(0, 0, 0), pose(2, 0, 0), num_knots=10, initial_guess=(np.full((10, 4), 5.0), np.zeros((9, 2)))
+        )
 
 
-@pytest.mark.parametrize("kwargs, field", [({"time_limit": True}, "time_limit"), ({"trust_region_tolerance": True}, "trust_region_tolerance"),
-                                           ({"verbose": "yes"}, "verbose"), ({"rho0": "0.1"}, "rho0"), ({"rho1": "a"}, "rho1"),
-                                           ({"beta_fail": "0.5"}, "beta_fail"), ({"time_limit": "1"}, "time_limit"),
-                                           ({"step_tolerance": "1e-6"}, "step_tolerance")])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"time_limit": True}, "time_limit"),
+        ({"trust_region_tolerance": True}, "trust_region_tolerance"),
+        ({"verbose": "yes"}, "verbose"),
+        ({"rho0": "0.1"}, "rho0"),
+        ({"rho1": "a"}, "rho1"),
+        ({"beta_fail": "0.5"}, "beta_fail"),
+        ({"time_limit": "1"}, "time_limit"),
+        ({"step_tolerance": "1e-6"}, "step_tolerance"),
+    ],
+)
 def test_parameter_types_are_named(kwargs, field):
     with pytest.raises(ValueError, match=rf"parameters\.{field}"):
         GustoParameters(**kwargs)

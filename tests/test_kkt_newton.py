@@ -21,9 +21,16 @@ def _spacecraft(scheme="midpoint"):
     return spacecraft_problem(seed=1, discretization=scheme)[0]
 
 
-@pytest.mark.parametrize("make", [lambda: torus_arm(seed=0), lambda: attitude_slew(seed=0), _spacecraft,
-                                  lambda: torus_arm(seed=0, discretization="gauss2")],
-                         ids=["torus T^7", "attitude S^3 x R^3", "spacecraft among obstacles", "torus T^7, gauss2"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: torus_arm(seed=0),
+        lambda: attitude_slew(seed=0),
+        _spacecraft,
+        lambda: torus_arm(seed=0, discretization="gauss2"),
+    ],
+    ids=["torus T^7", "attitude S^3 x R^3", "spacecraft among obstacles", "torus T^7, gauss2"],
+)
 def test_newton_lands_where_scp_converges_in_fewer_iterations(make):
     problem = make()
     plain = solve(problem, PLAIN)
@@ -61,7 +68,7 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
 
     def F_at(w):
         X, U = kn._unpack(z + w[:n])
-        return kn._F(kn._evaluate(X, U, act), y + w[n:n + ny], lam + w[n + ny:], sigma)[0]
+        return kn._F(kn._evaluate(X, U, act), y + w[n : n + ny], lam + w[n + ny :], sigma)[0]
 
     eps = 1e-6
     fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
@@ -104,11 +111,23 @@ def test_contacts_with_one_gradient_leave_the_newton_matrix_regular():
     act = kn.initial_active_set(plain.states, plain.controls, plain.duals)
     gc, cg = kn._at_candidates(plain.states, act.candidates)
     touching = [i for i in range(len(gc)) if gc[i] > -1e-6]
-    twins = [(i, j) for i in touching for j in touching if i < j and act.candidates[i][0] == act.candidates[j][0]
-             and np.abs(cg[i] - cg[j]).max() < 1e-6]
+    twins = [
+        (i, j)
+        for i in touching
+        for j in touching
+        if i < j and act.candidates[i][0] == act.candidates[j][0] and np.abs(cg[i] - cg[j]).max() < 1e-6
+    ]
     assert twins, "no knot with two touching rows of one gradient: the test no longer tests the degenerate case"
-    report = kkt_newton(problem, plain.states, plain.controls, plain.duals, plain.omega, NewtonParameters(),
-                        last_step=plain.history[-1].step, scp_cost=plain.cost)
+    report = kkt_newton(
+        problem,
+        plain.states,
+        plain.controls,
+        plain.duals,
+        plain.omega,
+        NewtonParameters(),
+        last_step=plain.history[-1].step,
+        scp_cost=plain.cost,
+    )
     assert report.success, report.message
     assert abs(report.cost - plain.cost) <= 1e-8 * plain.cost
     assert np.abs(report.states - plain.states).max() < 1e-5

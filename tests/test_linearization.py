@@ -15,7 +15,9 @@ SYSTEMS = {
     "torus": lambda: torus_kinematics(4, 1.0),
     "double_integrator": lambda: double_integrator(3, 2.0),
     "attitude": lambda: rigid_body_attitude(np.array([0.1, 0.2, 0.3])),
-    "attitude_full_inertia": lambda: rigid_body_attitude(np.array([[0.1, 0.02, -0.01], [0.02, 0.2, 0.03], [-0.01, 0.03, 0.3]])),
+    "attitude_full_inertia": lambda: rigid_body_attitude(
+        np.array([[0.1, 0.02, -0.01], [0.02, 0.2, 0.03], [-0.01, 0.03, 0.3]])
+    ),
     "free_flyer": lambda: free_flyer(inertia=np.array([0.1, 0.15, 0.12])),
     "free_flyer_mrp": lambda: free_flyer_mrp(inertia=np.array([0.1, 0.15, 0.12])),
 }
@@ -69,7 +71,9 @@ def test_leocp_dynamics_rows_match_finite_differences(make, scheme):
     h = problem.steps
 
     def r(zz):
-        return discretization.residual(problem.system, scheme, zz[: K * N].reshape(K, N), zz[K * N :].reshape(K - 1, m), h).reshape(-1)
+        return discretization.residual(
+            problem.system, scheme, zz[: K * N].reshape(K, N), zz[K * N :].reshape(K - 1, m), h
+        ).reshape(-1)
 
     # the rows are r(z_ref) + J (z - z_ref) = 0, i.e. A = J and A z_ref - b = r(z_ref)
     assert np.allclose(A @ z - b, r(z), atol=1e-12)
@@ -110,13 +114,16 @@ def test_gauss2_stage_solve_by_blocks_matches_the_dense_solve(K1):
     M = np.zeros((K1, 2 * N, 2 * N))
     for i in range(2):
         for j in range(2):
-            M[:, i * N:(i + 1) * N, j * N:(j + 1) * N] = -h[:, None, None] * discretization.GAUSS2_A[i, j] * A[:, i]
+            M[:, i * N : (i + 1) * N, j * N : (j + 1) * N] = -h[:, None, None] * discretization.GAUSS2_A[i, j] * A[:, i]
     M += np.eye(2 * N)
     assert [g.shape for g in discretization._coupled_groups(A)] == [(1, 1), (1, 2), (1, 3)]
     assert (discretization._stage_inverse(A, h).dense is None) == (K1 >= discretization._GROUPED_FROM)
     assert np.allclose(discretization._stage_inverse(A, h).solve(R), np.linalg.solve(M, R), atol=1e-12)
-    assert np.allclose(discretization._stage_inverse(A, h).solve(R, transpose=True),
-                       np.linalg.solve(np.transpose(M, (0, 2, 1)), R), atol=1e-12)
+    assert np.allclose(
+        discretization._stage_inverse(A, h).solve(R, transpose=True),
+        np.linalg.solve(np.transpose(M, (0, 2, 1)), R),
+        atol=1e-12,
+    )
 
 
 def test_closed_form_gauss_step_matches_the_stage_equations():
@@ -141,7 +148,12 @@ def test_closed_form_gauss_step_matches_the_stage_equations():
     # at a step of the stage equations (x_{k+1} from x_k), both residuals vanish
     Xs = X.copy()
     for k in range(K - 1):
-        Xs[k + 1] = Xs[k] + discretization.gauss2_stages(generic, Xs[k:k + 1], U[k:k + 1], h[k:k + 1]).slopes.sum(axis=1)[0] * 0.5 * h[k]
+        Xs[k + 1] = (
+            Xs[k]
+            + discretization.gauss2_stages(generic, Xs[k : k + 1], U[k : k + 1], h[k : k + 1]).slopes.sum(axis=1)[0]
+            * 0.5
+            * h[k]
+        )
     assert np.abs(discretization.residual(system, "gauss2", Xs, U, h)).max() < 1e-14
     # Jacobians and the dynamics Hessian against central differences of the closed form
     lin = discretization.linearize(system, "gauss2", X, U, h)
@@ -152,13 +164,18 @@ def test_closed_form_gauss_step_matches_the_stage_equations():
         J = np.concatenate([lin.jac_x0[k], lin.jac_x1[k], lin.jac_u[k]], axis=1)
 
         def rk(zz):
-            return discretization.residual(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k:k + 1])[0]
+            return discretization.residual(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k : k + 1])[
+                0
+            ]
 
         D = np.array([(rk(z + eps * e) - rk(z - eps * e)) / (2 * eps) for e in np.eye(15)]).T
         assert np.abs(J - D).max() < 1e-8
-        Hk = discretization.dynamics_hessian(system, "gauss2", X[k:k + 2], U[k:k + 1], h[k:k + 1], y[k:k + 1])[0]
+        Hk = discretization.dynamics_hessian(system, "gauss2", X[k : k + 2], U[k : k + 1], h[k : k + 1], y[k : k + 1])[
+            0
+        ]
+
         def grad(zz):  # y' dr/dz from the closed form's own Jacobians
-            li = discretization.linearize(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k:k + 1])
+            li = discretization.linearize(system, "gauss2", np.array([zz[:6], zz[6:12]]), zz[None, 12:], h[k : k + 1])
             return y[k] @ np.concatenate([li.jac_x0[0], li.jac_x1[0], li.jac_u[0]], axis=1)
 
         HD = np.array([(grad(z + eps * e) - grad(z - eps * e)) / (2 * eps) for e in np.eye(15)])

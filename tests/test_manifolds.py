@@ -3,8 +3,17 @@
 import numpy as np
 
 from escp_drake import Ball, ControlSet, quaternion_rows, torus_rows
-from escp_drake.manifolds import (quat_angle_between, quat_conjugate, quat_from_axis_angle, quat_multiply,
-                                  quat_omega, quat_slerp, torus_angles, torus_embed, torus_residual)
+from escp_drake.manifolds import (
+    quat_angle_between,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_omega,
+    quat_slerp,
+    torus_angles,
+    torus_embed,
+    torus_residual,
+)
 
 
 def test_quaternion_rows_are_the_vector_part_of_the_error_quaternion():

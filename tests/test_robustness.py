@@ -16,11 +16,22 @@ from escp_drake.validation import validate
 def _point_through_a_wall(between_knots: int) -> ed.Problem:
     """x' = u in R^2 from (0, 0) to (1, 0.05) in 5 intervals; a wall 0.12 thick at x = 0.5 lies
     between the knots x = 0.4 and 0.6 of the straight line, which a knot-only check never sees."""
-    system = ed.EmbeddedSystem("point", 2, 2, lambda x, u: u, lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
-                               ed.ControlSet(dim=2, lower=[-3.0, -3.0], upper=[3.0, 3.0]))
+    system = ed.EmbeddedSystem(
+        "point",
+        2,
+        2,
+        lambda x, u: u,
+        lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+        ed.ControlSet(dim=2, lower=[-3.0, -3.0], upper=[3.0, 3.0]),
+    )
     # the rows keep a margin of 0.2 outside the wall (1 - (...) <= 0 inside): violation_slack says so
-    wall = ed.FunctionPenalty(lambda x: np.array([1.2 - ((x[0] - 0.5) / 0.06) ** 2 - (x[1] / 0.3) ** 2]), 1, "wall",
-                              between_knots=between_knots, violation_slack=0.2)
+    wall = ed.FunctionPenalty(
+        lambda x: np.array([1.2 - ((x[0] - 0.5) / 0.06) ** 2 - (x[1] / 0.3) ** 2]),
+        1,
+        "wall",
+        between_knots=between_knots,
+        violation_slack=0.2,
+    )
     goal = ed.PointwiseConstraint(1.0, matrix=np.eye(2), offset=[1.0, 0.05], name="goal")
     s = np.linspace(0, 1, 6)[:, None]
     guess = (s * np.array([1.0, 0.05]), np.tile([1.0, 0.05], (5, 1)))
@@ -58,9 +69,13 @@ def test_the_arm_through_a_shelf_between_knots_now_goes_round_it():
 
 def _pointing(default_guess: bool, goal=(0.0, 0.6, 0.8)):
     system = ed.EmbeddedSystem(
-        "S^2", 3, 3, lambda x, u: np.cross(u, x),
+        "S^2",
+        3,
+        3,
+        lambda x, u: np.cross(u, x),
         lambda X: np.sum(np.asarray(X) ** 2, axis=-1, keepdims=True) - 1.0,
-        ed.ControlSet(dim=3, balls=[ed.Ball((0, 1, 2), 0.5)]))
+        ed.ControlSet(dim=3, balls=[ed.Ball((0, 1, 2), 0.5)]),
+    )
     T, K = 8.0, 50
     p0, pf = np.array([1.0, 0.0, 0.0]), np.asarray(goal)
     e1 = np.cross(pf, [1.0, 0.0, 0.0])
@@ -89,7 +104,10 @@ def test_s2_converges_from_the_default_guess_to_the_geodesic():
 
 def _unicycle(seed: int):
     rng = np.random.default_rng(seed)
-    start, goal = pose(0, 0, rng.uniform(-np.pi, np.pi)), pose(*rng.uniform([6, -2], [8, 2]), rng.uniform(-np.pi, np.pi))
+    start, goal = (
+        pose(0, 0, rng.uniform(-np.pi, np.pi)),
+        pose(*rng.uniform([6, -2], [8, 2]), rng.uniform(-np.pi, np.pi)),
+    )
     n = rng.integers(2, 4)
     centres = [start[:2] + s * (goal[:2] - start[:2]) + rng.normal(0, 0.3, 2) for s in rng.uniform(0.25, 0.75, n)]
     return unicycle_problem(start, goal, (centres, rng.uniform(0.3, 0.7, n)))
@@ -115,8 +133,17 @@ def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_
     assert max(r.slack for r in elastic.history) > 1e-3  # the rows were elastic for a while
     assert elastic.history[-1].slack == 0.0 and elastic.dynamics_error < 1e-12
     # from the elastic answer's own trajectory, the hard SCP stays there
-    hard = solve(ed.Problem(problem.system, problem.horizon, problem.num_knots, problem.x0, problem.constraints,
-                            initial_guess=(elastic.states, elastic.controls)), params.replace(virtual_control=False))
+    hard = solve(
+        ed.Problem(
+            problem.system,
+            problem.horizon,
+            problem.num_knots,
+            problem.x0,
+            problem.constraints,
+            initial_guess=(elastic.states, elastic.controls),
+        ),
+        params.replace(virtual_control=False),
+    )
     assert hard.converged and hard.cost == pytest.approx(elastic.cost, rel=1e-8)
 
 
@@ -139,11 +166,27 @@ def test_a_cost_of_states_that_violate_the_dynamics_is_flagged_in_the_summary():
 
 def test_the_summary_counts_false_successes():
     def rec(method, trial, status, success):
-        return {"method": method, "trial": trial, "status": status, "success": success, "dynamics_error": 0.0,
-                "manifold_error": 0.0, "sim_manifold_error": 0.0, "cost": 1.0, "solve_time_s": 0.1, "iterations": 1}
-    records = [rec("escp", 0, "converged", True), rec("escp", 1, "converged", False), rec("escp", 2, "unsafe", False),
-               rec("trajopt", 0, "converged", False), rec("trajopt", 1, "converged", False),
-               rec("trajopt", 2, "iteration_limit", False)]
+        return {
+            "method": method,
+            "trial": trial,
+            "status": status,
+            "success": success,
+            "dynamics_error": 0.0,
+            "manifold_error": 0.0,
+            "sim_manifold_error": 0.0,
+            "cost": 1.0,
+            "solve_time_s": 0.1,
+            "iterations": 1,
+        }
+
+    records = [
+        rec("escp", 0, "converged", True),
+        rec("escp", 1, "converged", False),
+        rec("escp", 2, "unsafe", False),
+        rec("trajopt", 0, "converged", False),
+        rec("trajopt", 1, "converged", False),
+        rec("trajopt", 2, "iteration_limit", False),
+    ]
     summary = summarize(records, ["escp", "trajopt"])
     assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
     assert summary["methods"]["trajopt"]["false_successes"] == 2
@@ -186,7 +229,7 @@ def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_diffe
 
     def F_at(w):
         X, U = kn._unpack(z + w[:n])
-        return kn._F(kn._evaluate(X, U, act), y + w[n:n + ny], lam + w[n + ny:], sigma)[0]
+        return kn._F(kn._evaluate(X, U, act), y + w[n : n + ny], lam + w[n + ny :], sigma)[0]
 
     eps = 1e-6
     fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
@@ -202,8 +245,23 @@ def test_cli_unicycle_demo_and_bench_with_the_straight_line(tmp_path, capsys):
     assert "unicycle" in out and "validation" in out
     assert main(["bench", "unicycle", "--trials", "1", "--methods", "escp", "--out", str(tmp_path / "u")]) == 0
     assert "false successes" in capsys.readouterr().out
-    assert main(["bench", "manipulator", "--trials", "1", "--methods", "escp", "--init", "straight",
-                 "--out", str(tmp_path / "a")]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "manipulator",
+                "--trials",
+                "1",
+                "--methods",
+                "escp",
+                "--init",
+                "straight",
+                "--out",
+                str(tmp_path / "a"),
+            ]
+        )
+        == 0
+    )
     assert main(["bench", "unicycle", "--trials", "1", "--init", "roadmap", "--out", str(tmp_path / "r")]) == 2
 
 
@@ -239,5 +297,7 @@ def test_the_guess_helpers_put_chords_on_the_manifolds_the_library_knows():
     X = rng.standard_normal((4, di.state_dim))
     assert np.array_equal(ed.project_to_manifold(di, X), X)  # R^n: nothing to do
     # the controls fitted along a chord of the torus stay within U
-    U = ed.fit_controls(torus, torus_embed(np.linspace(0, 1, 5)[:, None] * np.array([[0.2, -0.1, 0.3]])), np.full(4, 1.0))
+    U = ed.fit_controls(
+        torus, torus_embed(np.linspace(0, 1, 5)[:, None] * np.array([[0.2, -0.1, 0.3]])), np.full(4, 1.0)
+    )
     assert U.shape == (4, 3) and np.all(np.abs(U) <= 1.0)

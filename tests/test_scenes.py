@@ -8,8 +8,14 @@ import pytest
 from escp_drake import Status, solve
 from escp_drake.manifolds import quat_angle_between, torus_angles, torus_embed, wrap_angle
 from escp_drake.scene import Scene, add_random_clutter, load_scene
-from escp_drake.systems.arm import (angles_jacobian, arm_problem, build_arm, collision_penalty, sample_configuration,
-                                    straight_line_collides)
+from escp_drake.systems.arm import (
+    angles_jacobian,
+    arm_problem,
+    build_arm,
+    collision_penalty,
+    sample_configuration,
+    straight_line_collides,
+)
 from escp_drake.systems.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
 
 SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
@@ -74,8 +80,11 @@ def test_arm_penalty_chain_rule_in_the_embedding(arm):
         active = G[0] > pen.margin - pen.cutoff
         assert np.allclose(((Gp - Gm) / (2 * eps))[0][active], J[0][active, j], atol=1e-6)
     # and dq/dx itself
-    assert np.allclose(angles_jacobian(x[None, :])[0] @ (np.eye(14)[:, 0] * 1e-7) * 1e7,
-                       (torus_angles(x + np.eye(14)[0] * 1e-7) - torus_angles(x)) / 1e-7, atol=1e-5)
+    assert np.allclose(
+        angles_jacobian(x[None, :])[0] @ (np.eye(14)[:, 0] * 1e-7) * 1e7,
+        (torus_angles(x + np.eye(14)[0] * 1e-7) - torus_angles(x)) / 1e-7,
+        atol=1e-5,
+    )
 
 
 def test_flyer_signed_distance_gradients_match_finite_differences(flyer):
@@ -109,8 +118,14 @@ def test_generators_are_deterministic_and_collision_free(arm, flyer):
     assert cluttered.collision.min_distance(q) >= 0.03
     iss = flyer.scene
     v1 = add_random_clutter(iss, 9, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25))
-    assert v1.to_dict() == add_random_clutter(iss, 9, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
-    assert v1.to_dict() != add_random_clutter(iss, 10, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
+    assert (
+        v1.to_dict()
+        == add_random_clutter(iss, 9, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
+    )
+    assert (
+        v1.to_dict()
+        != add_random_clutter(iss, 10, iss.keepin[0], num_boxes=2, num_spheres=2, size=(0.1, 0.25)).to_dict()
+    )
     variant = build_flyer(v1)
     r = sample_position(variant, np.random.default_rng(1), clearance=0.1)
     assert variant.collision.min_distance(flyer_positions(r[None, :])[0]) >= 0.1
@@ -138,8 +153,9 @@ def test_arm_instance_converges_collision_free(arm):
     assert pen.min_distance(result.states) >= 0.0
     # and on a grid 10x finer than the knots, in angles interpolated between knots
     Q = torus_angles(result.states)
-    fine = np.concatenate([Q[k] + np.linspace(0, 1, 10, endpoint=False)[:, None] * wrap_angle(Q[k + 1] - Q[k])
-                           for k in range(len(Q) - 1)])
+    fine = np.concatenate(
+        [Q[k] + np.linspace(0, 1, 10, endpoint=False)[:, None] * wrap_angle(Q[k + 1] - Q[k]) for k in range(len(Q) - 1)]
+    )
     assert min(arm.collision.min_distance(q, cutoff=0.1) for q in fine) >= 0.0
     assert result.manifold_error <= 1e-8
     assert result.dynamics_error <= 1e-10
@@ -247,7 +263,7 @@ def test_arm_pair_hessians_in_the_positions_match_differences_in_the_embedding(a
         grad_q = arm.collision.pair_distance(np.arctan2(x[1::2], x[0::2]), pair)[1]
         for j in np.flatnonzero(grad_q == 0.0):
             skipped += 1
-            assert np.abs(ref[i][2 * j:2 * j + 2]).max() < 1e-7
+            assert np.abs(ref[i][2 * j : 2 * j + 2]).max() < 1e-7
     assert skipped > 0
 
 

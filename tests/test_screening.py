@@ -14,8 +14,12 @@ from escp_drake.systems.spacecraft import spacecraft_problem
 
 def _run(problem, screen, iterations=4, cones=True):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
-    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations,
-                                                  virtual_control=False))
+    solver = GustoSolver(
+        problem,
+        GustoParameters(
+            loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations, virtual_control=False
+        ),
+    )
     solver.builder.penalty_rows.screen = screen
     solver.builder.screen_trust_region = cones
     return solver.solve(), solver.builder.penalty_rows
@@ -42,7 +46,9 @@ def test_screened_rows_give_the_solution_with_every_row(problem, screen):
 
 def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     full, _ = _run(problem, np.inf, iterations=8, cones=False)
-    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8))
+    solver = GustoSolver(
+        problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8)
+    )
     screened = solver.solve()
     assert len(solver.builder.tr_bindings) < problem.num_knots - 1  # cones were left out
     assert [r.accepted for r in screened.history] == [r.accepted for r in full.history]
@@ -59,8 +65,16 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
 
     p = spacecraft_problem(seed=0)[0]
     pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
-    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost,
-                penalties=list(p.penalties) + [pen], initial_guess=p.initial_guess)
+    q = Problem(
+        p.system,
+        p.horizon,
+        p.num_knots,
+        p.x0,
+        p.constraints,
+        cost=p.cost,
+        penalties=list(p.penalties) + [pen],
+        initial_guess=p.initial_guess,
+    )
     solver = GustoSolver(q, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=4))
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message
@@ -69,8 +83,12 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
 
 def _box_run(problem, screen, iterations=6):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
-    solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations,
-                                                  virtual_control=False))
+    solver = GustoSolver(
+        problem,
+        GustoParameters(
+            loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations, virtual_control=False
+        ),
+    )
     builder = solver.builder
     builder.screen_controls = screen
     left_out, peaks, solve = [], [], builder.solve
@@ -96,8 +114,14 @@ def test_screened_control_bounds_give_the_solution_with_every_bound():
     base = torus_arm(seed=3, n=2, num_knots=40, horizon=30.0)
     s = np.linspace(0.0, 1.0, 40)[:, None]
     Q = torus_angles(base.initial_guess[0]) + 2.0 * np.sin(6.0 * np.pi * s)
-    problem = Problem(torus_kinematics(2, velocity_limit=0.3), base.horizon, base.num_knots, base.x0, base.constraints,
-                      initial_guess=(torus_embed(Q), np.zeros((39, 2))))
+    problem = Problem(
+        torus_kinematics(2, velocity_limit=0.3),
+        base.horizon,
+        base.num_knots,
+        base.x0,
+        base.constraints,
+        initial_guess=(torus_embed(Q), np.zeros((39, 2))),
+    )
     full, left_full, peaks_full, _ = _box_run(problem, False)
     screened, left, peaks, solves = _box_run(problem, True)
     assert max(left_full) == 0 and min(peaks_full) > 0.3 * (1.0 - 1e-6)  # every bound in, and they bind
@@ -140,7 +164,9 @@ def test_screened_control_balls_give_the_solution_with_every_ball(horizon, binds
     ball = problem.system.control_set.balls[0]
     runs = []
     for screen in (False, True):
-        solver = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8))
+        solver = GustoSolver(
+            problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8)
+        )
         solver.builder.screen_controls = screen
         runs.append((solver.solve(), solver.builder))
     (full, full_builder), (screened, builder) = runs

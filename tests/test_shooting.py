@@ -26,7 +26,9 @@ CONTINUOUS = {m: ShootingParameters(method=m, control="continuous") for m in MET
 @pytest.mark.parametrize("method", METHODS)
 def test_double_integrator_matches_the_analytic_optimum_and_costates(method):
     d = np.array([1.5, -0.7, 0.4])
-    problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))])
+    problem = Problem(
+        double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))]
+    )
     scp = solve(problem)
     rep = shoot(problem, scp.duals, scp.states, scp.omega, CONTINUOUS[method])
     assert rep.success, rep.message
@@ -48,8 +50,13 @@ def test_double_integrator_matches_the_analytic_optimum_and_costates(method):
 @pytest.mark.parametrize("method", METHODS)
 def test_waypoint_jump_gives_two_independent_minimum_energy_legs(method):
     d1, d2 = np.array([1.0, 0.5, -0.3]), np.array([0.2, -0.6, 0.9])
-    problem = Problem(double_integrator(3, mass=M), T, K + 1, np.zeros(6),
-                      [linear_constraint(T / 2, euclidean_rows(_rest(d1), 6)), linear_constraint(T, euclidean_rows(_rest(d2), 6))])
+    problem = Problem(
+        double_integrator(3, mass=M),
+        T,
+        K + 1,
+        np.zeros(6),
+        [linear_constraint(T / 2, euclidean_rows(_rest(d1), 6)), linear_constraint(T, euclidean_rows(_rest(d2), 6))],
+    )
     scp = solve(problem)
     rep = shoot(problem, scp.duals, scp.states, scp.omega, CONTINUOUS[method])
     assert rep.success, rep.message
@@ -66,7 +73,9 @@ def test_waypoint_jump_gives_two_independent_minimum_energy_legs(method):
 def test_torus_matches_constant_speed_geodesics_and_their_costates(method):
     problem, q0, qf = torus_problem(n=3, K=40, T=10.0, seed=0)
     scp = solve(problem)
-    rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4, method=method, control="continuous"))
+    rep = shoot(
+        problem, scp.duals, scp.states, scp.omega, ShootingParameters(substeps=4, method=method, control="continuous")
+    )
     assert rep.success, rep.message
     u = (qf - q0) / problem.horizon
     assert abs(rep.continuous_cost / (problem.horizon * float(u @ u)) - 1.0) < 1e-8
@@ -84,7 +93,9 @@ def test_held_controls_match_the_exact_sampled_data_optimum():
     """With one control per interval (the default), the optimum is that of the exact zero-order-hold
     discretisation: a least-norm problem, solved here in closed form."""
     d = np.array([1.5, -0.7, 0.4])
-    problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))])
+    problem = Problem(
+        double_integrator(3, mass=M), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(d), 6))]
+    )
     scp = solve(problem)
     rep = shoot(problem, scp.duals, scp.states, scp.omega, ShootingParameters(), U=scp.controls)
     assert rep.success, rep.message
@@ -113,7 +124,9 @@ def test_spacecraft_shooting_finishes_the_solve_and_validates(spacecraft_shootin
     scp = solve(problem, GustoParameters(newton=None))
     assert result.iterations < scp.iterations
     assert result.cost <= scp.cost * (1 + 1e-7)  # the paper's observation: shooting lands at least as low
-    assert rep.contacts and all(0 < c.nu <= result.omega * problem.knot_weights[c.knot] for c in rep.contacts if c.nu > 0)
+    assert rep.contacts and all(
+        0 < c.nu <= result.omega * problem.knot_weights[c.knot] for c in rep.contacts if c.nu > 0
+    )
     report = validate(problem, result, flyer)
     assert report.passed, report.failures
     assert report.min_signed_distance >= 0.0
@@ -206,13 +219,25 @@ def test_shooting_bad_input_is_rejected_before_any_work():
         ShootingParameters(method="single", control="held")
     with pytest.raises(ValueError, match="parameters.shooting"):
         GustoParameters(shooting="yes")
-    problem = Problem(double_integrator(3, mass=M), T, K, np.zeros(6),
-                      [linear_constraint(T, euclidean_rows(_rest(np.ones(3)), 6))],
-                      cost=__import__("escp_drake").Cost(R=np.array([[1.0, 0.5, 0], [0.5, 1.0, 0], [0, 0, 1.0]])))
+    problem = Problem(
+        double_integrator(3, mass=M),
+        T,
+        K,
+        np.zeros(6),
+        [linear_constraint(T, euclidean_rows(_rest(np.ones(3)), 6))],
+        cost=__import__("escp_drake").Cost(R=np.array([[1.0, 0.5, 0], [0.5, 1.0, 0], [0, 0, 1.0]])),
+    )
     # an unbounded U needs no projection: any R works
     Shooter(problem, 10.0)
     from escp_drake.systems import double_integrator as di
-    boxed = Problem(di(3, mass=M, force_limit=1.0), T, K, np.zeros(6), [linear_constraint(T, euclidean_rows(_rest(np.ones(3)), 6))],
-                    cost=problem.cost)
+
+    boxed = Problem(
+        di(3, mass=M, force_limit=1.0),
+        T,
+        K,
+        np.zeros(6),
+        [linear_constraint(T, euclidean_rows(_rest(np.ones(3)), 6))],
+        cost=problem.cost,
+    )
     with pytest.raises(ValueError, match="multiple of the identity on the ball inputs"):
         Shooter(boxed, 10.0)

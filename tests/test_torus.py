@@ -50,7 +50,9 @@ def test_trust_region_modes_agree(trust_region):
     problem, _, _ = torus_problem(seed=5)
     ref = solve(problem)
     # the quadratic region's Delta is a proximal weight 1/Delta, not a radius: it wants a larger delta0
-    res = solve(problem, GustoParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5))
+    res = solve(
+        problem, GustoParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5)
+    )
     assert res.status is Status.CONVERGED
     assert np.allclose(res.controls, ref.controls, atol=1e-6)
 

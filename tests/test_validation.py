@@ -13,9 +13,17 @@ from escp_drake.systems.arm import arm_problem
 from escp_drake.systems.spacecraft import spacecraft_problem
 from escp_drake.validation import validate
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run", "--window-size=800,600",
-                  "--virtual-time-budget=8000"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--window-size=800,600",
+    "--virtual-time-budget=8000",
+]
 
 
 @pytest.fixture(scope="module")
@@ -104,8 +112,12 @@ def test_offline_page_shows_the_scene_in_a_real_browser(arm_solution, chromium, 
     page = write_static_html(meshcat, tmp_path / "arm.html")
     assert page.stat().st_size > 100_000
     shot = tmp_path / "arm.png"
-    subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}",
-                    page.as_uri()], check=True, capture_output=True, timeout=180)
+    subprocess.run(
+        [chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}", page.as_uri()],
+        check=True,
+        capture_output=True,
+        timeout=180,
+    )
     img = _png_pixels(shot)
     assert img.shape[:2] == (600, 800)
     # Meshcat's empty background is a smooth grey gradient; the robot and the scene add edges and

@@ -26,16 +26,18 @@ OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on the
 def _midpoint_residual(system, h):
     def residual(z):
         N = system.state_dim
-        x0, x1, u = z[:N], z[N:2 * N], z[2 * N:]
+        x0, x1, u = z[:N], z[N : 2 * N], z[2 * N :]
         return x1 - x0 - h * np.asarray(system.dynamics(0.5 * (x0 + x1), u))
+
     return residual
 
 
 def _trapezoidal_residual(system, h):
     def residual(z):
         N = system.state_dim
-        x0, x1, u = z[:N], z[N:2 * N], z[2 * N:]
+        x0, x1, u = z[:N], z[N : 2 * N], z[2 * N :]
         return x1 - x0 - 0.5 * h * (np.asarray(system.dynamics(x0, u)) + np.asarray(system.dynamics(x1, u)))
+
     return residual
 
 
@@ -47,12 +49,13 @@ def _gauss2_residual(system, h):
     def residual(z):
         N, ad = system.state_dim, z.dtype == object
         v = ExtractValue(z).reshape(-1) if ad else np.asarray(z, dtype=float)
-        X, U = np.vstack([v[:N], v[N:2 * N]]), v[None, 2 * N:]
+        X, U = np.vstack([v[:N], v[N : 2 * N]]), v[None, 2 * N :]
         if not ad:
             return discretization.residual(system, "gauss2", X, U, np.array([h]))[0]
         lin = discretization.linearize(system, "gauss2", X, U, np.array([h]))
         J = np.hstack([lin.jac_x0[0], lin.jac_x1[0], lin.jac_u[0]])
         return InitializeAutoDiff(lin.residual[0], J @ ExtractGradient(z))[:, 0]
+
     return residual
 
 
@@ -62,10 +65,13 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     prog = MathematicalProgram()
     X = prog.NewContinuousVariables(K, N, "x")
     U = prog.NewContinuousVariables(K - 1, m, "u")
-    make = {"midpoint": _midpoint_residual, "trapezoidal": _trapezoidal_residual, "gauss2": _gauss2_residual}[problem.discretization]
+    make = {"midpoint": _midpoint_residual, "trapezoidal": _trapezoidal_residual, "gauss2": _gauss2_residual}[
+        problem.discretization
+    ]
     for k in range(K - 1):
-        prog.AddConstraint(make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N),
-                           np.concatenate([X[k], X[k + 1], U[k]]))
+        prog.AddConstraint(
+            make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N), np.concatenate([X[k], X[k + 1], U[k]])
+        )
     prog.AddBoundingBoxConstraint(problem.x0, problem.x0, X[0])
     for c, k in zip(problem.constraints, problem.constraint_knots):
         if c.matrix is None:
@@ -80,6 +86,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
         prog.AddQuadraticCost(2.0 * problem.steps[k] * problem.cost_R, np.zeros(m), U[k], is_convex=True)
     w = problem.knot_weights
     if problem.penalties:
+
         def obstacle_cost(z):
             ad = z.dtype == object
             x = ExtractValue(z).reshape(K, N) if ad else np.asarray(z).reshape(K, N)
@@ -93,6 +100,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
             if not ad:
                 return val
             return AutoDiffXd(val, grad @ ExtractGradient(z))
+
         prog.AddCost(obstacle_cost, X.reshape(-1))
     Xg, Ug = problem.default_guess()
     prog.SetInitialGuess(X, Xg)
@@ -117,5 +125,6 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
     message = str(res.get_solution_result()) if res.is_success() else failure_message(res)
-    return MethodOutput(status, bool(res.is_success()), -1, problem.times, Xs, Us_, wall, float(np.max(np.abs(r))),
-                        message)
+    return MethodOutput(
+        status, bool(res.is_success()), -1, problem.times, Xs, Us_, wall, float(np.max(np.abs(r))), message
+    )

@@ -29,9 +29,26 @@ import numpy as np
 
 from ..parameters import GustoParameters
 
-RECORD_FIELDS = ("method", "trial", "seed", "status", "success", "iterations", "cost", "sim_cost", "dynamics_error",
-                 "manifold_error", "sim_manifold_error", "knot_deviation", "min_signed_distance", "goal_error",
-                 "solve_time_s", "finished_by", "dual_agreement", "message")
+RECORD_FIELDS = (
+    "method",
+    "trial",
+    "seed",
+    "status",
+    "success",
+    "iterations",
+    "cost",
+    "sim_cost",
+    "dynamics_error",
+    "manifold_error",
+    "sim_manifold_error",
+    "knot_deviation",
+    "min_signed_distance",
+    "goal_error",
+    "solve_time_s",
+    "finished_by",
+    "dual_agreement",
+    "message",
+)
 
 
 @dataclass
@@ -87,8 +104,17 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init:
     raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
 
 
-def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
-              max_iterations: int, grace: float = 60.0, init: Optional[str] = None) -> dict:
+def run_trial(
+    robot_kind: str,
+    method: str,
+    trial: int,
+    seed: int,
+    scene: Optional[str],
+    time_limit: float,
+    max_iterations: int,
+    grace: float = 60.0,
+    init: Optional[str] = None,
+) -> dict:
     """One (method, instance) record; never raises, never hangs.
 
     The trial runs in a child process that is killed past twice the time limit plus a grace for
@@ -100,8 +126,9 @@ def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Option
 
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_trial_in_child, args=(child, robot_kind, method, trial, seed, scene, time_limit,
-                                                      max_iterations, init))
+    proc = ctx.Process(
+        target=_trial_in_child, args=(child, robot_kind, method, trial, seed, scene, time_limit, max_iterations, init)
+    )
     proc.start()
     with _LIVE_LOCK:
         _LIVE.add(proc)
@@ -128,11 +155,15 @@ def run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Option
             status, message, elapsed = "timeout", f"no answer within {deadline:.0f} s", deadline
         else:  # died by itself: a signal (an out-of-memory kill, a user's kill) or an exit; no time to report
             code = proc.exitcode
-            how = (f"killed by signal {signal.Signals(-code).name}" if code is not None and code < 0
-                   else f"exited with code {code}")
+            how = (
+                f"killed by signal {signal.Signals(-code).name}"
+                if code is not None and code < 0
+                else f"exited with code {code}"
+            )
             status, message, elapsed = "crashed", f"the trial process {how} before it answered", None
-        record.update(method=method, trial=trial, seed=seed, success=False, status=status, message=message,
-                      solve_time_s=elapsed)
+        record.update(
+            method=method, trial=trial, seed=seed, success=False, status=status, message=message, solve_time_s=elapsed
+        )
     return record
 
 
@@ -145,8 +176,16 @@ def _trial_in_child(conn, *args) -> None:
     conn.close()
 
 
-def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optional[str], time_limit: float,
-               max_iterations: int, init: Optional[str] = None) -> dict:
+def _run_trial(
+    robot_kind: str,
+    method: str,
+    trial: int,
+    seed: int,
+    scene: Optional[str],
+    time_limit: float,
+    max_iterations: int,
+    init: Optional[str] = None,
+) -> dict:
     from ..validation import validate
     from .methods import METHODS
 
@@ -157,24 +196,45 @@ def _run_trial(robot_kind: str, method: str, trial: int, seed: int, scene: Optio
         params = GustoParameters(time_limit=time_limit, max_iterations=max_iterations)
         out = METHODS[method](instance, params)
         p = instance.problem
-        record.update(status=out.status, iterations=out.iterations, solve_time_s=out.solve_time,
-                      dynamics_error=out.dynamics_error, manifold_error=p.system.manifold_error(out.states),
-                      cost=float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls)),
-                      message=out.message, finished_by=out.finished_by or None, dual_agreement=out.dual_agreement)
+        record.update(
+            status=out.status,
+            iterations=out.iterations,
+            solve_time_s=out.solve_time,
+            dynamics_error=out.dynamics_error,
+            manifold_error=p.system.manifold_error(out.states),
+            cost=float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls)),
+            message=out.message,
+            finished_by=out.finished_by or None,
+            dual_agreement=out.dual_agreement,
+        )
         from ..result import ScpResult, Status
 
-        as_result = ScpResult(Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,
-                              out.message, out.times, out.states, out.controls, out.iterations, record["cost"], 0.0,
-                              out.dynamics_error, record["manifold_error"], [])
+        as_result = ScpResult(
+            Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,
+            out.message,
+            out.times,
+            out.states,
+            out.controls,
+            out.iterations,
+            record["cost"],
+            0.0,
+            out.dynamics_error,
+            record["manifold_error"],
+            [],
+        )
         report = validate(p, as_result, instance.robot)
-        record.update(sim_cost=report.sim_cost, sim_manifold_error=report.sim_manifold_error,
-                      knot_deviation=report.knot_deviation, min_signed_distance=report.min_signed_distance,
-                      goal_error=report.goal_error, success=bool(out.converged and report.passed))
+        record.update(
+            sim_cost=report.sim_cost,
+            sim_manifold_error=report.sim_manifold_error,
+            knot_deviation=report.knot_deviation,
+            min_signed_distance=report.min_signed_distance,
+            goal_error=report.goal_error,
+            success=bool(out.converged and report.passed),
+        )
         if report.failures:
             record["message"] = (record["message"] or "") + " | validation: " + "; ".join(report.failures)
     except Exception as exc:  # a failing method is a recorded failure, never the end of the benchmark
-        record.update(status="error", message=f"{type(exc).__name__}: {exc}",
-                      traceback=traceback.format_exc(limit=3))
+        record.update(status="error", message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
     return record
 
 
@@ -186,10 +246,21 @@ class Interrupted(Exception):
         self.records = records
 
 
-def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str], jobs: int = 1,
-                  scene: Optional[str] = None, time_limit: float = 60.0, max_iterations: int = 100,
-                  progress: bool = True, grace: float = 60.0, init: Optional[str] = None,
-                  stream: Optional[os.PathLike] = None, done: Sequence[dict] = ()) -> list[dict]:
+def run_benchmark(
+    robot_kind: str,
+    trials: int,
+    seed: int,
+    methods: Sequence[str],
+    jobs: int = 1,
+    scene: Optional[str] = None,
+    time_limit: float = 60.0,
+    max_iterations: int = 100,
+    progress: bool = True,
+    grace: float = 60.0,
+    init: Optional[str] = None,
+    stream: Optional[os.PathLike] = None,
+    done: Sequence[dict] = (),
+) -> list[dict]:
     """Every (method, trial), each in a process of its own (run_trial), ``jobs`` at a time.
 
     ``stream``: a JSON-lines file each record is appended to (and flushed) as it finishes, so that
@@ -215,8 +286,12 @@ def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str
     if robot_kind == "unicycle" and init == "roadmap":
         raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
     finished = {(r["method"], r["trial"]) for r in done}
-    tasks = [(robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
-             for i in range(trials) for m in methods if (m, i) not in finished]
+    tasks = [
+        (robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
+        for i in range(trials)
+        for m in methods
+        if (m, i) not in finished
+    ]
     records: list[dict] = [r for r in done if r["method"] in methods and r["trial"] < trials]
     total = len(records) + len(tasks)
     start = time.perf_counter()
@@ -230,7 +305,12 @@ def run_benchmark(robot_kind: str, trials: int, seed: int, methods: Sequence[str
         if progress:
             n = len(records)
             bar = "#" * int(30 * n / max(total, 1))
-            print(f"\r[{bar:<30s}] {n}/{total} trials  {time.perf_counter() - start:.0f} s", end="", file=sys.stderr, flush=True)
+            print(
+                f"\r[{bar:<30s}] {n}/{total} trials  {time.perf_counter() - start:.0f} s",
+                end="",
+                file=sys.stderr,
+                flush=True,
+            )
 
     pool = ThreadPoolExecutor(max_workers=jobs)
     futures = [pool.submit(run_trial, *t) for t in tasks]
@@ -279,7 +359,9 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
         rs = [r for r in records if r["method"] == m]
         ok = [r for r in rs if r["success"]]
         per[m] = {
-            "trials": len(rs), "successes": len(ok), "success_rate": len(ok) / max(1, len(rs)),
+            "trials": len(rs),
+            "successes": len(ok),
+            "success_rate": len(ok) / max(1, len(rs)),
             # reported converged, but the Simulator's validation failed: an answer a user would trust wrongly
             "false_successes": sum(r.get("status") == "converged" and not r["success"] for r in rs),
             "dynamics_error": _stats([r["dynamics_error"] for r in rs]),
@@ -290,10 +372,16 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             "iterations": _stats([r["iterations"] for r in rs]),
         }
     worst_cost = max((v["cost"]["mean"] for v in per.values() if v["cost"]["mean"] is not None), default=None)
-    worst_time = max((v["solve_time_s"]["median"] for v in per.values() if v["solve_time_s"]["median"] is not None), default=None)
+    worst_time = max(
+        (v["solve_time_s"]["median"] for v in per.values() if v["solve_time_s"]["median"] is not None), default=None
+    )
     for v in per.values():
-        v["cost_normalized"] = None if worst_cost in (None, 0) or v["cost"]["mean"] is None else v["cost"]["mean"] / worst_cost
-        v["time_normalized"] = None if not worst_time or v["solve_time_s"]["median"] is None else v["solve_time_s"]["median"] / worst_time
+        v["cost_normalized"] = (
+            None if worst_cost in (None, 0) or v["cost"]["mean"] is None else v["cost"]["mean"] / worst_cost
+        )
+        v["time_normalized"] = (
+            None if not worst_time or v["solve_time_s"]["median"] is None else v["solve_time_s"]["median"] / worst_time
+        )
     # escp against each other method, instance by instance: its cost on the instances both solve,
     # and each method's time over escp's on the instances both ran (a median of ratios is not moved
     # by where a gap in the distribution of times falls, as the median of times can be)
@@ -310,12 +398,23 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             # a trial that raised or whose process died has no time (None)
             ran = [t for t in trials if all(_finite_time(by.get((k, t), {}).get("solve_time_s")) for k in ("escp", m))]
             ratios = [by[(m, t)]["solve_time_s"] / max(by[("escp", t)]["solve_time_s"], 1e-12) for t in ran]
-            times[m] = {"both_ran": len(ran), "median_time_ratio": float(np.median(ratios)) if ratios else None,
-                        "escp_faster": sum(r > 1.0 for r in ratios)}
+            times[m] = {
+                "both_ran": len(ran),
+                "median_time_ratio": float(np.median(ratios)) if ratios else None,
+                "escp_faster": sum(r > 1.0 for r in ratios),
+            }
         solved = [t for t in trials if by.get(("escp", t), {}).get("success")]
-        lowest = {"escp_solved": len(solved), "lowest": sum(
-            all(by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6)
-                for m in methods if m != "escp" and by.get((m, t), {}).get("success")) for t in solved)}
+        lowest = {
+            "escp_solved": len(solved),
+            "lowest": sum(
+                all(
+                    by[("escp", t)]["cost"] <= by[(m, t)]["cost"] * (1 + 1e-6)
+                    for m in methods
+                    if m != "escp" and by.get((m, t), {}).get("success")
+                )
+                for t in solved
+            ),
+        }
     out = {"methods": per, "escp_cost_vs": wins, "escp_time_vs": times, "escp_cost_lowest": lowest}
     if "escp-shooting" in methods and ("escp" in methods or "escp-plain" in methods):
         out["shooting"] = _shooting_table(records)
@@ -333,7 +432,8 @@ def _shooting_table(records: list[dict]) -> dict:
         rs = [by[(m, t)] for t in trials if (m, t) in by]
         ok = [r for r in rs if r["success"]]
         table[m] = {
-            "trials": len(rs), "success_rate": len(ok) / max(1, len(rs)),
+            "trials": len(rs),
+            "success_rate": len(ok) / max(1, len(rs)),
             "mean_scp_iterations": _stats([r["iterations"] for r in rs])["mean"],
             "mean_cost": _stats([r["cost"] for r in ok])["mean"],
             "median_wall_time_s": _stats([r["solve_time_s"] for r in rs])["median"],
@@ -342,14 +442,20 @@ def _shooting_table(records: list[dict]) -> dict:
     sh = [by[("escp-shooting", t)] for t in trials if ("escp-shooting", t) in by]
     table["escp-shooting"]["median_dual_agreement"] = _stats([r.get("dual_agreement") for r in sh])["median"]
     for base in [b for b in ("escp", "escp-plain") if b in present]:
-        both = [t for t in trials if by.get((base, t), {}).get("success") and by.get(("escp-shooting", t), {}).get("success")]
+        both = [
+            t
+            for t in trials
+            if by.get((base, t), {}).get("success") and by.get(("escp-shooting", t), {}).get("success")
+        ]
         it_b = _stats([by[(base, t)]["iterations"] for t in both])["mean"]
         it_s = _stats([by[("escp-shooting", t)]["iterations"] for t in both])["mean"]
         tm_b = _stats([by[(base, t)]["solve_time_s"] for t in both])["median"]
         tm_s = _stats([by[("escp-shooting", t)]["solve_time_s"] for t in both])["median"]
         table["vs_" + base] = {
             "both_solved": len(both),
-            "shooting_cost_not_higher": sum(by[("escp-shooting", t)]["cost"] <= by[(base, t)]["cost"] * (1 + 1e-9) for t in both),
+            "shooting_cost_not_higher": sum(
+                by[("escp-shooting", t)]["cost"] <= by[(base, t)]["cost"] * (1 + 1e-9) for t in both
+            ),
             "iteration_ratio": None if not it_b or it_s is None else it_s / it_b,
             "wall_time_ratio": None if not tm_b or tm_s is None else tm_s / tm_b,
         }
@@ -361,11 +467,16 @@ def _fmt(x, spec):
 
 
 def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
-    lines = [f"# Benchmark: {robot_kind}", "", f"Command: `{command}`", "",
-             "| method | success | dynamics error (median) | manifold error (median) | sim. manifold error (median) | "
-             "cost (mean, normalised) | wall time median / p90 (s) | time (normalised) | iterations (mean) | "
-             "false successes |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"# Benchmark: {robot_kind}",
+        "",
+        f"Command: `{command}`",
+        "",
+        "| method | success | dynamics error (median) | manifold error (median) | sim. manifold error (median) | "
+        "cost (mean, normalised) | wall time median / p90 (s) | time (normalised) | iterations (mean) | "
+        "false successes |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for m, v in summary["methods"].items():
         lines.append(
             f"| {m} | {v['successes']}/{v['trials']} | {_fmt(v['dynamics_error']['median'], '.1e')} | "
@@ -373,44 +484,70 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
             f"{_fmt(v['cost']['mean'], '.4g')} ({_fmt(v['cost_normalized'], '.3f')}) | "
             f"{_fmt(v['solve_time_s']['median'], '.3f')} / {_fmt(v['solve_time_s']['p90'], '.3f')} | "
             f"{_fmt(v['time_normalized'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} | "
-            f"{v.get('false_successes', 0)} |")
+            f"{v.get('false_successes', 0)} |"
+        )
     if summary["escp_cost_vs"]:
-        lines += ["", "escp against each method, instance by instance (cost on the instances both solve, "
-                  "the method's time over escp's on the instances both ran):", ""]
+        lines += [
+            "",
+            "escp against each method, instance by instance (cost on the instances both solve, "
+            "the method's time over escp's on the instances both ran):",
+            "",
+        ]
         for m, w in summary["escp_cost_vs"].items():
             t = summary.get("escp_time_vs", {}).get(m)
-            timing = "" if not t else (f"; time {_fmt(t['median_time_ratio'], '.3f')} x escp's (median), "
-                                       f"escp faster on {t['escp_faster']} of {t['both_ran']}")
+            timing = (
+                ""
+                if not t
+                else (
+                    f"; time {_fmt(t['median_time_ratio'], '.3f')} x escp's (median), "
+                    f"escp faster on {t['escp_faster']} of {t['both_ran']}"
+                )
+            )
             lines.append(f"- {m}: escp's cost not higher on {w['escp_cost_not_higher']} of {w['both_solved']}{timing}")
         low = summary.get("escp_cost_lowest")
         if low:
-            lines += ["", f"escp's cost is the lowest of all methods' (to 1e-6) on {low['lowest']} of the "
-                      f"{low['escp_solved']} instances it solves."]
+            lines += [
+                "",
+                f"escp's cost is the lowest of all methods' (to 1e-6) on {low['lowest']} of the "
+                f"{low['escp_solved']} instances it solves.",
+            ]
     sh = summary.get("shooting")
     if sh:
-        lines += ["", "Shooting (the paper's Table II):", "",
-                  "| method | mean SCP iterations | mean cost | median wall time (s) | success | finished by | dual agreement (median) |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Shooting (the paper's Table II):",
+            "",
+            "| method | mean SCP iterations | mean cost | median wall time (s) | success | finished by "
+            "| dual agreement (median) |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for m in sh["rows"]:
             v = sh[m]
             fin = ", ".join(f"{f} {n}" for f, n in v["finished_by"].items() if n)
             agree = _fmt(v.get("median_dual_agreement"), ".1e") if m == "escp-shooting" else "-"
-            lines.append(f"| {m} | {_fmt(v['mean_scp_iterations'], '.2f')} | {_fmt(v['mean_cost'], '.5g')} | "
-                         f"{_fmt(v['median_wall_time_s'], '.3f')} | {v['success_rate']:.0%} | {fin} | {agree} |")
+            lines.append(
+                f"| {m} | {_fmt(v['mean_scp_iterations'], '.2f')} | {_fmt(v['mean_cost'], '.5g')} | "
+                f"{_fmt(v['median_wall_time_s'], '.3f')} | {v['success_rate']:.0%} | {fin} | {agree} |"
+            )
         for base in ("escp", "escp-plain"):
             w = sh.get("vs_" + base)
             if w:
-                lines += ["", f"Against {base}, on the {w['both_solved']} instances both solve: escp-shooting's cost is not "
-                          f"higher on {w['shooting_cost_not_higher']}; SCP iterations ratio {_fmt(w['iteration_ratio'], '.2f')}; "
-                          f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}."]
+                lines += [
+                    "",
+                    f"Against {base}, on the {w['both_solved']} instances both solve: escp-shooting's cost is not "
+                    f"higher on {w['shooting_cost_not_higher']}; "
+                    f"SCP iterations ratio {_fmt(w['iteration_ratio'], '.2f')}; "
+                    f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}.",
+                ]
     return "\n".join(lines) + "\n"
 
 
 OUTPUT_FILES = ("results.jsonl", "results.json", "summary.json", "summary.md", "summary.png", "settings.json")
 
 
-def prepare_output(out: os.PathLike, settings: dict, resume: bool = False, overwrite: bool = False
-                   ) -> tuple[Path, list[dict]]:
+def prepare_output(
+    out: os.PathLike, settings: dict, resume: bool = False, overwrite: bool = False
+) -> tuple[Path, list[dict]]:
     """Make and check the output folder before any trial: (the results.jsonl to stream to, the records
     to resume from). A folder that holds results is refused unless ``resume`` (same settings: its
     finished trials are kept and skipped) or ``overwrite`` (they are removed)."""
@@ -425,8 +562,9 @@ def prepare_output(out: os.PathLike, settings: dict, resume: bool = False, overw
     held = [f for f in OUTPUT_FILES if (out / f).exists()]
     done: list[dict] = []
     if held and not (resume or overwrite):
-        raise ValueError(f"holds the results of a run ({', '.join(held)}): give --resume to continue it "
-                         f"or --overwrite to replace it")
+        raise ValueError(
+            f"holds the results of a run ({', '.join(held)}): give --resume to continue it or --overwrite to replace it"
+        )
     if overwrite:
         for f in held:
             (out / f).unlink()
@@ -464,7 +602,9 @@ def _plot(records, summary, path: Path, robot_kind: str) -> None:
     methods = list(summary["methods"])
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.5))
     costs = [[r["cost"] for r in records if r["method"] == m and r["success"]] for m in methods]
-    times = [[r["solve_time_s"] for r in records if r["method"] == m and r["solve_time_s"] is not None] for m in methods]
+    times = [
+        [r["solve_time_s"] for r in records if r["method"] == m and r["solve_time_s"] is not None] for m in methods
+    ]
     for ax, data, title in ((axes[0], costs, "cost (successful trials)"), (axes[1], times, "wall time (s)")):
         ax.boxplot([d if d else [np.nan] for d in data])
         ax.set_xticks(range(1, len(methods) + 1), methods, rotation=30, ha="right")

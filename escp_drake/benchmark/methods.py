@@ -38,10 +38,19 @@ from .output import MethodOutput
 
 def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> MethodOutput:
     accepted = [s for s in result.shooting if s.success]
-    return MethodOutput(result.status.value, result.converged, result.iterations, result.times,
-                        result.states if states is None else states, result.controls, result.wall_time,
-                        result.dynamics_error, result.message, result.finished_by,
-                        accepted[0].dual_agreement if accepted else None)
+    return MethodOutput(
+        result.status.value,
+        result.converged,
+        result.iterations,
+        result.times,
+        result.states if states is None else states,
+        result.controls,
+        result.wall_time,
+        result.dynamics_error,
+        result.message,
+        result.finished_by,
+        accepted[0].dual_agreement if accepted else None,
+    )
 
 
 def run_escp(instance, params: GustoParameters) -> MethodOutput:
@@ -58,8 +67,17 @@ def run_escp_plain(instance, params: GustoParameters) -> MethodOutput:
 
 def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
     p = instance.problem
-    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost, penalties=p.penalties,
-                discretization="trapezoidal", initial_guess=p.initial_guess)
+    q = Problem(
+        p.system,
+        p.horizon,
+        p.num_knots,
+        p.x0,
+        p.constraints,
+        cost=p.cost,
+        penalties=p.penalties,
+        discretization="trapezoidal",
+        initial_guess=p.initial_guess,
+    )
     return _from_result(solve(q, params))
 
 
@@ -99,8 +117,16 @@ def manifold_groups(system: EmbeddedSystem) -> list:
 def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
     p = instance.problem
     pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
-    q = Problem(p.system, p.horizon, p.num_knots, p.x0, p.constraints, cost=p.cost,
-                penalties=list(p.penalties) + [pen], initial_guess=p.initial_guess)
+    q = Problem(
+        p.system,
+        p.horizon,
+        p.num_knots,
+        p.x0,
+        p.constraints,
+        cost=p.cost,
+        penalties=list(p.penalties) + [pen],
+        initial_guess=p.initial_guess,
+    )
     return _from_result(solve(q, params))
 
 
@@ -116,18 +142,40 @@ def _joint_chart_problem(instance) -> Problem:
         K = X.shape[0]
         return np.zeros((K, n, n)), np.broadcast_to(eye, (K, n, n)).copy()
 
-    system = EmbeddedSystem("joint angles R^7", n, n, lambda x, u: np.asarray(u) + 0.0 * x,
-                            lambda X: np.zeros(np.shape(X)[:-1] + (0,)), p.system.control_set,
-                            batch_dynamics=lambda X, U: U.copy(), batch_jacobian=batch_jacobian)
+    system = EmbeddedSystem(
+        "joint angles R^7",
+        n,
+        n,
+        lambda x, u: np.asarray(u) + 0.0 * x,
+        lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+        p.system.control_set,
+        batch_dynamics=lambda X, U: U.copy(),
+        batch_jacobian=batch_jacobian,
+    )
     sd = p.penalties[0]
-    collisions = SignedDistancePenalty(sd.model, lambda X: X, lambda X: np.broadcast_to(eye, (X.shape[0], n, n)),
-                                       sd.margin, sd.cutoff, sd.num_rows, "arm collisions (chart)")
+    collisions = SignedDistancePenalty(
+        sd.model,
+        lambda X: X,
+        lambda X: np.broadcast_to(eye, (X.shape[0], n, n)),
+        sd.margin,
+        sd.cutoff,
+        sd.num_rows,
+        "arm collisions (chart)",
+    )
     lo, hi = arm.lower, arm.upper
     limits = LinearPenalty(np.vstack([eye, -eye]), np.concatenate([hi, -lo]), name="joint limits (chart)")
     goal = linear_constraint(p.horizon, euclidean_rows(instance.goal_angles, n), name="goal configuration")
     guess = (torus_angles(p.initial_guess[0]), p.initial_guess[1])
-    return Problem(system, p.horizon, p.num_knots, instance.start_angles, [goal], cost=p.cost,
-                   penalties=[collisions, limits], initial_guess=guess)
+    return Problem(
+        system,
+        p.horizon,
+        p.num_knots,
+        instance.start_angles,
+        [goal],
+        cost=p.cost,
+        penalties=[collisions, limits],
+        initial_guess=guess,
+    )
 
 
 def _mrp_chart_problem(instance) -> Problem:
@@ -150,8 +198,9 @@ def _mrp_chart_problem(instance) -> Problem:
         J[:, 4:7, 0:3] = np.eye(3)
         return J
 
-    collisions = SignedDistancePenalty(sd.model, positions, positions_jacobian, sd.margin, sd.cutoff, sd.num_rows,
-                                       "free-flyer collisions (chart)")
+    collisions = SignedDistancePenalty(
+        sd.model, positions, positions_jacobian, sd.margin, sd.cutoff, sd.num_rows, "free-flyer collisions (chart)"
+    )
     X, U = p.initial_guess
     Y = to_mrp_states(np.vstack([p.x0[None], X[1:]]))  # the path from x0, signs continuous along it
     goal_state = getattr(p, "goal_state", None)
@@ -162,10 +211,21 @@ def _mrp_chart_problem(instance) -> Problem:
     q_end = mrp_to_quat(Y[-1, 6:9])
     qf = qf if qf @ q_end >= 0 else -qf
     sigma_f = quat_to_mrp(qf)
-    goal = linear_constraint(p.horizon, euclidean_rows(np.concatenate([goal_state[0:6], sigma_f, goal_state[10:13]]), 12),
-                             name="goal state (chart)")
-    return Problem(free_flyer_mrp(), p.horizon, p.num_knots, Y[0], [goal], cost=p.cost, penalties=[collisions],
-                   initial_guess=(Y, U))
+    goal = linear_constraint(
+        p.horizon,
+        euclidean_rows(np.concatenate([goal_state[0:6], sigma_f, goal_state[10:13]]), 12),
+        name="goal state (chart)",
+    )
+    return Problem(
+        free_flyer_mrp(),
+        p.horizon,
+        p.num_knots,
+        Y[0],
+        [goal],
+        cost=p.cost,
+        penalties=[collisions],
+        initial_guess=(Y, U),
+    )
 
 
 def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:

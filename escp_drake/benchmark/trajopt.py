@@ -106,17 +106,30 @@ class TrajOpt:
         nd = A.shape[0]
         I = sp.identity(nd, format="csc")
         M = sp.vstack([sp.hstack([A, -I]), sp.hstack([A, I])], format="csc")
-        self.bindings.append(self.prog.AddLinearConstraint(
-            M, np.concatenate([np.full(nd, -np.inf), b]), np.concatenate([b, np.full(nd, np.inf)]),
-            np.concatenate([self.z, self.Td])))
+        self.bindings.append(
+            self.prog.AddLinearConstraint(
+                M,
+                np.concatenate([np.full(nd, -np.inf), b]),
+                np.concatenate([b, np.full(nd, np.inf)]),
+                np.concatenate([self.z, self.Td]),
+            )
+        )
         off = 0
         for c, k, n in zip(p.constraints, p.constraint_knots, self.G_rows):
             g, J = c.evaluate(X[k])
             rhs = J @ X[k] - g
-            t = self.Tg[off:off + n]
+            t = self.Tg[off : off + n]
             off += n
-            self.bindings.append(self.prog.AddLinearConstraint(np.hstack([J, -np.eye(n)]), np.full(n, -np.inf), rhs, np.concatenate([self.X[k], t])))
-            self.bindings.append(self.prog.AddLinearConstraint(np.hstack([J, np.eye(n)]), rhs, np.full(n, np.inf), np.concatenate([self.X[k], t])))
+            self.bindings.append(
+                self.prog.AddLinearConstraint(
+                    np.hstack([J, -np.eye(n)]), np.full(n, -np.inf), rhs, np.concatenate([self.X[k], t])
+                )
+            )
+            self.bindings.append(
+                self.prog.AddLinearConstraint(
+                    np.hstack([J, np.eye(n)]), rhs, np.full(n, np.inf), np.concatenate([self.X[k], t])
+                )
+            )
         if self.P:
             vals, jacs = zip(*[q.evaluate(X) for q in p.penalties])
             self._G, self._J = np.concatenate(vals, axis=1), np.concatenate(jacs, axis=1)
@@ -124,13 +137,17 @@ class TrajOpt:
             self.pool.write(self._G, self._J, X, mu, required)
         for gi_idx, gi in enumerate(self.groups):
             # E_lin = E + 2 x_ref . (x - x_ref) = 2 x_ref . x - (|x_ref|^2 + 1)
-            t = self.Tm[gi_idx * K:(gi_idx + 1) * K]
+            t = self.Tm[gi_idx * K : (gi_idx + 1) * K]
             for k in range(K):
                 a = 2.0 * X[k, gi]
                 c0 = float(X[k, gi] @ X[k, gi]) + 1.0
                 v = np.concatenate([self.X[k, gi], [t[k]]])
-                self.bindings.append(self.prog.AddLinearConstraint(np.concatenate([a, [-1.0]])[None, :], [-np.inf], [c0], v))
-                self.bindings.append(self.prog.AddLinearConstraint(np.concatenate([a, [1.0]])[None, :], [c0], [np.inf], v))
+                self.bindings.append(
+                    self.prog.AddLinearConstraint(np.concatenate([a, [-1.0]])[None, :], [-np.inf], [c0], v)
+                )
+                self.bindings.append(
+                    self.prog.AddLinearConstraint(np.concatenate([a, [1.0]])[None, :], [c0], [np.inf], v)
+                )
         zref = np.concatenate([X.reshape(-1), U.reshape(-1)])
         self.box.evaluator().set_bounds(zref - delta, zref + delta)
         self.slack_cost.evaluator().UpdateCoefficients(np.full(self.slack_cost.variables().size, mu))
@@ -154,8 +171,13 @@ class TrajOpt:
                     if not res.is_success():
                         return self._out("solver_failure", False, it, X, U, start, failure_message(res))
                     zval = res.get_x_val()[idx]
-                    Xn, Un = zval[: self.K * self.N].reshape(self.K, self.N), zval[self.K * self.N:].reshape(self.K - 1, self.m)
-                    if self.pool is None or not self.pool.refill(self._G, self._J, X, Xn, mu, everything=screening_round == 2):
+                    Xn, Un = (
+                        zval[: self.K * self.N].reshape(self.K, self.N),
+                        zval[self.K * self.N :].reshape(self.K - 1, self.m),
+                    )
+                    if self.pool is None or not self.pool.refill(
+                        self._G, self._J, X, Xn, mu, everything=screening_round == 2
+                    ):
                         break
                 merit_ref = self.merit(X, U, mu)
                 approx = merit_ref - float(res.get_optimal_cost())
@@ -183,4 +205,6 @@ class TrajOpt:
 
     def _out(self, status, ok, it, X, U, start, message):
         r = discretization.residual(self.p.system, self.p.discretization, X, U, self.p.steps)
-        return MethodOutput(status, ok, it, self.p.times, X, U, time.perf_counter() - start, float(np.max(np.abs(r))), message)
+        return MethodOutput(
+            status, ok, it, self.p.times, X, U, time.perf_counter() - start, float(np.max(np.abs(r))), message
+        )

@@ -64,9 +64,12 @@ def filter_adjacent_links(plant, scene_graph) -> None:
     manager = scene_graph.collision_filter_manager()
     for i in range(len(links)):
         for j in range(i + 1, min(i + SELF_COLLISION_MIN_GAP, len(links))):
-            manager.Apply(CollisionFilterDeclaration().ExcludeBetween(
-                GeometrySet(plant.GetCollisionGeometriesForBody(links[i])),
-                GeometrySet(plant.GetCollisionGeometriesForBody(links[j]))))
+            manager.Apply(
+                CollisionFilterDeclaration().ExcludeBetween(
+                    GeometrySet(plant.GetCollisionGeometriesForBody(links[i])),
+                    GeometrySet(plant.GetCollisionGeometriesForBody(links[j])),
+                )
+            )
 
 
 def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
@@ -80,8 +83,13 @@ def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
     plant.Finalize()
     filter_adjacent_links(plant, scene_graph)
     diagram = builder.Build()
-    return ArmModel(CollisionModel(diagram, plant, scene_graph), scene, plant.GetPositionLowerLimits().copy(),
-                    plant.GetPositionUpperLimits().copy(), plant.GetVelocityUpperLimits().copy())
+    return ArmModel(
+        CollisionModel(diagram, plant, scene_graph),
+        scene,
+        plant.GetPositionLowerLimits().copy(),
+        plant.GetPositionUpperLimits().copy(),
+        plant.GetVelocityUpperLimits().copy(),
+    )
 
 
 def angles_jacobian(X: np.ndarray) -> np.ndarray:
@@ -104,11 +112,17 @@ def joint_limit_penalty(lower: np.ndarray, upper: np.ndarray) -> LinearPenalty:
     return LinearPenalty(A, -np.cos(L), name="joint limits")
 
 
-def collision_penalty(arm: ArmModel, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4) -> SignedDistancePenalty:
-    return SignedDistancePenalty(arm.collision, torus_angles, angles_jacobian, margin, cutoff, num_rows, "arm collisions")
+def collision_penalty(
+    arm: ArmModel, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4
+) -> SignedDistancePenalty:
+    return SignedDistancePenalty(
+        arm.collision, torus_angles, angles_jacobian, margin, cutoff, num_rows, "arm collisions"
+    )
 
 
-def sample_configuration(arm: ArmModel, rng: np.random.Generator, clearance: float, max_tries: int = 2000) -> np.ndarray:
+def sample_configuration(
+    arm: ArmModel, rng: np.random.Generator, clearance: float, max_tries: int = 2000
+) -> np.ndarray:
     """Joint angles uniform within 95 % of the limits with every pair at least ``clearance`` apart."""
     mid, half = 0.5 * (arm.lower + arm.upper), 0.475 * (arm.upper - arm.lower)
     for _ in range(max_tries):
@@ -139,8 +153,15 @@ def polyline_speeds(Q: np.ndarray, horizon: float, scheme: str = "midpoint") -> 
 ROADMAP_SCHEDULE = ((400, 8), (1000, 16), (2000, 16), (4000, 16))
 
 
-def joint_roadmap_route(arm: ArmModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
-                        schedule: Sequence[tuple[int, int]] = ROADMAP_SCHEDULE, clearance: float = 0.01) -> Optional[np.ndarray]:
+def joint_roadmap_route(
+    arm: ArmModel,
+    a: np.ndarray,
+    b: np.ndarray,
+    margin: float,
+    rng: np.random.Generator,
+    schedule: Sequence[tuple[int, int]] = ROADMAP_SCHEDULE,
+    clearance: float = 0.01,
+) -> Optional[np.ndarray]:
     """A collision-free polyline of joint angles from a to b, within the limits, or None.
 
     Each (nodes, neighbours) of ``schedule`` is a fresh roadmap from the same ``rng``, tried
@@ -150,8 +171,16 @@ def joint_roadmap_route(arm: ArmModel, a: np.ndarray, b: np.ndarray, margin: flo
     """
     sd = lambda q: arm.collision.min_distance(q, cutoff=margin + clearance + 0.05)
     for nodes, neighbours in schedule:
-        route = lazy_prm(a, b, lambda: rng.uniform(arm.lower, arm.upper), lambda q: sd(q) >= margin + clearance,
-                         lambda q: sd(q) >= margin + 0.5 * clearance, step=0.05, nodes=nodes, neighbours=neighbours)
+        route = lazy_prm(
+            a,
+            b,
+            lambda: rng.uniform(arm.lower, arm.upper),
+            lambda q: sd(q) >= margin + clearance,
+            lambda q: sd(q) >= margin + 0.5 * clearance,
+            step=0.05,
+            nodes=nodes,
+            neighbours=neighbours,
+        )
         if route is not None:
             return route
     return None
@@ -206,8 +235,10 @@ def arm_problem(
                 raise ValueError(f"{name} must be {NUM_JOINTS} finite joint angles, got {q!r}")
             if np.any(q < arm.lower) or np.any(q > arm.upper):
                 bad = int(np.nonzero((q < arm.lower) | (q > arm.upper))[0][0])
-                raise ValueError(f"{name}[{bad}] = {q[bad]:.4f} rad is outside the joint limits "
-                                 f"[{arm.lower[bad]:.4f}, {arm.upper[bad]:.4f}]")
+                raise ValueError(
+                    f"{name}[{bad}] = {q[bad]:.4f} rad is outside the joint limits "
+                    f"[{arm.lower[bad]:.4f}, {arm.upper[bad]:.4f}]"
+                )
             arm.collision.require_clear(name, q, q, margin)
     for _ in range(200):
         a = np.asarray(q0, dtype=float) if q0 is not None else sample_configuration(arm, rng, clearance)
@@ -215,12 +246,25 @@ def arm_problem(
         if given or not require_collision or straight_line_collides(arm, a, b):
             break
     system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
-    route = joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7])) if initialization == "roadmap" else None
+    route = (
+        joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7]))
+        if initialization == "roadmap"
+        else None
+    )
     Q = polyline_at(route if route is not None else np.array([a, b]), np.linspace(0.0, 1.0, num_knots))
     guess = (torus_embed(Q), polyline_speeds(Q, horizon, discretization))
     penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
     goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
-    problem = Problem(system, horizon, num_knots, torus_embed(a), [goal], penalties=penalties,
-                      initial_guess=guess, discretization=discretization, **problem_kwargs)
+    problem = Problem(
+        system,
+        horizon,
+        num_knots,
+        torus_embed(a),
+        [goal],
+        penalties=penalties,
+        initial_guess=guess,
+        discretization=discretization,
+        **problem_kwargs,
+    )
     problem.start_angles, problem.goal_angles = a, b
     return problem, arm

@@ -15,7 +15,11 @@ from ..system import EmbeddedSystem, constant_input_matrix
 
 
 def inertia_matrix(inertia: np.ndarray | float) -> np.ndarray:
-    J = np.diag(np.broadcast_to(np.asarray(inertia, dtype=float), (3,))) if np.ndim(inertia) <= 1 else np.asarray(inertia, dtype=float)
+    J = (
+        np.diag(np.broadcast_to(np.asarray(inertia, dtype=float), (3,)))
+        if np.ndim(inertia) <= 1
+        else np.asarray(inertia, dtype=float)
+    )
     if J.shape != (3, 3) or np.linalg.eigvalsh(0.5 * (J + J.T)).min() <= 0:
         raise ValueError(f"inertia must be a positive-definite 3x3 matrix (or its diagonal), got {inertia!r}")
     return J
@@ -43,7 +47,9 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
     def batch_weighted_hessian(X, U, C):
         return attitude_weighted_hessian(C[:, :4], C[:, 4:7], J, Jinv), np.zeros((X.shape[0], 3, 7))
 
-    controls = ControlSet(dim=3) if not np.isfinite(torque_limit) else ControlSet(dim=3, balls=[Ball((0, 1, 2), torque_limit)])
+    controls = (
+        ControlSet(dim=3) if not np.isfinite(torque_limit) else ControlSet(dim=3, balls=[Ball((0, 1, 2), torque_limit)])
+    )
     return EmbeddedSystem(
         name="rigid-body attitude S^3 x R^3",
         state_dim=7,

@@ -28,7 +28,9 @@ def double_integrator(dim: int = 3, mass: float = 1.0, force_limit: float = np.i
         K = X.shape[0]
         return np.broadcast_to(A, (K, 2 * d, 2 * d)).copy(), np.broadcast_to(B, (K, 2 * d, d)).copy()
 
-    controls = ControlSet(dim=d) if not np.isfinite(force_limit) else ControlSet(dim=d, balls=[(tuple(range(d)), force_limit)])
+    controls = (
+        ControlSet(dim=d) if not np.isfinite(force_limit) else ControlSet(dim=d, balls=[(tuple(range(d)), force_limit)])
+    )
     return EmbeddedSystem(
         name=f"double integrator R^{d}",
         state_dim=2 * d,

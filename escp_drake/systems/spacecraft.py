@@ -34,8 +34,9 @@ ACCEL_MAX = 0.1  # m/s^2
 ANG_ACCEL_MAX = np.deg2rad(50.0)  # rad/s^2
 
 
-def flyer_inertia_and_controls(mass: float, inertia, accel_max: float,
-                               ang_accel_max: float) -> tuple[np.ndarray, np.ndarray, ControlSet]:
+def flyer_inertia_and_controls(
+    mass: float, inertia, accel_max: float, ang_accel_max: float
+) -> tuple[np.ndarray, np.ndarray, ControlSet]:
     """(J, J^-1, U) of the free flyer: U is the force ball |u1 / m| <= accel_max and the torque
     ball |J^-1 u2| <= ang_accel_max, the same in every attitude coordinate (spacecraft_mrp.py too)."""
     J = inertia_matrix(inertia)
@@ -45,17 +46,21 @@ def flyer_inertia_and_controls(mass: float, inertia, accel_max: float,
     return J, np.linalg.inv(J), ControlSet(dim=6, balls=[Ball((0, 1, 2), force_max), Ball((3, 4, 5), torque_max)])
 
 
-def free_flyer(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
-               ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
+def free_flyer(
+    mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX, ang_accel_max: float = ANG_ACCEL_MAX
+) -> EmbeddedSystem:
     J, Jinv, control_set = flyer_inertia_and_controls(mass, inertia, accel_max, ang_accel_max)
 
     def dynamics(x, u):
         v, q, w = x[3:6], x[6:10], x[10:13]
-        return np.concatenate([v, np.asarray(u[:3]) / mass, 0.5 * quat_omega(w) @ q,
-                               Jinv @ (np.asarray(u[3:6]) - np.cross(w, J @ w))])
+        return np.concatenate(
+            [v, np.asarray(u[:3]) / mass, 0.5 * quat_omega(w) @ q, Jinv @ (np.asarray(u[3:6]) - np.cross(w, J @ w))]
+        )
 
     def batch_dynamics(X, U):
-        return np.concatenate([X[:, 3:6], U[:, :3] / mass, attitude_rates(X[:, 6:10], X[:, 10:13], U[:, 3:6], J, Jinv)], axis=1)
+        return np.concatenate(
+            [X[:, 3:6], U[:, :3] / mass, attitude_rates(X[:, 6:10], X[:, 10:13], U[:, 3:6], J, Jinv)], axis=1
+        )
 
     def batch_jacobian(X, U):
         K = X.shape[0]
@@ -116,10 +121,16 @@ def add_flyer_and_scene(plant, scene: Scene, radius: float = RADIUS) -> None:
     from pydrake.multibody.tree import SpatialInertia
 
     body = plant.AddRigidBody("astrobee", SpatialInertia.SolidSphereWithMass(MASS, radius))
-    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), "astrobee_sphere", CoulombFriction(0.5, 0.5))
-    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "astrobee_visual", np.array([0.9, 0.6, 0.2, 0.6]))
+    plant.RegisterCollisionGeometry(
+        body, RigidTransform(), Sphere(radius), "astrobee_sphere", CoulombFriction(0.5, 0.5)
+    )
+    plant.RegisterVisualGeometry(
+        body, RigidTransform(), Sphere(radius), "astrobee_visual", np.array([0.9, 0.6, 0.2, 0.6])
+    )
     # a box inside the sphere shows the attitude
-    plant.RegisterVisualGeometry(body, RigidTransform(), Box(0.3, 0.2, 0.12), "astrobee_body", np.array([0.2, 0.3, 0.8, 1.0]))
+    plant.RegisterVisualGeometry(
+        body, RigidTransform(), Box(0.3, 0.2, 0.12), "astrobee_body", np.array([0.2, 0.3, 0.8, 1.0])
+    )
     add_scene_geometry(plant, scene)
 
 
@@ -149,13 +160,23 @@ def flyer_positions_jacobian(X: np.ndarray) -> np.ndarray:
     return J
 
 
-def collision_penalty(flyer: FlyerModel, margin: float = 0.05, cutoff: float = 0.3, num_rows: int = 4) -> SignedDistancePenalty:
-    return SignedDistancePenalty(flyer.collision, flyer_positions, flyer_positions_jacobian, margin, cutoff, num_rows,
-                                 "free-flyer collisions")
+def collision_penalty(
+    flyer: FlyerModel, margin: float = 0.05, cutoff: float = 0.3, num_rows: int = 4
+) -> SignedDistancePenalty:
+    return SignedDistancePenalty(
+        flyer.collision, flyer_positions, flyer_positions_jacobian, margin, cutoff, num_rows, "free-flyer collisions"
+    )
 
 
-def roadmap_route(flyer: FlyerModel, a: np.ndarray, b: np.ndarray, margin: float, rng: np.random.Generator,
-                  nodes: int = 400, clearance: float = 0.01) -> Optional[np.ndarray]:
+def roadmap_route(
+    flyer: FlyerModel,
+    a: np.ndarray,
+    b: np.ndarray,
+    margin: float,
+    rng: np.random.Generator,
+    nodes: int = 400,
+    clearance: float = 0.01,
+) -> Optional[np.ndarray]:
     """A collision-free polyline of positions from a to b (:func:`escp_drake.roadmap.lazy_prm`),
     sampled in the usable keep-in boxes, or None."""
     sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=margin + clearance + 0.1)
@@ -166,12 +187,20 @@ def roadmap_route(flyer: FlyerModel, a: np.ndarray, b: np.ndarray, margin: float
         lo, hi = boxes[rng.choice(len(boxes), p=vol / vol.sum())]
         return rng.uniform(lo, hi)
 
-    return lazy_prm(a, b, sample, lambda p: sd(p) >= margin + clearance, lambda p: sd(p) >= margin + 0.5 * clearance,
-                    step=0.1, nodes=nodes)
+    return lazy_prm(
+        a,
+        b,
+        sample,
+        lambda p: sd(p) >= margin + clearance,
+        lambda p: sd(p) >= margin + 0.5 * clearance,
+        step=0.1,
+        nodes=nodes,
+    )
 
 
-def detour_obstacles(flyer: FlyerModel, route: np.ndarray, margin: float, samples: int = 20,
-                     clearance: float = 0.05) -> np.ndarray:
+def detour_obstacles(
+    flyer: FlyerModel, route: np.ndarray, margin: float, samples: int = 20, clearance: float = 0.05
+) -> np.ndarray:
     """Bend each segment of ``route`` round the obstacles in its way: the segment's midpoint
     moved sideways (0.35 or 0.7 m along either normal), whichever leaves the least penetration
     of margin + clearance along it (measured at ``samples`` points); unchanged where nothing
@@ -182,8 +211,11 @@ def detour_obstacles(flyer: FlyerModel, route: np.ndarray, margin: float, sample
 
     def penetration(points: np.ndarray) -> float:
         P = polyline_at(points, np.linspace(0.0, 1.0, samples))
-        return float(sum(max(0.0, want - flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=want + 0.5))
-                         for p in P))
+        return float(
+            sum(
+                max(0.0, want - flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=want + 0.5)) for p in P
+            )
+        )
 
     out = [route[0]]
     for p, q in zip(route[:-1], route[1:]):
@@ -279,9 +311,22 @@ def spacecraft_problem(
         route = np.array([a, b])
     X[:, 0:3] = polyline_at(route, s[:, 0])
     X[:, 6:10] = quat_slerp(q0, qf, s[:, 0])
-    goal = linear_constraint(horizon, euclidean_rows(np.concatenate([b, np.zeros(3)]), 13, 0),
-                             quaternion_rows(qf, 13, 6), euclidean_rows(np.zeros(3), 13, 10), name="goal state")
-    problem = Problem(free_flyer(), horizon, num_knots, x0, [goal], penalties=[collision_penalty(flyer, margin)],
-                      initial_guess=(X, np.zeros((num_knots - 1, 6))), **problem_kwargs)
+    goal = linear_constraint(
+        horizon,
+        euclidean_rows(np.concatenate([b, np.zeros(3)]), 13, 0),
+        quaternion_rows(qf, 13, 6),
+        euclidean_rows(np.zeros(3), 13, 10),
+        name="goal state",
+    )
+    problem = Problem(
+        free_flyer(),
+        horizon,
+        num_knots,
+        x0,
+        [goal],
+        penalties=[collision_penalty(flyer, margin)],
+        initial_guess=(X, np.zeros((num_knots - 1, 6))),
+        **problem_kwargs,
+    )
     problem.goal_state = np.concatenate([b, np.zeros(3), qf, np.zeros(3)])
     return problem, flyer

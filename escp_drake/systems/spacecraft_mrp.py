@@ -21,12 +21,16 @@ from .spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_a
 
 def mrp_rates(s: np.ndarray, w: np.ndarray) -> np.ndarray:
     """sigma' = 1/4 B(sigma) w over knots, (K, 3)."""
-    return 0.25 * ((1.0 - np.sum(s * s, axis=1, keepdims=True)) * w + 2.0 * np.cross(s, w)
-                   + 2.0 * s * np.sum(s * w, axis=1, keepdims=True))
+    return 0.25 * (
+        (1.0 - np.sum(s * s, axis=1, keepdims=True)) * w
+        + 2.0 * np.cross(s, w)
+        + 2.0 * s * np.sum(s * w, axis=1, keepdims=True)
+    )
 
 
-def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX,
-                   ang_accel_max: float = ANG_ACCEL_MAX) -> EmbeddedSystem:
+def free_flyer_mrp(
+    mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL_MAX, ang_accel_max: float = ANG_ACCEL_MAX
+) -> EmbeddedSystem:
     J, Jinv, control_set = flyer_inertia_and_controls(mass, inertia, accel_max, ang_accel_max)
     eye = np.eye(3)
 
@@ -48,8 +52,12 @@ def free_flyer_mrp(mass: float = MASS, inertia=INERTIA, accel_max: float = ACCEL
         A = np.zeros((K, 12, 12))
         A[:, 0:3, 3:6] = eye
         # d sigma'/d sigma = 1/4 (-2 w sigma' - 2 [w x] + 2 (sigma'w) I + 2 sigma w')
-        A[:, 6:9, 6:9] = 0.25 * (-2.0 * w[:, :, None] * s[:, None, :] - 2.0 * _skew_batch(w) + 2.0 * sw * eye
-                                 + 2.0 * s[:, :, None] * w[:, None, :])
+        A[:, 6:9, 6:9] = 0.25 * (
+            -2.0 * w[:, :, None] * s[:, None, :]
+            - 2.0 * _skew_batch(w)
+            + 2.0 * sw * eye
+            + 2.0 * s[:, :, None] * w[:, None, :]
+        )
         ss = np.sum(s * s, axis=1)[:, None, None]
         A[:, 6:9, 9:12] = 0.25 * ((1.0 - ss) * eye + 2.0 * _skew_batch(s) + 2.0 * s[:, :, None] * s[:, None, :])
         # d(w x Jw)/dw = [w]x J - [Jw]x

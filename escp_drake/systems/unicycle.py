@@ -59,10 +59,15 @@ def unicycle_system(max_speed: float = 1.0, max_turn_rate: float = 1.0) -> Embed
         if not np.isfinite(value) or value <= 0:
             raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return EmbeddedSystem(
-        name="unicycle R^2 x S^1", state_dim=4, control_dim=2, dynamics=_dynamics,
+        name="unicycle R^2 x S^1",
+        state_dim=4,
+        control_dim=2,
+        dynamics=_dynamics,
         manifold_residual=lambda X: np.asarray(X)[..., 2:3] ** 2 + np.asarray(X)[..., 3:4] ** 2 - 1.0,
         control_set=ControlSet(dim=2, lower=[-max_speed, -max_turn_rate], upper=[max_speed, max_turn_rate]),
-        batch_dynamics=_batch, batch_jacobian=_batch_jacobian)
+        batch_dynamics=_batch,
+        batch_jacobian=_batch_jacobian,
+    )
 
 
 def pose(x: float, y: float, heading: float) -> np.ndarray:
@@ -77,8 +82,9 @@ def pose_goal(time: float, x: float, y: float, heading: float) -> PointwiseConst
     return PointwiseConstraint(time=time, matrix=M, offset=M @ pose(x, y, heading), name="goal pose")
 
 
-def disc_penalty(centres: Sequence[Sequence[float]], radii: Sequence[float], margin: float = 0.05,
-                 between_knots: int = 3) -> FunctionPenalty:
+def disc_penalty(
+    centres: Sequence[Sequence[float]], radii: Sequence[float], margin: float = 0.05, between_knots: int = 3
+) -> FunctionPenalty:
     """Rows r_i + margin - |p - c_i| <= 0 for discs (centres (n, 2), radii (n,)), also between the knots."""
     C = np.asarray(centres, dtype=float).reshape(-1, 2)
     R = np.asarray(radii, dtype=float).reshape(-1)
@@ -101,14 +107,28 @@ def straight_guess(start: np.ndarray, goal: np.ndarray, num_knots: int) -> tuple
     return X, np.zeros((num_knots - 1, 2))
 
 
-def unicycle_problem(start: np.ndarray, goal: np.ndarray, discs: Optional[tuple] = None, horizon: float = 12.0,
-                     num_knots: int = 60, margin: float = 0.05, **problem_kwargs) -> Problem:
+def unicycle_problem(
+    start: np.ndarray,
+    goal: np.ndarray,
+    discs: Optional[tuple] = None,
+    horizon: float = 12.0,
+    num_knots: int = 60,
+    margin: float = 0.05,
+    **problem_kwargs,
+) -> Problem:
     """Pose to pose among discs ((centres, radii)), from the straight line with zero controls."""
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     penalties = [disc_penalty(*discs, margin=margin)] if discs is not None else []
     kwargs = {"initial_guess": straight_guess(start, goal, num_knots), **problem_kwargs}
-    return Problem(unicycle_system(), horizon, num_knots, start, [
-        pose_goal(horizon, goal[0], goal[1], float(np.arctan2(goal[3], goal[2])))], penalties=penalties, **kwargs)
+    return Problem(
+        unicycle_system(),
+        horizon,
+        num_knots,
+        start,
+        [pose_goal(horizon, goal[0], goal[1], float(np.arctan2(goal[3], goal[2])))],
+        penalties=penalties,
+        **kwargs,
+    )
 
 
 # -- the robot in a scene: the footprint as SceneGraph geometry ---------------------------------
@@ -147,11 +167,20 @@ def add_unicycle_and_scene(plant, scene: Scene, radius: float = RADIUS) -> None:
     from pydrake.multibody.tree import SpatialInertia
 
     body = plant.AddRigidBody("unicycle", SpatialInertia.SolidSphereWithMass(1.0, radius))
-    plant.RegisterCollisionGeometry(body, RigidTransform(), Sphere(radius), "unicycle_footprint", CoulombFriction(0.5, 0.5))
-    plant.RegisterVisualGeometry(body, RigidTransform(), Sphere(radius), "unicycle_visual", np.array([0.9, 0.6, 0.2, 0.6]))
+    plant.RegisterCollisionGeometry(
+        body, RigidTransform(), Sphere(radius), "unicycle_footprint", CoulombFriction(0.5, 0.5)
+    )
+    plant.RegisterVisualGeometry(
+        body, RigidTransform(), Sphere(radius), "unicycle_visual", np.array([0.9, 0.6, 0.2, 0.6])
+    )
     # a box along the body's x axis shows the heading
-    plant.RegisterVisualGeometry(body, RigidTransform([0.5 * radius, 0.0, 0.0]), Box(radius, 0.3 * radius, 0.3 * radius),
-                                 "unicycle_heading", np.array([0.2, 0.3, 0.8, 1.0]))
+    plant.RegisterVisualGeometry(
+        body,
+        RigidTransform([0.5 * radius, 0.0, 0.0]),
+        Box(radius, 0.3 * radius, 0.3 * radius),
+        "unicycle_heading",
+        np.array([0.2, 0.3, 0.8, 1.0]),
+    )
     add_scene_geometry(plant, scene)
 
 
@@ -181,15 +210,29 @@ def footprint_positions_jacobian(X: np.ndarray) -> np.ndarray:
     return J
 
 
-def collision_penalty(model: UnicycleModel, margin: float = 0.05, cutoff: float = 0.4,
-                      num_rows: int = 4) -> SignedDistancePenalty:
-    return SignedDistancePenalty(model.collision, footprint_positions, footprint_positions_jacobian, margin, cutoff,
-                                 num_rows, "unicycle collisions")
+def collision_penalty(
+    model: UnicycleModel, margin: float = 0.05, cutoff: float = 0.4, num_rows: int = 4
+) -> SignedDistancePenalty:
+    return SignedDistancePenalty(
+        model.collision,
+        footprint_positions,
+        footprint_positions_jacobian,
+        margin,
+        cutoff,
+        num_rows,
+        "unicycle collisions",
+    )
 
 
-def random_discs(start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, clear: float,
-                 count: tuple[int, int] = (2, 3), radius: tuple[float, float] = (0.3, 0.6),
-                 spread: float = 0.3) -> list[tuple[np.ndarray, float]]:
+def random_discs(
+    start: np.ndarray,
+    goal: np.ndarray,
+    rng: np.random.Generator,
+    clear: float,
+    count: tuple[int, int] = (2, 3),
+    radius: tuple[float, float] = (0.3, 0.6),
+    spread: float = 0.3,
+) -> list[tuple[np.ndarray, float]]:
     """Two or three discs near the straight line from start to goal (seeded): centres at a fraction
     U(0.25, 0.75) along it plus a normal offset N(0, spread^2) per axis, radii U(radius); a disc that
     would come within ``clear`` of the start or the goal is drawn again."""
@@ -203,10 +246,18 @@ def random_discs(start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, 
     return out
 
 
-def unicycle_scene_problem(scene: Union[str, Scene] = "unicycle_field", seed: int = 0, start: Optional[np.ndarray] = None,
-                           goal: Optional[np.ndarray] = None, discs: Union[str, Sequence, None] = "random",
-                           horizon: float = 12.0, num_knots: int = 60, margin: float = 0.05,
-                           initialization: str = "straight", **problem_kwargs) -> tuple[Problem, UnicycleModel]:
+def unicycle_scene_problem(
+    scene: Union[str, Scene] = "unicycle_field",
+    seed: int = 0,
+    start: Optional[np.ndarray] = None,
+    goal: Optional[np.ndarray] = None,
+    discs: Union[str, Sequence, None] = "random",
+    horizon: float = 12.0,
+    num_knots: int = 60,
+    margin: float = 0.05,
+    initialization: str = "straight",
+    **problem_kwargs,
+) -> tuple[Problem, UnicycleModel]:
     """Pose to pose in a scene: the start sampled (from ``seed``) in the scene's first keep-in zone,
     the goal in its last, headings uniform; ``discs``: "random" adds :func:`random_discs` to the
     scene's obstacles (seeded), a list of ((x, y), r) adds those, None none. ``initialization``:
@@ -244,7 +295,14 @@ def unicycle_scene_problem(scene: Union[str, Scene] = "unicycle_field", seed: in
         model.collision.require_clear(name, value, footprint_positions(value[None])[0], margin)
     penalties = [collision_penalty(model, margin)]
     kwargs = {"initial_guess": straight_guess(a, b, num_knots), **problem_kwargs}
-    problem = Problem(unicycle_system(), horizon, num_knots, a, [pose_goal(horizon, b[0], b[1], float(np.arctan2(b[3], b[2])))],
-                      penalties=penalties, **kwargs)
+    problem = Problem(
+        unicycle_system(),
+        horizon,
+        num_knots,
+        a,
+        [pose_goal(horizon, b[0], b[1], float(np.arctan2(b[3], b[2])))],
+        penalties=penalties,
+        **kwargs,
+    )
     problem.goal_state = b
     return problem, model
