@@ -1,4 +1,4 @@
-"""Run methods on seeded instances in a process pool, validate every answer, and summarise.
+"""Run methods on seeded instances, each trial in a process of its own, validate every answer, and summarise.
 
 Metric definitions (the same for every method):
 - dynamics_error: max over knots of the residual of the method's own discrete dynamics;
@@ -8,7 +8,9 @@ Metric definitions (the same for every method):
   Simulator validation (escp_drake/validation.py) of the returned controls from x0;
 - success: the method reports convergence, the validation passes (which includes a minimum
   signed distance >= 0 along the simulated trajectory and the goal within tolerance).
-A method that raises or exceeds the per-trial time limit is a failure with its status recorded.
+A method that raises or exceeds the per-trial time limit is a failure with its status recorded
+("error", "timeout"); a trial whose process dies is "crashed" with the signal named and no time;
+a reported convergence that the validation rejects is a false success.
 Trial i of a run with seed S uses instance seed S * 1000 + i, whatever --jobs is.
 """
 
