@@ -12,6 +12,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .cost import Cost
+from .instance import InstanceDescription
 from .discretization import SCHEMES as DISCRETIZATIONS
 from .penalty import StateConstraintPenalty
 from .pointwise import PointwiseConstraint
@@ -54,6 +55,8 @@ class Problem:
         initial_guess: (X (K, N), U (K-1, m)); by default the interpolated guess on the manifold
             (:func:`escp_drake.guesses.interpolated_guess`).
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
+        instance: what a robot's problem builder drew (start, goal, seed, scene); never read by
+            the solver.
     """
 
     system: EmbeddedSystem
@@ -66,6 +69,7 @@ class Problem:
     discretization: str = "midpoint"
     initial_guess: Optional[tuple[np.ndarray, np.ndarray]] = None
     manifold_tolerance: float = 1e-9
+    instance: Optional[InstanceDescription] = None
 
     def __post_init__(self) -> None:
         sys = self.system
@@ -106,6 +110,10 @@ class Problem:
                 raise ValueError(f"problem.penalties[{j}].num_rows must be >= 1, got {pen.num_rows}")
         if self.initial_guess is not None:
             self.initial_guess = self._check_guess(self.initial_guess, tol)
+        if self.instance is not None and not isinstance(self.instance, InstanceDescription):
+            raise ValueError(
+                f"problem.instance must be an InstanceDescription or None, got {type(self.instance).__name__}"
+            )
 
     def _check_dynamics(self) -> None:
         """F and its Jacobians at x0 (with the control in U nearest 0) have the system's shapes: a

@@ -36,7 +36,8 @@ def test_results_do_not_depend_on_jobs():
 
 def test_same_seed_same_instances():
     i1, i2 = make_instance("manipulator", 1005), make_instance("manipulator", 1005)
-    assert np.array_equal(i1.problem.x0, i2.problem.x0) and np.array_equal(i1.goal_angles, i2.goal_angles)
+    assert np.array_equal(i1.problem.x0, i2.problem.x0)
+    assert np.array_equal(i1.problem.instance.goal, i2.problem.instance.goal)
     assert not np.array_equal(i1.problem.x0, make_instance("manipulator", 1006).problem.x0)
 
 
@@ -85,8 +86,9 @@ def _easy_instance(discretization):
         penalties=p.penalties,
         initial_guess=(X, np.zeros_like(U)),
         discretization=p.discretization,
+        instance=p.instance,
     )
-    return Instance("manipulator", 5, easy, arm, p.start_angles, p.goal_angles)
+    return Instance("manipulator", 5, easy, arm)
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +115,7 @@ def test_each_method_solves_an_easy_instance(method, easy_instance):
     # residual in the midpoint rule with the interval means of that control is O(h^3) per step
     assert out.dynamics_error < (1e-4 if out.finished_by == "shooting" else 1e-6)
     q_end = np.arctan2(out.states[-1, 1::2], out.states[-1, 0::2])
-    assert np.max(np.abs(q_end - easy_instance.goal_angles)) < 1e-4
+    assert np.max(np.abs(q_end - easy_instance.problem.instance.goal)) < 1e-4
     assert out.controls.shape == (p.num_knots - 1, NUM_JOINTS)
 
 

@@ -100,15 +100,15 @@ def test_flyer_signed_distance_gradients_match_finite_differences(flyer):
 def test_generators_are_deterministic_and_collision_free(arm, flyer):
     p1, _ = arm_problem(seed=7, arm=arm)
     p2, _ = arm_problem(seed=7, arm=arm)
-    assert np.array_equal(p1.start_angles, p2.start_angles) and np.array_equal(p1.goal_angles, p2.goal_angles)
-    for q in (p1.start_angles, p1.goal_angles):
+    assert np.array_equal(p1.instance.start, p2.instance.start) and np.array_equal(p1.instance.goal, p2.instance.goal)
+    for q in (p1.instance.start, p1.instance.goal):
         assert arm.collision.min_distance(q) >= 0.02
         assert np.all(q >= arm.lower) and np.all(q <= arm.upper)
-    assert straight_line_collides(arm, p1.start_angles, p1.goal_angles)
+    assert straight_line_collides(arm, p1.instance.start, p1.instance.goal)
     s1, _ = spacecraft_problem(seed=3, flyer=flyer)
     s2, _ = spacecraft_problem(seed=3, flyer=flyer)
-    assert np.array_equal(s1.x0, s2.x0) and np.array_equal(s1.goal_state, s2.goal_state)
-    for r in (s1.x0[:3], s1.goal_state[:3]):
+    assert np.array_equal(s1.x0, s2.x0) and np.array_equal(s1.instance.goal, s2.instance.goal)
+    for r in (s1.x0[:3], s1.instance.goal[:3]):
         assert flyer.collision.min_distance(flyer_positions(r[None, :])[0]) >= 0.05
     c1 = add_random_clutter(arm.scene, 4, ([0.2, -0.6, 0.0], [0.8, 0.6, 0.9]), keep_clear=(np.zeros(3), 0.3))
     c2 = add_random_clutter(arm.scene, 4, ([0.2, -0.6, 0.0], [0.8, 0.6, 0.9]), keep_clear=(np.zeros(3), 0.3))
@@ -159,7 +159,7 @@ def test_arm_instance_converges_collision_free(arm):
     assert min(arm.collision.min_distance(q, cutoff=0.1) for q in fine) >= 0.0
     assert result.manifold_error <= 1e-8
     assert result.dynamics_error <= 1e-10
-    assert np.max(np.abs(wrap_angle(Q[-1] - problem.goal_angles))) < 1e-8
+    assert np.max(np.abs(wrap_angle(Q[-1] - problem.instance.goal))) < 1e-8
     assert np.all(Q >= arm.lower - 1e-6) and np.all(Q <= arm.upper + 1e-6)
 
 
@@ -175,8 +175,8 @@ def test_spacecraft_instance_converges_collision_free(scene, seed):
     assert pen.min_distance(result.states) >= 0.0
     assert result.manifold_error <= 1e-8
     xf = result.states[-1]
-    assert np.allclose(xf[:6], problem.goal_state[:6], atol=1e-8)
-    assert quat_angle_between(xf[6:10], problem.goal_state[6:10]) < 1e-7
+    assert np.allclose(xf[:6], problem.instance.goal[:6], atol=1e-8)
+    assert quat_angle_between(xf[6:10], problem.instance.goal[6:10]) < 1e-7
     assert np.max(np.abs(xf[10:13])) < 1e-8
     # thrust and torque within their balls
     assert np.max(np.linalg.norm(result.controls[:, :3], axis=1)) <= 0.7 + 1e-7
@@ -203,7 +203,7 @@ def test_roadmap_route_is_collision_free_and_deterministic():
 
     flyer = build_flyer("iss_module")
     problem, _ = spacecraft_problem(seed=1014, flyer=flyer, initialization="straight")
-    a, b = problem.x0[:3], problem.goal_state[:3]
+    a, b = problem.x0[:3], problem.instance.goal[:3]
     pen = problem.penalties[0]
     assert pen.min_distance(problem.initial_guess[0]) < 0  # the straight line runs through an obstacle box
     r1 = roadmap_route(flyer, a, b, 0.05, np.random.default_rng(3))
@@ -281,3 +281,20 @@ def test_signed_distance_rows_within_a_depth_are_those_of_the_full_evaluation(ar
     assert np.array_equal(Gw[keep], G[keep]) and np.array_equal(Jw[keep], J[keep])
     assert np.all((Gw[~keep] == G[~keep]) | (Gw[~keep] == pen.margin - pen.cutoff))
     assert np.all(Jw[Gw == pen.margin - pen.cutoff] == 0.0)
+
+
+def test_the_builders_describe_their_instance_in_a_typed_field():
+    from escp_drake.instance import InstanceDescription
+    from escp_drake.systems.arm import arm_problem
+    from escp_drake.systems.unicycle import unicycle_scene_problem
+
+    problem, arm = arm_problem(seed=4)
+    d = problem.instance
+    assert isinstance(d, InstanceDescription) and d.robot == "manipulator" and d.seed == 4
+    assert d.scene == "table_shelves" and d.initialization == "roadmap"
+    assert np.allclose(np.arctan2(problem.x0[1::2], problem.x0[0::2]), d.start)
+    assert not hasattr(problem, "start_angles")  # nothing patched onto the Problem
+    car, _ = unicycle_scene_problem(seed=2)
+    assert car.instance.robot == "unicycle" and np.array_equal(car.instance.start, car.x0)
+    with pytest.raises(ValueError, match="problem.instance"):
+        type(car)(car.system, car.horizon, car.num_knots, car.x0, car.constraints, instance={"seed": 1})

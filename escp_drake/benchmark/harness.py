@@ -55,12 +55,12 @@ RECORD_FIELDS = (
 
 @dataclass
 class Instance:
+    """A benchmark instance: its problem (whose ``instance`` field describes what was drawn) and robot."""
+
     robot_kind: str
     seed: int
     problem: object
     robot: object
-    start_angles: Optional[np.ndarray] = None
-    goal_angles: Optional[np.ndarray] = None
 
 
 _ROBOTS: dict = {}  # robot models are built once per process and scene
@@ -94,7 +94,7 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init:
         if key not in _ROBOTS:
             _ROBOTS[key] = build_arm(key[1])
         problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key], **guess)
-        return Instance(robot_kind, seed, problem, arm, problem.start_angles, problem.goal_angles)
+        return Instance(robot_kind, seed, problem, arm)
     if robot_kind == "spacecraft":
         from ..systems.spacecraft import build_flyer, spacecraft_problem
 

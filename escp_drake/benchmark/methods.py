@@ -164,13 +164,13 @@ def _joint_chart_problem(instance) -> Problem:
     )
     lo, hi = arm.lower, arm.upper
     limits = LinearPenalty(np.vstack([eye, -eye]), np.concatenate([hi, -lo]), name="joint limits (chart)")
-    goal = linear_constraint(p.horizon, euclidean_rows(instance.goal_angles, n), name="goal configuration")
+    goal = linear_constraint(p.horizon, euclidean_rows(p.instance.goal, n), name="goal configuration")
     guess = (torus_angles(p.initial_guess[0]), p.initial_guess[1])
     return Problem(
         system,
         p.horizon,
         p.num_knots,
-        instance.start_angles,
+        p.instance.start,
         [goal],
         cost=p.cost,
         penalties=[collisions, limits],
@@ -203,9 +203,9 @@ def _mrp_chart_problem(instance) -> Problem:
     )
     X, U = p.initial_guess
     Y = to_mrp_states(np.vstack([p.x0[None], X[1:]]))  # the path from x0, signs continuous along it
-    goal_state = getattr(p, "goal_state", None)
-    if goal_state is None:
-        raise ValueError("scp-chart on the spacecraft needs problem.goal_state")
+    if p.instance is None:
+        raise ValueError("scp-chart on the spacecraft needs problem.instance (spacecraft_problem's goal)")
+    goal_state = p.instance.goal
     # the goal's MRP on the same sheet as the guess's last knot: q_f or -q_f, whichever is nearer
     qf = np.asarray(goal_state[6:10], dtype=float)
     q_end = mrp_to_quat(Y[-1, 6:9])

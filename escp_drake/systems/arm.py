@@ -20,6 +20,7 @@ from ..collision import CollisionModel, SignedDistancePenalty
 from ..manifolds import torus_angles, torus_embed
 from ..penalty import LinearPenalty
 from ..pointwise import linear_constraint, torus_rows
+from ..instance import InstanceDescription
 from ..problem import Problem
 from ..scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
 from .torus import torus_kinematics
@@ -264,7 +265,7 @@ def arm_problem(
         penalties=penalties,
         initial_guess=guess,
         discretization=discretization,
+        instance=InstanceDescription("manipulator", seed, arm.scene.name, a.copy(), b.copy(), initialization),
         **problem_kwargs,
     )
-    problem.start_angles, problem.goal_angles = a, b
     return problem, arm

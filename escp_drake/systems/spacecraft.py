@@ -21,6 +21,7 @@ from ..collision import CollisionModel, SignedDistancePenalty
 from ..control_set import Ball, ControlSet
 from ..manifolds import quat_omega, quat_slerp
 from ..pointwise import euclidean_rows, linear_constraint, quaternion_rows
+from ..instance import InstanceDescription
 from ..problem import Problem
 from ..roadmap import lazy_prm, polyline_at
 from ..scene import Scene, add_scene_geometry, load_scene
@@ -326,7 +327,14 @@ def spacecraft_problem(
         [goal],
         penalties=[collision_penalty(flyer, margin)],
         initial_guess=(X, np.zeros((num_knots - 1, 6))),
+        instance=InstanceDescription(
+            "spacecraft",
+            seed,
+            flyer.scene.name,
+            x0.copy(),
+            np.concatenate([b, np.zeros(3), qf, np.zeros(3)]),
+            initialization,
+        ),
         **problem_kwargs,
     )
-    problem.goal_state = np.concatenate([b, np.zeros(3), qf, np.zeros(3)])
     return problem, flyer

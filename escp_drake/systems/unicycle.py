@@ -22,6 +22,7 @@ from ..collision import CollisionModel, SignedDistancePenalty
 from ..control_set import ControlSet
 from ..penalty import FunctionPenalty
 from ..pointwise import PointwiseConstraint
+from ..instance import InstanceDescription
 from ..problem import Problem
 from ..scene import Scene, add_scene_geometry, load_scene
 from ..system import EmbeddedSystem
@@ -302,7 +303,7 @@ def unicycle_scene_problem(
         a,
         [pose_goal(horizon, b[0], b[1], float(np.arctan2(b[3], b[2])))],
         penalties=penalties,
+        instance=InstanceDescription("unicycle", seed, base.name, a.copy(), b.copy(), initialization),
         **kwargs,
     )
-    problem.goal_state = b
     return problem, model
