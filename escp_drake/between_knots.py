@@ -29,6 +29,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .penalty import as_penalty
+
 
 def sample_fractions(n: int) -> np.ndarray:
     """The n interior fractions s = i / (n + 1), i = 1..n, of an interval."""
@@ -58,7 +60,7 @@ class IntervalRows:
     """
 
     def __init__(self, penalties: Sequence, state_dim: int):
-        self.penalties = list(penalties)
+        self.penalties = [as_penalty(p) for p in penalties]
         self.N = state_dim
         self.blocks: list[tuple[int, np.ndarray, int, int]] = []  # (penalty index, fractions, P_i, first column)
         col = 0
@@ -109,10 +111,7 @@ class IntervalRows:
             pen, n = self.penalties[i], s.size
             Xs = self._stacked(X, s)
             ws = None if wi is None else np.repeat(wi, n)
-            if ws is not None and hasattr(pen, "evaluate_within"):
-                g, dg = pen.evaluate_within(Xs, ws)
-            else:
-                g, dg = pen.evaluate(Xs)
+            g, dg = pen.evaluate(Xs) if ws is None else pen.evaluate_within(Xs, ws)
             g = g.reshape(K - 1, n * P)
             G[:, col : col + n * P] = g
             if with_gradient:
@@ -134,11 +133,7 @@ class IntervalRows:
             pen, n = self.penalties[i], s.size
             Xs = self._stacked(X, s)
             ws = np.full(Xs.shape[0], np.inf) if wi is None else np.repeat(wi, n)
-            if hasattr(pen, "evaluate_labelled"):
-                g, _, lab = pen.evaluate_labelled(Xs, None if wi is None else ws, with_gradient=False)
-            else:
-                g, _ = pen.evaluate(Xs)
-                lab = [list(range(P))] * Xs.shape[0]
+            g, _, lab = pen.evaluate_labelled(Xs, None if wi is None else ws, with_gradient=False)
             G[:, col : col + n * P] = g.reshape(K - 1, n * P)
             for k in range(K - 1):
                 for a in range(n):
@@ -156,7 +151,7 @@ class IntervalRows:
             Xs = self._stacked(X, s)
             # only rows near their kink can be violated: deeper ones may read as unused
             ws = np.full(Xs.shape[0], 2.0 * max(float(slack[i]), 1e-3))
-            g, _ = pen.evaluate_within(Xs, ws) if hasattr(pen, "evaluate_within") else pen.evaluate(Xs)
+            g, _ = pen.evaluate_within(Xs, ws)
             v = np.max(g, axis=1) - float(slack[i])
             r = int(np.argmax(v))
             if v[r] > worst:

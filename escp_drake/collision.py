@@ -26,6 +26,8 @@ from typing import Callable
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
+from .penalty import PenaltyBase
+
 PositionsFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> Q (K, nq)
 PositionsJacobianFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> dQ/dX (K, nq, N)
 
@@ -146,7 +148,7 @@ class CollisionModel:
 
 
 @dataclass
-class SignedDistancePenalty:
+class SignedDistancePenalty(PenaltyBase):
     """Rows g = margin - phi for the ``num_rows`` closest pairs within ``cutoff`` at each knot, and
     (``between_knots``) at that many states between each two knots, so that the trajectory is
     clear along its intervals, not only at its knots.
@@ -164,6 +166,8 @@ class SignedDistancePenalty:
     num_rows: int = 12
     name: str = "signed distance"
     between_knots: int = 1  # rows at the interval's midpoint too (escp_drake/between_knots.py)
+    has_pair_queries = True  # evaluate_pairs
+    has_pair_hessians = True  # pair_hessians, through the positions (for plain coordinates)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.margin) and self.margin >= 0):

@@ -23,7 +23,7 @@ from .coarse_start import coarse_grid, coarse_problem, refine
 from .kkt_newton import contact_set, kkt_newton
 from .leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
-from .penalty import hinge_total
+from .penalty import as_penalty, hinge_total
 from .penalty_rows import row_states
 from .problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
@@ -137,10 +137,8 @@ class GustoSolver:
             gjacs.append(J)
         if p.penalties:
             parts = [
-                pen.evaluate_within(X, within)
-                if within is not None and hasattr(pen, "evaluate_within")
-                else pen.evaluate(X)
-                for pen in p.penalties
+                pen.evaluate_within(X, within) if within is not None else pen.evaluate(X)
+                for pen in map(as_penalty, p.penalties)
             ]
             pv = np.concatenate([q[0] for q in parts], axis=1)
             pj = np.concatenate([q[1] for q in parts], axis=1)
@@ -171,7 +169,7 @@ class GustoSolver:
         per interval): a row above its penalty's ``violation_slack`` (the margin, for signed
         distances) there makes the answer UNSAFE, never CONVERGED."""
         pens = self.problem.penalties
-        slack = [float(getattr(pen, "violation_slack", self.params.constraint_tolerance)) for pen in pens]
+        slack = [float(as_penalty(pen).violation_slack) for pen in pens]
         # always finer than the rows themselves, whose samples it would otherwise only repeat
         rows = max(declared_samples(pen) for pen in pens)
         worst, k, s = self.builder.intervals.max_violation(X, max(CHECK_SAMPLES, 2 * rows + 1), slack)

@@ -79,7 +79,7 @@ from typing import NamedTuple
 from . import discretization
 from .between_knots import IntervalRows
 from .checks import finite_positive, integer_at_least
-from .penalty import LinearPenalty
+from .penalty import LinearPenalty, as_penalty, rows_by_label
 from .problem import Problem
 from .result import Duals
 from .shooting import fischer_burmeister
@@ -341,13 +341,12 @@ class KktNewton:
         # the rows that matter here are the candidates (g > -contact_band), the violated rows, and
         # the LEOCP's contacts (g ~ 0 at the iterate): the deeper ones may read as unused
         within = np.full(K, max(_ROWS_WITHIN, 2.0 * self.params.contact_band))
-        for i, pen in enumerate(self.p.penalties):
-            if labelled and hasattr(pen, "evaluate_labelled"):
+        for i, pen in enumerate(map(as_penalty, self.p.penalties)):
+            if labelled:
                 g, J, lab = pen.evaluate_labelled(X, within, with_gradient=False)
                 Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
             else:
                 g, J = pen.evaluate(X)
-                Ls.append([[(i, j) for j in range(g.shape[1])]] * K)
             Gs.append(g)
             Js.append(J)
         G, J = np.concatenate(Gs, axis=1), np.concatenate(Js, axis=1)
@@ -395,24 +394,8 @@ class KktNewton:
 
     def _rows_at(self, pen_index: int, states: np.ndarray, labels: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(values, gradients (n, N), found) of row ``labels[i]`` of penalty ``pen_index`` at each
-        ``states[i]``: one pair query each for a penalty with ``evaluate_pairs`` (signed distances),
-        else a labelled evaluation, where a row that has gone (beyond a cut-off) is not found."""
-        pen, n = self.p.penalties[pen_index], states.shape[0]
-        if hasattr(pen, "evaluate_pairs"):  # one pair per query: no broad phase, no sort
-            g, J = pen.evaluate_pairs(states, [label[1] for label in labels])
-            return g, J, np.ones(n, dtype=bool)
-        if hasattr(pen, "evaluate_labelled"):
-            G, J, L = pen.evaluate_labelled(states)
-            L = [[None if a is None else (pen_index, a) for a in row] for row in L]
-        else:
-            G, J = pen.evaluate(states)
-            L = [[(pen_index, j) for j in range(G.shape[1])]] * n
-        g, Jo, found = np.full(n, -1.0), np.zeros((n, self.N)), np.zeros(n, dtype=bool)
-        for r in range(n):
-            if labels[r] in L[r]:
-                c = L[r].index(labels[r])
-                g[r], Jo[r], found[r] = G[r, c], J[r, c], True
-        return g, Jo, found
+        ``states[i]`` (:func:`escp_drake.penalty.rows_by_label`)."""
+        return rows_by_label(self.p.penalties[pen_index], pen_index, states, labels)
 
     def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:
         """Value and gradient (N,) of each candidate (k, label) at its state (x_k, or x_{k,s} between
@@ -499,8 +482,8 @@ class KktNewton:
         for i in nonlinear:
             by_penalty.setdefault(candidates[i][1][0], []).append(i)
         for pen_index, members in by_penalty.items():
-            pen = self.p.penalties[pen_index]
-            if hasattr(pen, "pair_hessians") and pen.num_positions < ne and pen.positions_are_coordinates:
+            pen = as_penalty(self.p.penalties[pen_index])
+            if pen.has_pair_hessians and pen.num_positions < ne and pen.positions_are_coordinates:
                 # signed distances of a plant with fewer positions than state coordinates (the arm's
                 # 7 angles against 14): differences in the positions, through the chain rule
                 H[members] = pen.pair_hessians(Xc[members], [self._inner(candidates[i][1])[1] for i in members], eps)
@@ -525,7 +508,7 @@ class KktNewton:
         those its map to the plant's positions reads (the free-flyer's 3 of 13), else all."""
         used = np.zeros(self.N, dtype=bool)
         for i in penalties:
-            jac = getattr(self.p.penalties[i], "positions_jacobian", None)
+            jac = as_penalty(self.p.penalties[i]).positions_jacobian
             used |= np.ones(self.N, dtype=bool) if jac is None else (np.abs(jac(X)) > 0).any(axis=(0, 1))
         return np.flatnonzero(used)
 
