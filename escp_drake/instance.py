@@ -2,12 +2,14 @@
 
 The builders (``arm_problem``, ``spacecraft_problem``, ``unicycle_scene_problem``) put one in
 ``Problem.instance``; the benchmark's methods that rebuild a problem in other coordinates (the
-joint-angle and MRP charts) read the start and the goal from it.
+joint-angle and MRP charts) read the start and the goal from it. :func:`make_instance` draws the
+seeded instances of the built-in robots, as the benchmark and the tests use them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -31,3 +33,56 @@ class InstanceDescription:
     start: np.ndarray
     goal: np.ndarray
     initialization: str
+
+
+@dataclass
+class Instance:
+    """A benchmark instance: its problem (whose ``instance`` field describes what was drawn) and robot."""
+
+    robot_kind: str
+    seed: int
+    problem: object
+    robot: object
+
+
+_ROBOTS: dict = {}  # robot models are built once per process and scene
+
+
+ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle")
+INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
+
+
+def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
+    """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
+    default, or "straight"; the unicycle has only "straight")."""
+    if init is not None and init not in INITIALIZATIONS:
+        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
+    guess = {} if init is None else {"initialization": init}
+    if robot_kind == "unicycle":
+        from .scene import load_scene
+        from .systems.unicycle import unicycle_scene_problem
+
+        if init == "roadmap":
+            raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+        key = (robot_kind, scene or "unicycle_field")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = load_scene(key[1])  # each instance adds its own discs to it
+        problem, model = unicycle_scene_problem(_ROBOTS[key], seed=seed)
+        return Instance(robot_kind, seed, problem, model)
+    if robot_kind == "manipulator":
+        from .systems.arm import arm_problem, build_arm
+
+        key = (robot_kind, scene or "table_shelves")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = build_arm(key[1])
+        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key], **guess)
+        return Instance(robot_kind, seed, problem, arm)
+    if robot_kind == "spacecraft":
+        from .systems.spacecraft import build_flyer, spacecraft_problem
+
+        key = (robot_kind, scene or "iss_module")
+        if key not in _ROBOTS:
+            _ROBOTS[key] = build_flyer(key[1])
+        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key], **guess)
+        return Instance(robot_kind, seed, problem, flyer)
+    raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")

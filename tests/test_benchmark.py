@@ -9,6 +9,7 @@ from escp_drake.benchmark import METHODS, run_benchmark, summarize
 from escp_drake.benchmark.harness import RECORD_FIELDS, make_instance, write_outputs
 
 
+@pytest.mark.slow
 def test_small_run_writes_well_formed_outputs(tmp_path):
     methods = ["escp", "scp-chart"]
     records = run_benchmark("manipulator", trials=2, seed=3, methods=methods, jobs=2, progress=False, max_iterations=40)
@@ -34,6 +35,7 @@ def test_results_do_not_depend_on_jobs():
         assert ra["cost"] == pytest.approx(rb["cost"], rel=1e-9)
 
 
+@pytest.mark.slow
 def test_same_seed_same_instances():
     i1, i2 = make_instance("manipulator", 1005), make_instance("manipulator", 1005)
     assert np.array_equal(i1.problem.x0, i2.problem.x0)
@@ -52,6 +54,7 @@ def test_a_method_that_raises_is_a_recorded_failure(monkeypatch):
     assert good["method"] == "escp" and good["status"] is not None
 
 
+@pytest.mark.slow
 def test_a_method_that_hangs_is_killed_and_recorded(monkeypatch):
     import time as _time
 
@@ -96,6 +99,7 @@ def easy_instance():
     return _easy_instance("gauss2")  # the arm's default scheme
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_each_method_solves_an_easy_instance(method, easy_instance):
     from escp_drake import GustoParameters

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from escp_drake import GustoParameters, solve
-from escp_drake.benchmark.harness import make_instance
+from escp_drake.instance import make_instance
 from escp_drake.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
 from escp_drake.examples import torus_arm
 from escp_drake.kkt_newton import NewtonParameters

@@ -57,6 +57,7 @@ def test_a_second_run_into_the_same_out_is_refused_unless_resumed_or_overwritten
     )
 
 
+@pytest.mark.slow
 def test_sigint_keeps_the_finished_trials_and_resume_completes_the_run(tmp_path):
     out = tmp_path / "run"
     cmd = CLI + ["bench", "spacecraft", "--trials", "12", "--methods", "escp", "--out", str(out)]
@@ -74,6 +75,7 @@ def test_sigint_keeps_the_finished_trials_and_resume_completes_the_run(tmp_path)
     assert sorted(r["trial"] for r in records) == list(range(12))  # nothing run twice, nothing lost
 
 
+@pytest.mark.slow
 def test_a_killed_trial_is_recorded_as_crashed_and_the_run_goes_on(tmp_path):
     out = tmp_path / "kill"
     cmd = CLI + ["bench", "spacecraft", "--trials", "4", "--methods", "escp", "--jobs", "2", "--out", str(out)]
@@ -140,6 +142,7 @@ def test_unwritable_html_and_plots_paths_fail_before_the_solve(tmp_path, capsys)
         assert time.perf_counter() - start < 3.0  # before the problem was even built
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("example", ["torus", "double-integrator", "attitude", "manipulator", "spacecraft", "unicycle"])
 @pytest.mark.parametrize("solver", ["clarabel", "osqp"])
 def test_every_documented_demo_option_runs_or_is_refused_clearly(capsys, example, solver):
@@ -197,7 +200,7 @@ def test_parameter_types_are_named(kwargs, field):
 
 
 def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are_off():
-    from escp_drake.benchmark.harness import make_instance
+    from escp_drake.instance import make_instance
 
     problem = make_instance("spacecraft", 3).problem
     free = solve(problem)

@@ -6,7 +6,7 @@ import pytest
 
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
-from escp_drake.benchmark.harness import make_instance
+from escp_drake.instance import make_instance
 from escp_drake.kkt_newton import KktNewton, NewtonParameters, kkt_newton
 from escp_drake.systems.spacecraft import spacecraft_problem
 from escp_drake.validation import validate

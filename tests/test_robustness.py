@@ -6,7 +6,8 @@ import pytest
 import escp_drake as ed
 from conftest import torus_problem
 from escp_drake import GustoParameters, Status, solve
-from escp_drake.benchmark.harness import make_instance, summarize
+from escp_drake.benchmark.harness import summarize
+from escp_drake.instance import make_instance
 from escp_drake.between_knots import IntervalRows
 from escp_drake.systems.torus import torus_kinematics
 from escp_drake.systems.unicycle import pose, straight_guess, unicycle_problem
@@ -55,6 +56,7 @@ def test_a_thin_wall_between_two_knots_is_gone_round():
         assert np.abs(result.states[:, 1]).max() > 0.29
 
 
+@pytest.mark.slow
 def test_the_arm_through_a_shelf_between_knots_now_goes_round_it():
     """Benchmark instance 199007: with knot rows alone it was reported converged while a link
     crossed a 2 cm shelf board 7 cm deep between two knots."""
@@ -237,6 +239,7 @@ def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_diffe
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
 
 
+@pytest.mark.slow
 def test_cli_unicycle_demo_and_bench_with_the_straight_line(tmp_path, capsys):
     from escp_drake.cli import main
 

@@ -103,6 +103,7 @@ def chromium():
     return exe
 
 
+@pytest.mark.slow
 def test_offline_page_shows_the_scene_in_a_real_browser(arm_solution, chromium, tmp_path):
     from escp_drake.visualization import animate_in_meshcat, write_static_html
 

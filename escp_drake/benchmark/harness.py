@@ -23,12 +23,12 @@ import threading
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
+from ..instance import INITIALIZATIONS, ROBOT_KINDS, Instance, make_instance  # noqa: F401 (re-exported)
 from ..parameters import GustoParameters
 
 RECORD_FIELDS = (
@@ -51,59 +51,6 @@ RECORD_FIELDS = (
     "dual_agreement",
     "message",
 )
-
-
-@dataclass
-class Instance:
-    """A benchmark instance: its problem (whose ``instance`` field describes what was drawn) and robot."""
-
-    robot_kind: str
-    seed: int
-    problem: object
-    robot: object
-
-
-_ROBOTS: dict = {}  # robot models are built once per process and scene
-
-
-ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle")
-INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
-
-
-def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
-    """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
-    default, or "straight"; the unicycle has only "straight")."""
-    if init is not None and init not in INITIALIZATIONS:
-        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
-    guess = {} if init is None else {"initialization": init}
-    if robot_kind == "unicycle":
-        from ..scene import load_scene
-        from ..systems.unicycle import unicycle_scene_problem
-
-        if init == "roadmap":
-            raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
-        key = (robot_kind, scene or "unicycle_field")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = load_scene(key[1])  # each instance adds its own discs to it
-        problem, model = unicycle_scene_problem(_ROBOTS[key], seed=seed)
-        return Instance(robot_kind, seed, problem, model)
-    if robot_kind == "manipulator":
-        from ..systems.arm import arm_problem, build_arm
-
-        key = (robot_kind, scene or "table_shelves")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = build_arm(key[1])
-        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key], **guess)
-        return Instance(robot_kind, seed, problem, arm)
-    if robot_kind == "spacecraft":
-        from ..systems.spacecraft import build_flyer, spacecraft_problem
-
-        key = (robot_kind, scene or "iss_module")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = build_flyer(key[1])
-        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key], **guess)
-        return Instance(robot_kind, seed, problem, flyer)
-    raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
 
 
 def run_trial(
