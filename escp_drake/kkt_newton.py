@@ -82,7 +82,7 @@ from .checks import finite_positive, integer_at_least
 from .penalty import LinearPenalty, as_penalty, rows_by_label
 from .problem import Problem
 from .result import Duals
-from .shooting import fischer_burmeister
+from .complementarity import fischer_burmeister
 
 
 # Added to d phi / d nu of every contact's Fischer-Burmeister row in the Newton matrix (F itself is

@@ -31,13 +31,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .problem import Problem
-from .shooting import (
+from .complementarity import fischer_burmeister
+from .pmp import (
     Contact,
     ShootingParameters,
     ShootingReport,
-    _common_setup,
     contact_terms,
-    fischer_burmeister,
+    setup_shooter,
     waypoint_error,
 )
 
@@ -54,7 +54,7 @@ class MultipleShooter:
         params: Optional[ShootingParameters] = None,
         contacts: Optional[list[Contact]] = None,
     ):
-        _common_setup(self, problem, omega, params)
+        setup_shooter(self, problem, omega, params)
         self.K, self.m = problem.num_knots, problem.system.control_dim
         self.held = self.params.control == "held"
         self.law = self.flow.control
