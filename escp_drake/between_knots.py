@@ -75,12 +75,6 @@ class IntervalRows:
     def __bool__(self) -> bool:
         return self.num_rows > 0
 
-    def column(self, pen_index: int, sample: int, row: int) -> int:
-        for i, s, P, col in self.blocks:
-            if i == pen_index:
-                return col + sample * P + row
-        raise KeyError(pen_index)
-
     def fraction(self, pen_index: int, sample: int) -> float:
         for i, s, _, _ in self.blocks:
             if i == pen_index:

@@ -228,8 +228,7 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
             load_scene(args.scene)
         except (ValueError, OSError) as exc:
             return f"--scene: {exc}"
-    why = _unwritable(args.out, True)
-    return f"--out {args.out!r}: {why}" if why else ""
+    return ""  # --out is made and checked by prepare_output, before the first trial too
 
 
 def main(argv: list[str] | None = None) -> int:

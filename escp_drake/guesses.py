@@ -28,27 +28,28 @@ if TYPE_CHECKING:  # pragma: no cover
     from .system import EmbeddedSystem
 
 
-def _residual_jacobian(fun, x: np.ndarray, eps: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:
-    r = np.asarray(fun(x), dtype=float).reshape(-1)
-    J = np.empty((r.size, x.size))
-    for j in range(x.size):
-        d = np.zeros(x.size)
-        d[j] = eps
-        J[:, j] = (
-            np.asarray(fun(x + d), dtype=float).reshape(-1) - np.asarray(fun(x - d), dtype=float).reshape(-1)
-        ) / (2 * eps)
-    return r, J
+def _jacobians(fun, X: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+    """Central-difference Jacobians (K, r, N) of fun, rows X (K, N) -> (K, r)."""
+    N = X.shape[1]
+    return np.stack([(fun(X + eps * np.eye(N)[j]) - fun(X - eps * np.eye(N)[j])) / (2 * eps) for j in range(N)], axis=2)
+
+
+def _nudge(n: int) -> np.ndarray:
+    """A fixed small move off a singular point of a residual (the centre of a sphere)."""
+    return 1e-3 * np.cos(np.arange(n) + 1.0)
 
 
 def _gauss_newton(fun, x: np.ndarray, iterations: int = 30, tolerance: float = 1e-13) -> np.ndarray:
     """Minimum-norm Gauss-Newton steps on fun(x) = 0 from x (the lstsq solution of each step)."""
     x = np.asarray(x, dtype=float).copy()
+    rows = lambda Y: np.asarray(fun(Y[0]), dtype=float).reshape(1, -1)
     for _ in range(iterations):
-        r, J = _residual_jacobian(fun, x)
+        r = rows(x[None, :])[0]
         if not r.size or np.max(np.abs(r)) <= tolerance:
             break
-        if not np.any(J):  # a singular point of the residual (the centre of a sphere): nudge off it
-            x = x + 1e-3 * np.cos(np.arange(x.size) + 1.0)
+        J = _jacobians(rows, x[None, :])[0]
+        if not np.any(J):
+            x = x + _nudge(x.size)
             continue
         x = x - np.linalg.lstsq(J, r, rcond=None)[0]
     return x
@@ -62,16 +63,13 @@ def project_to_manifold(system: "EmbeddedSystem", X: np.ndarray) -> np.ndarray:
     """Each row of X (K, N) moved onto E(x) = 0 by minimum-norm Gauss-Newton steps (unchanged on R^N)."""
     X = np.atleast_2d(np.asarray(X, dtype=float)).copy()
     E_of = lambda Y: np.asarray(system.manifold_residual(Y), dtype=float).reshape(Y.shape[0], -1)
-    eps, N = 1e-7, X.shape[1]
     for _ in range(30):  # all rows at once: batched residuals and differences
         E = E_of(X)
         if E.size == 0 or np.max(np.abs(E)) <= 1e-13:
             break
-        J = np.stack(
-            [(E_of(X + eps * np.eye(N)[j]) - E_of(X - eps * np.eye(N)[j])) / (2 * eps) for j in range(N)], axis=2
-        )
+        J = _jacobians(E_of, X)
         singular = ~np.any(J != 0.0, axis=(1, 2))
-        X[singular] += 1e-3 * np.cos(np.arange(N) + 1.0)  # the centre of a sphere: nudge off it
+        X[singular] += _nudge(X.shape[1])
         step = np.einsum("knr,kr->kn", np.linalg.pinv(J), E)
         X[~singular] -= step[~singular]
     return X

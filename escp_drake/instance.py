@@ -52,37 +52,44 @@ ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle")
 INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
 
 
+def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
+    """ValueError unless ``robot_kind`` is a built-in robot and ``init`` a guess it has (None: its default)."""
+    if robot_kind not in ROBOT_KINDS:
+        raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
+    if init is not None and init not in INITIALIZATIONS:
+        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
+    if robot_kind == "unicycle" and init == "roadmap":
+        raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+
+
+def _cached(robot_kind: str, scene: str, build):
+    """The robot model (or scene) of ``robot_kind`` in ``scene``, built once per process."""
+    key = (robot_kind, scene)
+    if key not in _ROBOTS:
+        _ROBOTS[key] = build(scene)
+    return _ROBOTS[key]
+
+
 def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
     """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
     default, or "straight"; the unicycle has only "straight")."""
-    if init is not None and init not in INITIALIZATIONS:
-        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
+    check_robot_and_guess(robot_kind, init)
     guess = {} if init is None else {"initialization": init}
     if robot_kind == "unicycle":
         from .scene import load_scene
         from .systems.unicycle import unicycle_scene_problem
 
-        if init == "roadmap":
-            raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
-        key = (robot_kind, scene or "unicycle_field")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = load_scene(key[1])  # each instance adds its own discs to it
-        problem, model = unicycle_scene_problem(_ROBOTS[key], seed=seed)
+        # each instance adds its own discs to the scene
+        problem, model = unicycle_scene_problem(_cached(robot_kind, scene or "unicycle_field", load_scene), seed=seed)
         return Instance(robot_kind, seed, problem, model)
     if robot_kind == "manipulator":
         from .systems.arm import arm_problem, build_arm
 
-        key = (robot_kind, scene or "table_shelves")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = build_arm(key[1])
-        problem, arm = arm_problem(seed=seed, arm=_ROBOTS[key], **guess)
+        problem, arm = arm_problem(seed=seed, arm=_cached(robot_kind, scene or "table_shelves", build_arm), **guess)
         return Instance(robot_kind, seed, problem, arm)
-    if robot_kind == "spacecraft":
-        from .systems.spacecraft import build_flyer, spacecraft_problem
+    from .systems.spacecraft import build_flyer, spacecraft_problem
 
-        key = (robot_kind, scene or "iss_module")
-        if key not in _ROBOTS:
-            _ROBOTS[key] = build_flyer(key[1])
-        problem, flyer = spacecraft_problem(seed=seed, flyer=_ROBOTS[key], **guess)
-        return Instance(robot_kind, seed, problem, flyer)
-    raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
+    problem, flyer = spacecraft_problem(
+        seed=seed, flyer=_cached(robot_kind, scene or "iss_module", build_flyer), **guess
+    )
+    return Instance(robot_kind, seed, problem, flyer)

@@ -70,6 +70,8 @@ class Problem:
     initial_guess: Optional[tuple[np.ndarray, np.ndarray]] = None
     manifold_tolerance: float = 1e-9
     instance: Optional[InstanceDescription] = None
+    # the interpolated guess, made at the first default_guess() (not an argument)
+    _interpolated: Optional[tuple[np.ndarray, np.ndarray]] = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         sys = self.system
@@ -210,7 +212,7 @@ class Problem:
         point of each pointwise constraint on the manifold, with fitted controls (made once)."""
         if self.initial_guess is not None:
             return self.initial_guess[0].copy(), self.initial_guess[1].copy()
-        if getattr(self, "_interpolated", None) is None:
+        if self._interpolated is None:
             from .guesses import interpolated_guess
 
             self._interpolated = interpolated_guess(self)

@@ -10,6 +10,7 @@ from escp_drake.instance import make_instance
 from escp_drake.kkt_newton import KktNewton, NewtonParameters, kkt_newton
 from escp_drake.systems.spacecraft import spacecraft_problem
 from escp_drake.validation import validate
+from conftest import newton_jacobian_check
 
 # From the problems' own guesses: from a coarse start (escp_drake/coarse_start.py) these small
 # problems are converged by the SCP in a few iterations, before Newton's trigger.
@@ -51,28 +52,8 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
     (for gauss2 the dynamics Hessian is the stage equations' second-order adjoint)."""
     problem = _spacecraft(scheme)
     r = solve(problem, FROM_GUESS.replace(newton=None, max_iterations=6))
-    kn = KktNewton(problem, r.omega, NewtonParameters())
-    act = kn.initial_active_set(r.states, r.controls, r.duals)
+    Jv, fd, act = newton_jacobian_check(problem, r)
     assert act.candidates  # the instance rides an obstacle
-    y, lam = kn._initial_multipliers(r.duals, act)
-    lam = lam + 1e-3  # every candidate's Hessian term in play
-    sigma = kn._sigma(act)
-    z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
-    ev = kn._evaluate(r.states, r.controls, act)
-    F, dnu, dg = kn._F(ev, y, lam, sigma)
-    cg = ev[5]
-    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, cg))
-    J = kn._jacobian(ev, H, dnu, dg, sigma)
-    v = np.random.default_rng(0).standard_normal(J.shape[0])
-    n, ny = kn.n, y.size
-
-    def F_at(w):
-        X, U = kn._unpack(z + w[:n])
-        return kn._F(kn._evaluate(X, U, act), y + w[n : n + ny], lam + w[n + ny :], sigma)[0]
-
-    eps = 1e-6
-    fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
-    Jv = J @ v
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
 
 

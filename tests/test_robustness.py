@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import escp_drake as ed
-from conftest import torus_problem
+from conftest import newton_jacobian_check, torus_problem
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.benchmark.harness import summarize
 from escp_drake.instance import make_instance
@@ -211,31 +211,12 @@ def test_rows_between_the_knots_have_the_chain_rule_jacobian():
 
 def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_differences():
     """J_F v against differences of F on the arm instance whose answer rides a shelf between knots."""
-    from escp_drake.kkt_newton import KktNewton, NewtonParameters, _is_between
+    from escp_drake.kkt_newton import _is_between
 
     problem = make_instance("manipulator", 199007).problem
     r = solve(problem, GustoParameters(newton=None, max_iterations=8))
-    kn = KktNewton(problem, r.omega, NewtonParameters())
-    act = kn.initial_active_set(r.states, r.controls, r.duals)
+    Jv, fd, act = newton_jacobian_check(problem, r)
     assert any(_is_between(c[1]) for c in act.candidates)
-    y, lam = kn._initial_multipliers(r.duals, act)
-    lam = lam + 1e-3  # every candidate's Hessian term in play
-    sigma = kn._sigma(act)
-    z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
-    ev = kn._evaluate(r.states, r.controls, act)
-    F, dnu, dg = kn._F(ev, y, lam, sigma)
-    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, ev[5]))
-    J = kn._jacobian(ev, H, dnu, dg, sigma)
-    n, ny = kn.n, y.size
-    v = np.random.default_rng(0).standard_normal(J.shape[0])
-
-    def F_at(w):
-        X, U = kn._unpack(z + w[:n])
-        return kn._F(kn._evaluate(X, U, act), y + w[n : n + ny], lam + w[n + ny :], sigma)[0]
-
-    eps = 1e-6
-    fd = (F_at(eps * v) - F_at(-eps * v)) / (2 * eps)
-    Jv = J @ v
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
 
 

@@ -60,21 +60,10 @@ def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
 def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     """With the quaternion norm penalised (scp-penalty) Clarabel failed on the screened LEOCP at
     iteration 2 (NumericalError) and solved the full one."""
-    from escp_drake import Problem, Status
-    from escp_drake.benchmark.methods import ManifoldPenalty, manifold_groups
+    from escp_drake import Status
+    from escp_drake.benchmark.methods import manifold_penalty_problem
 
-    p = spacecraft_problem(seed=0)[0]
-    pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
-    q = Problem(
-        p.system,
-        p.horizon,
-        p.num_knots,
-        p.x0,
-        p.constraints,
-        cost=p.cost,
-        penalties=list(p.penalties) + [pen],
-        initial_guess=p.initial_guess,
-    )
+    q = manifold_penalty_problem(spacecraft_problem(seed=0)[0])
     solver = GustoSolver(q, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=4))
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message

@@ -28,7 +28,13 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..instance import INITIALIZATIONS, ROBOT_KINDS, Instance, make_instance  # noqa: F401 (re-exported)
+from ..instance import (  # noqa: F401 (Instance, make_instance and the names re-exported)
+    INITIALIZATIONS,
+    ROBOT_KINDS,
+    Instance,
+    check_robot_and_guess,
+    make_instance,
+)
 from ..parameters import GustoParameters
 
 RECORD_FIELDS = (
@@ -228,12 +234,7 @@ def run_benchmark(
         raise ValueError(f"--trials must be >= 1, got {trials}")
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
-    if robot_kind not in ROBOT_KINDS:
-        raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
-    if init is not None and init not in INITIALIZATIONS:
-        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
-    if robot_kind == "unicycle" and init == "roadmap":
-        raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+    check_robot_and_guess(robot_kind, init)
     finished = {(r["method"], r["trial"]) for r in done}
     tasks = [
         (robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)

@@ -19,6 +19,7 @@ TrajOpt and TrajOpt-P (trajopt.py) and Drake's NLP route (drake_nlp.py) are regi
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -66,19 +67,7 @@ def run_escp_plain(instance, params: GustoParameters) -> MethodOutput:
 
 
 def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
-    p = instance.problem
-    q = Problem(
-        p.system,
-        p.horizon,
-        p.num_knots,
-        p.x0,
-        p.constraints,
-        cost=p.cost,
-        penalties=p.penalties,
-        discretization="trapezoidal",
-        initial_guess=p.initial_guess,
-    )
-    return _from_result(solve(q, params))
+    return _from_result(solve(dataclasses.replace(instance.problem, discretization="trapezoidal"), params))
 
 
 @dataclass
@@ -114,20 +103,14 @@ def manifold_groups(system: EmbeddedSystem) -> list:
     return [np.array([2 * i, 2 * i + 1]) for i in range(N // 2)]
 
 
-def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
-    p = instance.problem
+def manifold_penalty_problem(p: Problem) -> Problem:
+    """``p`` with the manifold rows l1-penalised (the paper's "SCP"), in the midpoint rule."""
     pen = ManifoldPenalty(manifold_groups(p.system), p.system.state_dim)
-    q = Problem(
-        p.system,
-        p.horizon,
-        p.num_knots,
-        p.x0,
-        p.constraints,
-        cost=p.cost,
-        penalties=list(p.penalties) + [pen],
-        initial_guess=p.initial_guess,
-    )
-    return _from_result(solve(q, params))
+    return dataclasses.replace(p, penalties=list(p.penalties) + [pen], discretization="midpoint")
+
+
+def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
+    return _from_result(solve(manifold_penalty_problem(instance.problem), params))
 
 
 def _joint_chart_problem(instance) -> Problem:
