@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 
 from escp_drake import solve
-from escp_drake.simulation import build_simulation_diagram
-from escp_drake.systems.arm import arm_problem
-from escp_drake.systems.spacecraft import spacecraft_problem
-from escp_drake.validation import validate
+from escp_drake.sim.simulation import build_simulation_diagram
+from escp_drake.robots.arm import arm_problem
+from escp_drake.robots.spacecraft import spacecraft_problem
+from escp_drake.sim.validation import validate
 
 
 def main() -> None:

@@ -4,18 +4,18 @@ Bonalli, Bylard, Cauligi, Lew, Pavone, "Trajectory Optimization on Manifolds: A
 Theoretically-Guaranteed Embedded Sequential Convex Programming Approach", RSS 2019.
 """
 
-from .control_set import Ball, ControlSet
-from .cost import Cost
-from .guesses import constraint_point, fit_controls, interpolated_guess, project_to_manifold
-from .gusto import GustoSolver, solve
-from .kkt_newton import NewtonParameters, NewtonReport, kkt_newton
-from .parameters import GustoParameters
-from .penalty import FunctionPenalty, StateConstraintPenalty
-from .pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
-from .problem import Problem
-from .result import Duals, IterationRecord, ScpResult, Status
-from .shooting import ShootingParameters, ShootingReport, shoot
-from .system import EmbeddedSystem
+from .model.control_set import Ball, ControlSet
+from .model.cost import Cost
+from .model.guesses import constraint_point, fit_controls, interpolated_guess, project_to_manifold
+from .scp.gusto import GustoSolver, solve
+from .finish.kkt_newton import NewtonParameters, NewtonReport, kkt_newton
+from .scp.parameters import GustoParameters
+from .model.penalty import FunctionPenalty, StateConstraintPenalty
+from .model.pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
+from .model.problem import Problem
+from .scp.result import Duals, IterationRecord, ScpResult, Status
+from .finish.shooting import ShootingParameters, ShootingReport, shoot
+from .model.system import EmbeddedSystem
 
 __version__ = "0.1.0"
 

@@ -15,11 +15,11 @@ SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", 
 def _build(example: str, seed: int, scene: str | None):
     """(problem, robot model or None) of a demo."""
     if example == "manipulator":
-        from .systems.arm import arm_problem
+        from .robots.arm import arm_problem
 
         return arm_problem(scene=scene or "table_shelves", seed=seed)
     if example == "spacecraft":
-        from .systems.spacecraft import spacecraft_problem
+        from .robots.spacecraft import spacecraft_problem
 
         return spacecraft_problem(scene=scene or "iss_module", seed=seed)
     if example == "unicycle":
@@ -58,7 +58,7 @@ def _unwritable(path: str, is_dir: bool) -> str:
 
 def _demo(args: argparse.Namespace) -> int:
     from . import GustoParameters, solve
-    from .shooting import ShootingParameters
+    from .finish.shooting import ShootingParameters
     from .examples import EXAMPLES
 
     names = list(SCENE_DEMOS) + sorted(EXAMPLES)
@@ -90,7 +90,7 @@ def _demo(args: argparse.Namespace) -> int:
             **({"newton": None} if args.shooting else {}),
             **({"trust_region": "quadratic"} if args.solver == "osqp" else {}),
         )
-        from .gusto import GustoSolver
+        from .scp.gusto import GustoSolver
 
         GustoSolver(problem, params)  # every remaining input error (a solver that cannot take U) before the solve
     except (ValueError, RuntimeError, OSError) as exc:
@@ -114,21 +114,21 @@ def _demo(args: argparse.Namespace) -> int:
 
     meshcat = None
     if args.meshcat or args.html:
-        from .visualization import animate_in_meshcat
+        from .sim.visualization import animate_in_meshcat
 
         meshcat, report = animate_in_meshcat(problem, result, robot)
     else:
-        from .validation import validate
+        from .sim.validation import validate
 
         report = validate(problem, result, robot)
     print(report.summary())
     if args.plots:
-        from .visualization import write_plots
+        from .sim.visualization import write_plots
 
         for path in write_plots(result, args.plots, name=args.example):
             print(f"wrote             {path}")
     if args.html:
-        from .visualization import write_static_html
+        from .sim.visualization import write_static_html
 
         print(f"wrote             {write_static_html(meshcat, args.html)} (opens offline)")
     if args.meshcat:
@@ -222,7 +222,7 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
     if args.max_iterations < 1:
         return f"--max-iterations must be >= 1, got {args.max_iterations}"
     if args.scene is not None:
-        from .scene import load_scene
+        from .robots.scene import load_scene
 
         try:
             load_scene(args.scene)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .manifolds import quat_from_axis_angle, quat_slerp, torus_embed
-from .pointwise import euclidean_rows, linear_constraint, quaternion_rows, torus_rows
-from .problem import Problem
+from .model.manifolds import quat_from_axis_angle, quat_slerp, torus_embed
+from .model.pointwise import euclidean_rows, linear_constraint, quaternion_rows, torus_rows
+from .model.problem import Problem
 from .systems import double_integrator, rigid_body_attitude, torus_kinematics
 
 

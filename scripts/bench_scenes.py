@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 from escp_drake import solve
-from escp_drake.systems.arm import arm_problem
-from escp_drake.systems.spacecraft import spacecraft_problem
+from escp_drake.robots.arm import arm_problem
+from escp_drake.robots.spacecraft import spacecraft_problem
 
 SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
 

@@ -10,9 +10,9 @@ import argparse
 import numpy as np
 
 from escp_drake import solve
-from escp_drake.systems.arm import arm_problem
-from escp_drake.systems.spacecraft import spacecraft_problem
-from escp_drake.validation import validate
+from escp_drake.robots.arm import arm_problem
+from escp_drake.robots.spacecraft import spacecraft_problem
+from escp_drake.sim.validation import validate
 
 
 def main() -> None:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from escp_drake import Problem, linear_constraint, torus_rows
-from escp_drake.manifolds import torus_embed
+from escp_drake.model.manifolds import torus_embed
 from escp_drake.systems import torus_kinematics
 
 
@@ -10,7 +10,7 @@ def newton_jacobian_check(problem, result):
     """(J_F v, (F(w + eps v) - F(w - eps v)) / 2 eps, the active set) of the KKT Newton finish at the
     SCP iterate ``result``, with every candidate's multiplier raised by 1e-3 so that each
     candidate's Hessian term is in play; v is a seeded random direction."""
-    from escp_drake.kkt_newton import KktNewton, NewtonParameters
+    from escp_drake.finish.kkt_newton import KktNewton, NewtonParameters
 
     r = result
     kn = KktNewton(problem, r.omega, NewtonParameters())

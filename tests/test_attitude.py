@@ -4,7 +4,7 @@ import numpy as np
 
 from escp_drake import Status, solve
 from escp_drake.examples import attitude_slew
-from escp_drake.manifolds import quat_angle_between
+from escp_drake.model.manifolds import quat_angle_between
 
 
 def _goal_attitude(problem):
@@ -57,7 +57,7 @@ def test_trapezoidal_drift_matches_the_estimate():
 
 
 def test_gauss2_keeps_the_unit_quaternion_and_is_fourth_order():
-    from escp_drake import discretization
+    from escp_drake.transcription import discretization
 
     problem = attitude_slew(seed=2, discretization="gauss2")
     result = solve(problem)
@@ -92,7 +92,7 @@ def test_mrp_chart_flow_is_the_quaternion_flow():
     """The free flyer in MRPs (the benchmark's scp-chart) integrates to the same attitude as in quaternions."""
     from scipy.integrate import solve_ivp
 
-    from escp_drake.systems.spacecraft import free_flyer
+    from escp_drake.robots.spacecraft import free_flyer
     from escp_drake.systems.spacecraft_mrp import free_flyer_mrp, to_mrp_states, to_quaternion_states
 
     fq, fm = free_flyer(), free_flyer_mrp()

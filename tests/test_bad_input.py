@@ -17,7 +17,7 @@ from escp_drake import (
     solve,
     torus_rows,
 )
-from escp_drake.manifolds import torus_embed
+from escp_drake.model.manifolds import torus_embed
 from escp_drake.systems import torus_kinematics
 
 from conftest import torus_problem

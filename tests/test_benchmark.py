@@ -74,7 +74,7 @@ def _easy_instance(discretization):
     method must iterate: the straight line with its own speeds would already be the optimum)."""
     from escp_drake import Problem
     from escp_drake.benchmark.harness import Instance
-    from escp_drake.systems.arm import arm_problem, build_arm
+    from escp_drake.robots.arm import arm_problem, build_arm
 
     arm = build_arm("table_shelves")
     p, _ = arm_problem(seed=5, arm=arm, require_collision=False, num_knots=40, discretization=discretization)
@@ -103,7 +103,7 @@ def easy_instance():
 @pytest.mark.parametrize("method", sorted(METHODS))
 def test_each_method_solves_an_easy_instance(method, easy_instance):
     from escp_drake import GustoParameters
-    from escp_drake.systems.arm import NUM_JOINTS
+    from escp_drake.robots.arm import NUM_JOINTS
 
     if method == "drake-nlp-ipopt":
         # IPOPT (quasi-Newton Hessian) stopped at a tiny step after 120 s on the Gauss form of this

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from escp_drake import GustoParameters, solve
-from escp_drake.instance import make_instance
-from escp_drake.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
+from escp_drake.model.instance import make_instance
+from escp_drake.scp.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
 from escp_drake.examples import torus_arm
-from escp_drake.kkt_newton import NewtonParameters
-from escp_drake.pointwise import linear_constraint, torus_rows
+from escp_drake.finish.kkt_newton import NewtonParameters
+from escp_drake.model.pointwise import linear_constraint, torus_rows
 
 
 def test_restrict_keeps_the_displacement_of_the_controls_and_refine_inverts_it_on_nested_grids():
@@ -103,7 +103,7 @@ def test_an_early_newton_attempt_after_the_coarse_start_finishes_without_a_settl
 def test_the_loose_tolerances_switch_clarabels_options_and_leave_the_users_own():
     from pydrake.solvers import ClarabelSolver
 
-    from escp_drake.solvers import make_solver
+    from escp_drake.transcription.solvers import make_solver
 
     cs = make_solver("clarabel", {"tol_gap_abs": 1e-9})
     assert set(cs.tight) == {"tol_feas", "tol_gap_rel"}

@@ -80,7 +80,7 @@ def test_deferred_duals_are_those_of_their_solve_after_the_program_changed():
     X = sol.X + 0.05 * rng.standard_normal(sol.X.shape)
     U = sol.U + 0.05 * rng.standard_normal(sol.U.shape)
     solver_lin = b._lin
-    from escp_drake import discretization
+    from escp_drake.transcription import discretization
 
     lin = type(solver_lin)(
         X,

@@ -200,7 +200,7 @@ def test_parameter_types_are_named(kwargs, field):
 
 
 def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are_off():
-    from escp_drake.instance import make_instance
+    from escp_drake.model.instance import make_instance
 
     problem = make_instance("spacecraft", 3).problem
     free = solve(problem)
@@ -218,7 +218,7 @@ def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are
 
 
 def test_the_models_ship_inside_the_package():
-    from escp_drake.scene import MODELS_DIR, scene_names
+    from escp_drake.robots.scene import MODELS_DIR, scene_names
 
     assert Path(MODELS_DIR).resolve().is_relative_to(Path(ed.__file__).resolve().parent)
     assert {"table_shelves", "iss_module", "unicycle_field"} <= set(scene_names())

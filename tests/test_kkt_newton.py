@@ -6,13 +6,13 @@ import pytest
 
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
-from escp_drake.instance import make_instance
-from escp_drake.kkt_newton import KktNewton, NewtonParameters, kkt_newton
-from escp_drake.systems.spacecraft import spacecraft_problem
-from escp_drake.validation import validate
+from escp_drake.model.instance import make_instance
+from escp_drake.finish.kkt_newton import KktNewton, NewtonParameters, kkt_newton
+from escp_drake.robots.spacecraft import spacecraft_problem
+from escp_drake.sim.validation import validate
 from conftest import newton_jacobian_check
 
-# From the problems' own guesses: from a coarse start (escp_drake/coarse_start.py) these small
+# From the problems' own guesses: from a coarse start (escp_drake/scp/coarse_start.py) these small
 # problems are converged by the SCP in a few iterations, before Newton's trigger.
 FROM_GUESS = GustoParameters(coarse_start=None)
 PLAIN = FROM_GUESS.replace(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail

@@ -5,10 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from escp_drake import GustoSolver, discretization
+from escp_drake import GustoSolver
+from escp_drake.transcription import discretization
 from escp_drake.examples import attitude_slew, point_mass, torus_arm
 from escp_drake.systems import double_integrator, rigid_body_attitude, torus, torus_kinematics
-from escp_drake.systems.spacecraft import free_flyer
+from escp_drake.robots.spacecraft import free_flyer
 from escp_drake.systems.spacecraft_mrp import free_flyer_mrp
 
 SYSTEMS = {

@@ -3,7 +3,7 @@
 import numpy as np
 
 from escp_drake import Ball, ControlSet, quaternion_rows, torus_rows
-from escp_drake.manifolds import (
+from escp_drake.model.manifolds import (
     quat_angle_between,
     quat_conjugate,
     quat_from_axis_angle,

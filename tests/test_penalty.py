@@ -3,7 +3,7 @@
 import numpy as np
 
 from escp_drake import FunctionPenalty, GustoParameters, Status, solve
-from escp_drake.manifolds import torus_angles, torus_embed
+from escp_drake.model.manifolds import torus_angles, torus_embed
 
 from conftest import torus_problem
 
@@ -39,12 +39,12 @@ def test_unsatisfiable_penalty_ends_with_omega_max():
 
 def test_a_penalty_with_only_evaluate_gets_the_declared_defaults_and_the_same_answer():
     """A user's penalty without PenaltyBase (num_rows, name, evaluate) runs the same as the same
-    rows as a FunctionPenalty: the capabilities it lacks come from escp_drake.penalty.as_penalty."""
+    rows as a FunctionPenalty: the capabilities it lacks come from escp_drake.model.penalty.as_penalty."""
     import numpy as np
 
     import escp_drake as ed
-    from escp_drake.collision import SignedDistancePenalty
-    from escp_drake.penalty import LinearPenalty, PenaltyBase, as_penalty
+    from escp_drake.robots.collision import SignedDistancePenalty
+    from escp_drake.model.penalty import LinearPenalty, PenaltyBase, as_penalty
 
     class Plain:
         name, num_rows = "plain wall", 1

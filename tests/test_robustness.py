@@ -7,11 +7,11 @@ import escp_drake as ed
 from conftest import newton_jacobian_check, torus_problem
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.benchmark.harness import summarize
-from escp_drake.instance import make_instance
-from escp_drake.between_knots import IntervalRows
+from escp_drake.model.instance import make_instance
+from escp_drake.transcription.between_knots import IntervalRows
 from escp_drake.systems.torus import torus_kinematics
 from escp_drake.systems.unicycle import pose, straight_guess, unicycle_problem
-from escp_drake.validation import validate
+from escp_drake.sim.validation import validate
 
 
 def _point_through_a_wall(between_knots: int) -> ed.Problem:
@@ -211,7 +211,7 @@ def test_rows_between_the_knots_have_the_chain_rule_jacobian():
 
 def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_differences():
     """J_F v against differences of F on the arm instance whose answer rides a shelf between knots."""
-    from escp_drake.kkt_newton import _is_between
+    from escp_drake.finish.kkt_newton import _is_between
 
     problem = make_instance("manipulator", 199007).problem
     r = solve(problem, GustoParameters(newton=None, max_iterations=8))
@@ -258,9 +258,9 @@ def test_bench_init_straight_gives_every_method_the_straight_line():
 
 
 def test_the_guess_helpers_put_chords_on_the_manifolds_the_library_knows():
-    from escp_drake.manifolds import quat_slerp, torus_embed
+    from escp_drake.model.manifolds import quat_slerp, torus_embed
     from escp_drake.systems.double_integrator import double_integrator
-    from escp_drake.systems.spacecraft import free_flyer
+    from escp_drake.robots.spacecraft import free_flyer
 
     rng = np.random.default_rng(5)
     flyer = free_flyer()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from escp_drake import Status, solve
-from escp_drake.manifolds import quat_angle_between, torus_angles, torus_embed, wrap_angle
-from escp_drake.scene import Scene, add_random_clutter, load_scene
-from escp_drake.systems.arm import (
+from escp_drake.model.manifolds import quat_angle_between, torus_angles, torus_embed, wrap_angle
+from escp_drake.robots.scene import Scene, add_random_clutter, load_scene
+from escp_drake.robots.arm import (
     angles_jacobian,
     arm_problem,
     build_arm,
@@ -16,7 +16,7 @@ from escp_drake.systems.arm import (
     sample_configuration,
     straight_line_collides,
 )
-from escp_drake.systems.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
+from escp_drake.robots.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
 
 SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
 ARM_SEED = 1  # a default-scene instance whose straight line collides
@@ -198,8 +198,8 @@ def test_keepin_route_goes_through_the_corridors_shared_face():
 
 
 def test_roadmap_route_is_collision_free_and_deterministic():
-    from escp_drake.roadmap import polyline_at
-    from escp_drake.systems.spacecraft import roadmap_route
+    from escp_drake.robots.roadmap import polyline_at
+    from escp_drake.robots.spacecraft import roadmap_route
 
     flyer = build_flyer("iss_module")
     problem, _ = spacecraft_problem(seed=1014, flyer=flyer, initialization="straight")
@@ -218,7 +218,7 @@ def test_roadmap_route_is_collision_free_and_deterministic():
 
 
 def test_arm_roadmap_guess_is_collision_free_and_exact_in_the_dynamics(arm):
-    from escp_drake import discretization
+    from escp_drake.transcription import discretization
 
     problem, _ = arm_problem(seed=ARM_SEED, arm=arm)
     straight, _ = arm_problem(seed=ARM_SEED, arm=arm, initialization="straight")
@@ -284,8 +284,8 @@ def test_signed_distance_rows_within_a_depth_are_those_of_the_full_evaluation(ar
 
 
 def test_the_builders_describe_their_instance_in_a_typed_field():
-    from escp_drake.instance import InstanceDescription
-    from escp_drake.systems.arm import arm_problem
+    from escp_drake.model.instance import InstanceDescription
+    from escp_drake.robots.arm import arm_problem
     from escp_drake.systems.unicycle import unicycle_scene_problem
 
     problem, arm = arm_problem(seed=4)

@@ -1,4 +1,4 @@
-"""Screened LEOCP terms: penalty rows (escp_drake/penalty_rows.py), trust-region cones (leocp.py)
+"""Screened LEOCP terms: penalty rows (escp_drake/transcription/penalty_rows.py), trust-region cones (leocp.py)
 and the bounds of U (control_set.ControlBox).
 The solution with them screened is the one with every term in the program, iteration by
 iteration, so the solves here keep the solver's tight tolerances throughout and start from the
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from escp_drake import GustoParameters
-from escp_drake.gusto import GustoSolver
-from escp_drake.systems.spacecraft import spacecraft_problem
+from escp_drake.scp.gusto import GustoSolver
+from escp_drake.robots.spacecraft import spacecraft_problem
 
 
 def _run(problem, screen, iterations=4, cones=True):
@@ -97,7 +97,7 @@ def test_screened_control_bounds_give_the_solution_with_every_bound():
     controls sit on the limit, so the left-out bounds must come back, and the answers agree."""
     from escp_drake import Problem
     from escp_drake.examples import torus_arm
-    from escp_drake.manifolds import torus_angles, torus_embed
+    from escp_drake.model.manifolds import torus_angles, torus_embed
     from escp_drake.systems import torus_kinematics
 
     base = torus_arm(seed=3, n=2, num_knots=40, horizon=30.0)

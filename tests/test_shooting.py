@@ -5,10 +5,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from escp_drake import GustoParameters, Problem, Status, euclidean_rows, linear_constraint, solve
-from escp_drake.shooting import ControlLaw, Shooter, ShootingParameters, StateCostateFlow, shoot
+from escp_drake.finish.shooting import ControlLaw, Shooter, ShootingParameters, StateCostateFlow, shoot
 from escp_drake.systems import double_integrator
-from escp_drake.systems.spacecraft import spacecraft_problem
-from escp_drake.validation import validate
+from escp_drake.robots.spacecraft import spacecraft_problem
+from escp_drake.sim.validation import validate
 
 from conftest import torus_problem
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from escp_drake import GustoParameters, Status, solve
-from escp_drake.manifolds import torus_angles, wrap_angle
+from escp_drake.model.manifolds import torus_angles, wrap_angle
 
 from conftest import torus_problem
 

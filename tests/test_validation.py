@@ -9,9 +9,9 @@ import pytest
 
 from escp_drake import Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
-from escp_drake.systems.arm import arm_problem
-from escp_drake.systems.spacecraft import spacecraft_problem
-from escp_drake.validation import validate
+from escp_drake.robots.arm import arm_problem
+from escp_drake.robots.spacecraft import spacecraft_problem
+from escp_drake.sim.validation import validate
 
 CHROMIUM_FLAGS = [
     "--headless",
@@ -105,7 +105,7 @@ def chromium():
 
 @pytest.mark.slow
 def test_offline_page_shows_the_scene_in_a_real_browser(arm_solution, chromium, tmp_path):
-    from escp_drake.visualization import animate_in_meshcat, write_static_html
+    from escp_drake.sim.visualization import animate_in_meshcat, write_static_html
 
     problem, arm, result = arm_solution
     meshcat, report = animate_in_meshcat(problem, result, arm)
@@ -134,7 +134,7 @@ def test_offline_page_shows_the_scene_in_a_real_browser(arm_solution, chromium, 
 
 
 def test_plots_are_written(arm_solution, tmp_path):
-    from escp_drake.visualization import write_plots
+    from escp_drake.sim.visualization import write_plots
 
     _, _, result = arm_solution
     paths = write_plots(result, tmp_path, name="arm")

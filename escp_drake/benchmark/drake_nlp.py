@@ -15,9 +15,9 @@ import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
 
-from ..control_set import add_control_set
-from ..problem import Problem
-from ..solvers import failure_message
+from ..model.control_set import add_control_set
+from ..model.problem import Problem
+from ..transcription.solvers import failure_message
 from .output import MethodOutput
 
 OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on these instances)
@@ -44,7 +44,7 @@ def _trapezoidal_residual(system, h):
 def _gauss2_residual(system, h):
     """The condensed Gauss step's residual x_{k+1} - Phi(x_k, u_k), its gradient from
     discretization.linearize (the stage equations are solved inside, as E-SCP does)."""
-    from .. import discretization
+    from ..transcription import discretization
 
     def residual(z):
         N, ad = system.state_dim, z.dtype == object
@@ -120,7 +120,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     res = solver.Solve(prog, None, opts)
     wall = time.perf_counter() - start
     Xs, Us_ = res.GetSolution(X), res.GetSolution(U)
-    from .. import discretization
+    from ..transcription import discretization
 
     r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]

@@ -5,7 +5,7 @@ Metric definitions (the same for every method):
 - manifold_error: max over knots of |E(x)| of the returned (embedded) trajectory;
 - cost: the discrete cost sum_k h_k u_k' R u_k of the returned controls;
 - sim_cost, sim_manifold_error, knot_deviation, min_signed_distance, goal_error: from the Drake
-  Simulator validation (escp_drake/validation.py) of the returned controls from x0;
+  Simulator validation (escp_drake/sim/validation.py) of the returned controls from x0;
 - success: the method reports convergence, the validation passes (which includes a minimum
   signed distance >= 0 along the simulated trajectory and the goal within tolerance).
 A method that raises or exceeds the per-trial time limit is a failure with its status recorded
@@ -28,14 +28,14 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..instance import (  # noqa: F401 (Instance, make_instance and the names re-exported)
+from ..model.instance import (  # noqa: F401 (Instance, make_instance and the names re-exported)
     INITIALIZATIONS,
     ROBOT_KINDS,
     Instance,
     check_robot_and_guess,
     make_instance,
 )
-from ..parameters import GustoParameters
+from ..scp.parameters import GustoParameters
 
 RECORD_FIELDS = (
     "method",
@@ -141,7 +141,7 @@ def _run_trial(
     max_iterations: int,
     init: Optional[str] = None,
 ) -> dict:
-    from ..validation import validate
+    from ..sim.validation import validate
     from .methods import METHODS
 
     record = {k: None for k in RECORD_FIELDS}
@@ -162,7 +162,7 @@ def _run_trial(
             finished_by=out.finished_by or None,
             dual_agreement=out.dual_agreement,
         )
-        from ..result import ScpResult, Status
+        from ..scp.result import ScpResult, Status
 
         as_result = ScpResult(
             Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,

@@ -1,11 +1,11 @@
 """The compared methods, each a function (instance) -> MethodOutput, all on the same LEOCP machinery.
 
 - ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained,
-  finished by Newton's method on the discrete KKT conditions, escp_drake/kkt_newton.py).
+  finished by Newton's method on the discrete KKT conditions, escp_drake/finish/kkt_newton.py).
 - ``escp-plain``: GuSTO alone, to its step tolerance (no finish): what the Newton finish buys.
 - ``escp-trapezoidal``: ``escp`` with the paper's trapezoidal rule.
 - ``escp-shooting``: GuSTO finished by the shooting method of Section IV instead of by Newton
-  (escp_drake/shooting.py, default ShootingParameters).
+  (escp_drake/finish/shooting.py, default ShootingParameters).
 - ``scp-penalty``: the paper's "SCP": the same engine with the manifold constraint E(x) = 0
   linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
 - ``scp-chart``: the same engine in local coordinates, the usual Euclidean route: joint angles
@@ -25,15 +25,15 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..gusto import solve
-from ..manifolds import mrp_to_quat, quat_to_mrp, torus_angles, torus_embed
-from ..parameters import GustoParameters
-from ..penalty import LinearPenalty
-from ..pointwise import euclidean_rows, linear_constraint
-from ..problem import Problem
-from ..result import ScpResult
-from ..shooting import ShootingParameters
-from ..system import EmbeddedSystem
+from ..scp.gusto import solve
+from ..model.manifolds import mrp_to_quat, quat_to_mrp, torus_angles, torus_embed
+from ..scp.parameters import GustoParameters
+from ..model.penalty import LinearPenalty
+from ..model.pointwise import euclidean_rows, linear_constraint
+from ..model.problem import Problem
+from ..scp.result import ScpResult
+from ..finish.shooting import ShootingParameters
+from ..model.system import EmbeddedSystem
 from .output import MethodOutput
 
 
@@ -115,7 +115,7 @@ def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
 
 def _joint_chart_problem(instance) -> Problem:
     """The arm in joint angles: q' = u in R^7, the same collision penalty through the identity map."""
-    from ..collision import SignedDistancePenalty
+    from ..robots.collision import SignedDistancePenalty
 
     p, arm = instance.problem, instance.robot
     n = p.system.control_dim
@@ -164,7 +164,7 @@ def _joint_chart_problem(instance) -> Problem:
 def _mrp_chart_problem(instance) -> Problem:
     """The spacecraft with its attitude in modified Rodrigues parameters (systems/spacecraft_mrp.py):
     the same collision penalty on r, the goal attitude as the MRP the initial guess's path ends at."""
-    from ..collision import SignedDistancePenalty
+    from ..robots.collision import SignedDistancePenalty
     from ..systems.spacecraft_mrp import free_flyer_mrp, to_mrp_states
 
     p = instance.problem

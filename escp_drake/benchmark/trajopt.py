@@ -20,12 +20,12 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
-from .. import discretization
-from ..control_set import add_control_set
-from ..leocp import DynamicsRows
-from ..penalty_rows import PenaltyRowPool
-from ..problem import Problem
-from ..solvers import failure_message, make_solver
+from ..transcription import discretization
+from ..model.control_set import add_control_set
+from ..transcription.leocp import DynamicsRows
+from ..transcription.penalty_rows import PenaltyRowPool
+from ..model.problem import Problem
+from ..transcription.solvers import failure_message, make_solver
 from .output import MethodOutput
 
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control_set import Ball, ControlSet
-from ..manifolds import quat_omega
-from ..system import EmbeddedSystem, constant_input_matrix
+from ..model.control_set import Ball, ControlSet
+from ..model.manifolds import quat_omega
+from ..model.system import EmbeddedSystem, constant_input_matrix
 
 
 def inertia_matrix(inertia: np.ndarray | float) -> np.ndarray:

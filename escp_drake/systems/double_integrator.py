@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control_set import ControlSet
-from ..system import EmbeddedSystem, constant_input_matrix
+from ..model.control_set import ControlSet
+from ..model.system import EmbeddedSystem, constant_input_matrix
 
 
 def double_integrator(dim: int = 3, mass: float = 1.0, force_limit: float = np.inf) -> EmbeddedSystem:

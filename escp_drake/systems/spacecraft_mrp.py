@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..system import EmbeddedSystem, constant_input_matrix
+from ..model.system import EmbeddedSystem, constant_input_matrix
 from .attitude import _skew_batch, gyroscopic_weighted_hessian
-from .spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_and_controls
+from ..robots.spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_and_controls
 
 
 def mrp_rates(s: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -98,7 +98,7 @@ def free_flyer_mrp(
 def to_mrp_states(X: np.ndarray) -> np.ndarray:
     """(r, v, q, w) knots (K, 13) -> (r, v, sigma, w) (K, 12), the quaternions' signs made continuous
     from q_w >= 0 at the first knot, so that the MRPs are continuous too."""
-    from ..manifolds import quat_to_mrp
+    from ..model.manifolds import quat_to_mrp
 
     q = np.array(X[:, 6:10], dtype=float)
     if q[0, 0] < 0:
@@ -112,6 +112,6 @@ def to_mrp_states(X: np.ndarray) -> np.ndarray:
 
 def to_quaternion_states(Y: np.ndarray) -> np.ndarray:
     """(r, v, sigma, w) (K, 12) -> (r, v, q, w) (K, 13)."""
-    from ..manifolds import mrp_to_quat
+    from ..model.manifolds import mrp_to_quat
 
     return np.concatenate([Y[:, 0:6], mrp_to_quat(Y[:, 6:9]), Y[:, 9:12]], axis=1)

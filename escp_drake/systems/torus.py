@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control_set import ControlSet
-from ..manifolds import torus_residual
-from ..system import EmbeddedSystem
+from ..model.control_set import ControlSet
+from ..model.manifolds import torus_residual
+from ..model.system import EmbeddedSystem
 
 
 def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: str | None = None) -> EmbeddedSystem:

@@ -18,14 +18,14 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ..collision import CollisionModel, SignedDistancePenalty
-from ..control_set import ControlSet
-from ..penalty import FunctionPenalty
-from ..pointwise import PointwiseConstraint
-from ..instance import InstanceDescription
-from ..problem import Problem
-from ..scene import Scene, add_scene_geometry, load_scene
-from ..system import EmbeddedSystem
+from ..robots.collision import CollisionModel, SignedDistancePenalty
+from ..model.control_set import ControlSet
+from ..model.penalty import FunctionPenalty
+from ..model.pointwise import PointwiseConstraint
+from ..model.instance import InstanceDescription
+from ..model.problem import Problem
+from ..robots.scene import Scene, add_scene_geometry, load_scene
+from ..model.system import EmbeddedSystem
 
 RADIUS = 0.25  # the footprint: a sphere centred on the ground plane, whose section is a disc
 

@@ -1,6 +1,6 @@
 """Multiple shooting on the PMP of the embedded problem: every knot interval is one shooting arc.
 
-The same equations as :mod:`escp_drake.shooting` (state-costate flow, maximality, jumps at
+The same equations as :mod:`escp_drake.finish.shooting` (state-costate flow, maximality, jumps at
 knots, contacts under complementarity, transversality), with the state x_k and the costate
 p_k = p(t_k+) at every knot as unknowns and the arcs joined by continuity:
 
@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .problem import Problem
+from ..model.problem import Problem
 from .complementarity import fischer_burmeister
 from .pmp import (
     Contact,

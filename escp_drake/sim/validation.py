@@ -26,8 +26,8 @@ from typing import Optional
 
 import numpy as np
 
-from .problem import Problem
-from .result import ScpResult
+from ..model.problem import Problem
+from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
 
 

@@ -25,11 +25,11 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   stationary point; max_iterations or time_limit.
 - the KKT Newton finish (on by default, ``newton=NewtonParameters()``; ``None`` is GuSTO
   alone): once the step is small and the LEOCP's contact set has settled, Newton's method on
-  the discrete problem's KKT conditions finishes the solve (escp_drake/kkt_newton.py); GuSTO's
+  the discrete problem's KKT conditions finishes the solve (escp_drake/finish/kkt_newton.py); GuSTO's
   own tail is linear (0.77 per iteration on the arm, 46-52 iterations to a step of 1e-6).
 - shooting (Section IV, off by default): with ``shooting=ShootingParameters()``, after an
   accepted iteration whose relative step is at most ``shooting.trigger_step``, a shooting
-  method warm-started from the duals tries to finish the solve (escp_drake/shooting.py);
+  method warm-started from the duals tries to finish the solve (escp_drake/finish/shooting.py);
   use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
   The result's ``finished_by`` says which one finished.
 - virtual controls (``virtual_control``, on): when a hard LEOCP fails (its linearisation
@@ -40,7 +40,7 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   has the dynamics hard (no slack variable in its rows).
 - the coarse start (on by default, ``coarse_start=CoarseStartParameters()``; ``None`` to
   start from the problem's guess): a problem of 50 knots or more is first solved on a grid of
-  about 25, and the fine SCP starts from that trajectory (escp_drake/coarse_start.py).
+  about 25, and the fine SCP starts from that trajectory (escp_drake/scp/coarse_start.py).
 
 Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
 T^7 rest-to-rest, attitude slews, a point on S^2):
@@ -72,10 +72,10 @@ from typing import Optional
 
 import numpy as np
 
-from .checks import finite_positive, integer_at_least
+from ..model.checks import finite_positive, integer_at_least
 from .coarse_start import CoarseStartParameters
-from .kkt_newton import NewtonParameters
-from .shooting import ShootingParameters
+from ..finish.kkt_newton import NewtonParameters
+from ..finish.shooting import ShootingParameters
 
 TRUST_REGIONS = ("penalty", "hard", "quadratic")
 

@@ -76,18 +76,18 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init:
     check_robot_and_guess(robot_kind, init)
     guess = {} if init is None else {"initialization": init}
     if robot_kind == "unicycle":
-        from .scene import load_scene
-        from .systems.unicycle import unicycle_scene_problem
+        from ..robots.scene import load_scene
+        from ..systems.unicycle import unicycle_scene_problem
 
         # each instance adds its own discs to the scene
         problem, model = unicycle_scene_problem(_cached(robot_kind, scene or "unicycle_field", load_scene), seed=seed)
         return Instance(robot_kind, seed, problem, model)
     if robot_kind == "manipulator":
-        from .systems.arm import arm_problem, build_arm
+        from ..robots.arm import arm_problem, build_arm
 
         problem, arm = arm_problem(seed=seed, arm=_cached(robot_kind, scene or "table_shelves", build_arm), **guess)
         return Instance(robot_kind, seed, problem, arm)
-    from .systems.spacecraft import build_flyer, spacecraft_problem
+    from ..robots.spacecraft import build_flyer, spacecraft_problem
 
     problem, flyer = spacecraft_problem(
         seed=seed, flyer=_cached(robot_kind, scene or "iss_module", build_flyer), **guess

@@ -17,16 +17,16 @@ from typing import Optional, Union
 
 import numpy as np
 
-from ..collision import CollisionModel, SignedDistancePenalty
-from ..control_set import Ball, ControlSet
-from ..manifolds import quat_omega, quat_slerp
-from ..pointwise import euclidean_rows, linear_constraint, quaternion_rows
-from ..instance import InstanceDescription
-from ..problem import Problem
-from ..roadmap import lazy_prm, polyline_at
-from ..scene import Scene, add_scene_geometry, load_scene
-from ..system import EmbeddedSystem, constant_input_matrix
-from .attitude import attitude_jacobian, attitude_rates, attitude_weighted_hessian, inertia_matrix
+from .collision import CollisionModel, SignedDistancePenalty
+from ..model.control_set import Ball, ControlSet
+from ..model.manifolds import quat_omega, quat_slerp
+from ..model.pointwise import euclidean_rows, linear_constraint, quaternion_rows
+from ..model.instance import InstanceDescription
+from ..model.problem import Problem
+from .roadmap import lazy_prm, polyline_at
+from .scene import Scene, add_scene_geometry, load_scene
+from ..model.system import EmbeddedSystem, constant_input_matrix
+from ..systems.attitude import attitude_jacobian, attitude_rates, attitude_weighted_hessian, inertia_matrix
 
 MASS = 7.0
 INERTIA = 0.1083
@@ -178,7 +178,7 @@ def roadmap_route(
     nodes: int = 400,
     clearance: float = 0.01,
 ) -> Optional[np.ndarray]:
-    """A collision-free polyline of positions from a to b (:func:`escp_drake.roadmap.lazy_prm`),
+    """A collision-free polyline of positions from a to b (:func:`escp_drake.robots.roadmap.lazy_prm`),
     sampled in the usable keep-in boxes, or None."""
     sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=margin + clearance + 0.1)
     boxes = flyer.scene.usable_keepin()

@@ -1,6 +1,6 @@
 """The PMP pieces both shooters use: parameters, reports, contacts, the control law, the
 state-costate flow, and the costates read from the LEOCP duals (the equations are in
-escp_drake/shooting.py's docstring).
+escp_drake/finish/shooting.py's docstring).
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from typing import Optional
 
 import numpy as np
 
-from .checks import integer_at_least
+from ..model.checks import integer_at_least
 from .complementarity import fischer_burmeister  # noqa: F401 (re-exported for the shooters)
-from .problem import Problem
-from .result import Duals
+from ..model.problem import Problem
+from ..scp.result import Duals
 
 
 @dataclass
@@ -22,7 +22,7 @@ class ShootingParameters:
 
     Args:
         method: "multiple" (default: every knot interval one arc, the knot states and costates
-            unknowns; escp_drake/multiple_shooting.py) or "single" (the costate at t = 0 and
+            unknowns; escp_drake/finish/multiple_shooting.py) or "single" (the costate at t = 0 and
             the multipliers only; one integration over [0, T]).
         control: "held" (default: one control u_k per knot interval, as the LEOCP, the result
             and the Simulator replay have it; the maximality condition is then that of the

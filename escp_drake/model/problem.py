@@ -13,7 +13,7 @@ import numpy as np
 
 from .cost import Cost
 from .instance import InstanceDescription
-from .discretization import SCHEMES as DISCRETIZATIONS
+from ..transcription.discretization import SCHEMES as DISCRETIZATIONS
 from .penalty import StateConstraintPenalty
 from .pointwise import PointwiseConstraint
 from .system import EmbeddedSystem
@@ -53,7 +53,7 @@ class Problem:
             (two-stage Gauss-Legendre collocation, condensed: fourth order, and it keeps the
             quadratic invariants exactly like the midpoint rule; see discretization.py).
         initial_guess: (X (K, N), U (K-1, m)); by default the interpolated guess on the manifold
-            (:func:`escp_drake.guesses.interpolated_guess`).
+            (:func:`escp_drake.model.guesses.interpolated_guess`).
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
         instance: what a robot's problem builder drew (start, goal, seed, scene); never read by
             the solver.
@@ -184,7 +184,7 @@ class Problem:
                 raise ValueError(
                     f"problem.initial_guess[0] (states): knot {k} is off the manifold, max|E(x_{k})| = "
                     f"{E[k].max():.3e} > manifold_tolerance = {tol:.1e} ({off.size} knots off it; "
-                    f"escp_drake.guesses.project_to_manifold moves them onto it)"
+                    f"escp_drake.model.guesses.project_to_manifold moves them onto it)"
                 )
         return X, U
 
@@ -208,7 +208,7 @@ class Problem:
         return w
 
     def default_guess(self) -> tuple[np.ndarray, np.ndarray]:
-        """``initial_guess``, or else the interpolated guess of escp_drake/guesses.py: through x0 and a
+        """``initial_guess``, or else the interpolated guess of escp_drake/model/guesses.py: through x0 and a
         point of each pointwise constraint on the manifold, with fitted controls (made once)."""
         if self.initial_guess is not None:
             return self.initial_guess[0].copy(), self.initial_guess[1].copy()

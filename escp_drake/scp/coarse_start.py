@@ -42,8 +42,8 @@ from typing import Optional
 
 import numpy as np
 
-from .checks import finite_positive, integer_at_least
-from .problem import DISCRETIZATIONS, Problem
+from ..model.checks import finite_positive, integer_at_least
+from ..model.problem import DISCRETIZATIONS, Problem
 
 
 @dataclass
@@ -127,7 +127,7 @@ def coarse_problem(problem: Problem, knots: int, params: CoarseStartParameters) 
     X, U = problem.default_guess()
     coarse_times = np.linspace(0.0, problem.horizon, knots)
     scheme = params.discretization if params.discretization is not None else problem.discretization
-    from .guesses import project_to_manifold
+    from ..model.guesses import project_to_manifold
 
     Xc, Uc = restrict(problem.times, X, U, coarse_times)
     # the fine guess interpolated between its knots leaves the manifold by O(h^2): back onto it

@@ -22,7 +22,7 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from .system import EmbeddedSystem
+from ..model.system import EmbeddedSystem
 
 
 class EmbeddedDynamics(LeafSystem):

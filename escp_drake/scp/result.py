@@ -61,14 +61,14 @@ class Duals:
 
     - ``dynamics[k]`` (K-1, N): rows written as linearised r_k = 0, where a perturbation eps of
       the right-hand side means x_{k+1} - x_k - h F(...) = eps. In the continuous limit
-      -dynamics[k] is the PMP costate p(t_{k+1/2}) (escp_drake/shooting.py).
+      -dynamics[k] is the PMP costate p(t_{k+1/2}) (escp_drake/finish/shooting.py).
     - ``initial`` (N,): of x_0 = x0, i.e. dJ*/dx0.
     - ``constraints[i]``: of G^i linearised = 0 (a perturbation of -G^i(x_k)).
     - ``penalties`` (K, P): the multipliers lambda_kj >= 0 of the hinge rows
       S_kj >= g_j(x_k) (linearised), i.e. minus Drake's dual; lambda_kj lies in
       [0, omega w_k], strictly inside on a contact (g_j = 0), and the penalty's share of the
       costate jump at knot k is sum_j lambda_kj grad g_j.
-    - ``intervals`` (K-1, Q): likewise for the rows between the knots (escp_drake/between_knots.py),
+    - ``intervals`` (K-1, Q): likewise for the rows between the knots (escp_drake/transcription/between_knots.py),
       lambda in [0, omega h_k].
     """
 
@@ -97,10 +97,12 @@ class ScpResult:
     wall_time: float = 0.0
     omega: float = 0.0
     delta: float = 0.0
-    finished_by: str = "scp"  # "scp", "newton" (escp_drake/kkt_newton.py) or "shooting" (escp_drake/shooting.py)
+    finished_by: str = (
+        "scp"  # "scp", "newton" or "shooting" (escp_drake/finish/)
+    )
     shooting: list = field(default_factory=list)  # ShootingReport of every shooting attempt
     newton: list = field(default_factory=list)  # NewtonReport of every KKT Newton attempt
-    coarse: Optional["ScpResult"] = None  # the coarse start's solve (escp_drake/coarse_start.py), if any
+    coarse: Optional["ScpResult"] = None  # the coarse start's solve (escp_drake/scp/coarse_start.py), if any
 
     @property
     def converged(self) -> bool:

@@ -29,7 +29,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .penalty import as_penalty
+from ..model.penalty import as_penalty
 
 
 def sample_fractions(n: int) -> np.ndarray:

@@ -1,6 +1,6 @@
 """The LEOCP's penalised rows, screened: only the hinge rows that can matter go to the solver.
 
-The LEOCP writes each penalised row j at knot k as a hinge with a slack (escp_drake/penalty.py):
+The LEOCP writes each penalised row j at knot k as a hinge with a slack (escp_drake/model/penalty.py):
 
     s >= 0,   s >= g_j(x_k^-) + dg_j/dx (x_k - x_k^-),   cost omega w_k s.
 
@@ -30,7 +30,7 @@ class PenaltyRowPool:
     """The screened hinge rows of a LEOCP with states ``X`` (K, N) and P rows per knot.
 
     With ``pairs``, the rows belong to the K-1 intervals and each reads the two knots
-    (x_k, x_{k+1}) (escp_drake/between_knots.py): its Jacobian has 2N columns, which are
+    (x_k, x_{k+1}) (escp_drake/transcription/between_knots.py): its Jacobian has 2N columns, which are
     contiguous in vec(X). The row states ``Xr`` and ``X`` the methods take are then the pairs
     [x_k, x_{k+1}] (K-1, 2N) (see :func:`row_states`).
     """

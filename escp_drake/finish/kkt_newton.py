@@ -7,7 +7,7 @@ iterations to reach a step of 1e-6. A fixed point of the SCP, with the trust reg
 inactive, is a KKT point of the discrete problem that the LEOCP linearises:
 
     minimise   J(z) = sum_k h_k u_k' R u_k + omega sum_k w_k sum_j max(0, g_j(x_k))
-    subject to r_k(x_k, x_{k+1}, u_k) = 0          (the discrete dynamics, escp_drake/discretization.py)
+    subject to r_k(x_k, x_{k+1}, u_k) = 0          (the discrete dynamics, escp_drake/transcription/discretization.py)
                G^i(x_{k_i}) = 0                    (waypoints and goal)
                u_k in U
 
@@ -23,7 +23,7 @@ Here:
 - g_c are the *contact candidates*: the rows within ``contact_band`` of their kink, or with a
   positive hinge multiplier in the LEOCP duals;
 - phi(a, b) = a + b - sqrt(a^2 + b^2) is the Fischer-Burmeister function (the shooting's,
-  escp_drake/shooting.py), zero exactly when a >= 0, b >= 0 and a b = 0. With it the method
+  escp_drake/finish/shooting.py), zero exactly when a >= 0, b >= 0 and a b = 0. With it the method
   finds which candidates touch (the LEOCP's
   linearised rows touch at more knots than the converged trajectory does), which a fixed
   active set cannot.
@@ -76,12 +76,12 @@ import scipy.sparse.linalg as spla
 
 from typing import NamedTuple
 
-from . import discretization
-from .between_knots import IntervalRows
-from .checks import finite_positive, integer_at_least
-from .penalty import LinearPenalty, as_penalty, rows_by_label
-from .problem import Problem
-from .result import Duals
+from ..transcription import discretization
+from ..transcription.between_knots import IntervalRows
+from ..model.checks import finite_positive, integer_at_least
+from ..model.penalty import LinearPenalty, as_penalty, rows_by_label
+from ..model.problem import Problem
+from ..scp.result import Duals
 from .complementarity import fischer_burmeister
 
 
@@ -107,7 +107,7 @@ class NewtonParameters:
             Newton failed from every iterate before that.
         max_attempts: attempts per solve. After a failed attempt, the next one waits until
             the step has halved.
-        early_attempts: after a coarse start (escp_drake/coarse_start.py), attempts before the
+        early_attempts: after a coarse start (escp_drake/scp/coarse_start.py), attempts before the
             contact set has settled, from the first accepted iteration whose step is at most
             ``trigger_step``: the fine SCP starts close to its solution, and on arm instances
             0-39 the first such attempt succeeded on 25 (from a median of 4 fine iterations to
@@ -279,7 +279,7 @@ class _Triplets:
 class Between(NamedTuple):
     """The label of a row between the knots: sample ``sample`` of its interval, and the penalty's
     own label of the row there. A candidate (k, (i, Between(a, label))) is the row of penalty i
-    at x_{k,s} = (1 - s) x_k + s x_{k+1} (escp_drake/between_knots.py)."""
+    at x_{k,s} = (1 - s) x_k + s x_{k+1} (escp_drake/transcription/between_knots.py)."""
 
     sample: int
     label: object
@@ -394,7 +394,7 @@ class KktNewton:
 
     def _rows_at(self, pen_index: int, states: np.ndarray, labels: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(values, gradients (n, N), found) of row ``labels[i]`` of penalty ``pen_index`` at each
-        ``states[i]`` (:func:`escp_drake.penalty.rows_by_label`)."""
+        ``states[i]`` (:func:`escp_drake.model.penalty.rows_by_label`)."""
         return rows_by_label(self.p.penalties[pen_index], pen_index, states, labels)
 
     def _at_candidates(self, X: np.ndarray, candidates: list) -> tuple[np.ndarray, np.ndarray]:

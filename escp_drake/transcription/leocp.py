@@ -4,7 +4,7 @@ Built once per solve; every SCP iteration writes new coefficients into the same 
 (``Binding.evaluator().UpdateCoefficients``) instead of making a new program.
 
 Decision variables: states X (K, N), controls U (K-1, m) held over each interval, slacks S
-of the penalised constraint rows that can matter (escp_drake/penalty_rows.py screens the
+of the penalised constraint rows that can matter (escp_drake/transcription/penalty_rows.py screens the
 K x P rows, exactly), and (penalty trust region) a slack T_k of the trust-region hinge at each
 knot k >= 1 whose cone has been in the program (``LeocpBuilder.T``, made with the cone).
 
@@ -41,11 +41,11 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
-from .control_set import add_screened_control_set
+from ..model.control_set import add_screened_control_set
 from .discretization import Linearization
 from .between_knots import IntervalRows
 from .penalty_rows import PenaltyRowPool, row_states
-from .problem import Problem
+from ..model.problem import Problem
 from .solvers import ConvexSolver, failure_message
 
 

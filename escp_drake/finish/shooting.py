@@ -30,7 +30,7 @@ the contacts' multipliers; one RK4 integration over [0, T] with a continuous con
 Gauss-Newton with least-squares steps on (G^i, contact rows, (I - J^+ J) p(T+)), the
 Jacobian from the variational equations integrated alongside (directional differences of
 the right-hand side along the sensitivity columns, one batched evaluation per stage), not
-from re-integrations. The default, :class:`escp_drake.multiple_shooting.MultipleShooter`,
+from re-integrations. The default, :class:`escp_drake.finish.multiple_shooting.MultipleShooter`,
 makes every knot interval an arc (see there). In both, the Hessians of G^i are dropped from
 the Jacobian (zero for linear rows) and the contacts' signed-distance Hessians taken by
 differences of the gradients; the residual itself is exact.
@@ -64,8 +64,8 @@ from .pmp import (  # noqa: F401 (ShootingParameters, ShootingReport and the PMP
     setup_shooter,
     waypoint_error,
 )
-from .problem import Problem
-from .result import Duals
+from ..model.problem import Problem
+from ..scp.result import Duals
 
 
 @dataclass

@@ -16,15 +16,15 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from ..collision import CollisionModel, SignedDistancePenalty
-from ..manifolds import torus_angles, torus_embed
-from ..penalty import LinearPenalty
-from ..pointwise import linear_constraint, torus_rows
-from ..instance import InstanceDescription
-from ..problem import Problem
-from ..scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
-from .torus import torus_kinematics
-from ..roadmap import lazy_prm, polyline_at
+from .collision import CollisionModel, SignedDistancePenalty
+from ..model.manifolds import torus_angles, torus_embed
+from ..model.penalty import LinearPenalty
+from ..model.pointwise import linear_constraint, torus_rows
+from ..model.instance import InstanceDescription
+from ..model.problem import Problem
+from .scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
+from ..systems.torus import torus_kinematics
+from .roadmap import lazy_prm, polyline_at
 
 PANDA_SDF = MODELS_DIR / "panda_spheres.sdf"
 NUM_JOINTS = 7
@@ -213,7 +213,7 @@ def arm_problem(
     Given q0 or qf in collision (closer than ``margin``) raises ValueError before any solve.
 
     ``initialization``: "roadmap" (default) follows a collision-free route in joint space
-    from :func:`escp_drake.roadmap.lazy_prm` (seeded from ``seed``; the straight line when none
+    from :func:`escp_drake.robots.roadmap.lazy_prm` (seeded from ``seed``; the straight line when none
     is found), "straight" the straight line in the angles; either way the controls are the
     exact speeds of the discrete dynamics along it (:func:`polyline_speeds`).
 

@@ -61,7 +61,7 @@ class EmbeddedSystem:
             where it has one (the torus: a rotation per joint), (x_k (K, N), x_{k+1} (K, N),
             u_k (K, m), h_k (K,)) -> (r_k, dr/dx_k, dr/dx_{k+1}, dr/du_k). It may be any residual
             with the same zeros as the stage equations'; the discretisation then skips those
-            (escp_drake/discretization.py), and the test suite checks the two agree.
+            (escp_drake/transcription/discretization.py), and the test suite checks the two agree.
         gauss2_residual_hessian: with ``gauss2_residual``, the second derivatives of c_k' r_k over
             (x_k, x_{k+1}, u_k), (x_k, x_{k+1}, u_k, h_k, c (K, N)) -> (K, 2N + m, 2N + m), for the
             KKT Newton finish.

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from .penalty import PenaltyBase
+from ..model.penalty import PenaltyBase
 
 PositionsFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> Q (K, nq)
 PositionsJacobianFn = Callable[[np.ndarray], np.ndarray]  # X (K, N) -> dQ/dX (K, nq, N)
@@ -153,7 +153,7 @@ class SignedDistancePenalty(PenaltyBase):
     (``between_knots``) at that many states between each two knots, so that the trajectory is
     clear along its intervals, not only at its knots.
 
-    Implements :class:`escp_drake.penalty.StateConstraintPenalty`. Rows beyond the pairs found
+    Implements :class:`escp_drake.model.penalty.StateConstraintPenalty`. Rows beyond the pairs found
     are inactive (g = margin - cutoff < 0, zero gradient). The acceptance ratio compares the
     penalty knot by knot, so the pairs behind the rows may differ between evaluations.
     """
@@ -165,7 +165,7 @@ class SignedDistancePenalty(PenaltyBase):
     cutoff: float = 0.15
     num_rows: int = 12
     name: str = "signed distance"
-    between_knots: int = 1  # rows at the interval's midpoint too (escp_drake/between_knots.py)
+    between_knots: int = 1  # rows at the interval's midpoint too (escp_drake/transcription/between_knots.py)
     has_pair_queries = True  # evaluate_pairs
     has_pair_hessians = True  # pair_hessians, through the positions (for plain coordinates)
 

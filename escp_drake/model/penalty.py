@@ -10,7 +10,7 @@ once omega is large enough.
 Anything with ``num_rows`` and ``evaluate`` is a penalty (:class:`StateConstraintPenalty`).
 :class:`PenaltyBase` declares the optional capabilities the solver can use, each with a default
 that is exact but slower; a penalty without the base class gets those defaults through
-:func:`as_penalty`. Obstacles (SceneGraph signed distances, escp_drake/collision.py) implement
+:func:`as_penalty`. Obstacles (SceneGraph signed distances, escp_drake/robots/collision.py) implement
 them all, with g = margin - signed distance.
 """
 
@@ -49,7 +49,7 @@ class PenaltyBase:
     """The optional capabilities of a penalty, and their defaults.
 
     - ``between_knots``: rows also at that many states on the chord of each interval
-      (escp_drake/between_knots.py);
+      (escp_drake/transcription/between_knots.py);
     - ``violation_slack``: how far a row may exceed 0 before the constraint itself fails (a
       margin built into the rows), for the check between the knots;
     - ``evaluate_within(X, within)``: ``evaluate`` where rows deeper than within[k] below their
@@ -138,7 +138,9 @@ class FunctionPenalty(PenaltyBase):
     function: Callable[[np.ndarray], np.ndarray]
     num_rows: int
     name: str = "penalty"
-    between_knots: int = 0  # > 0: also at that many states between each two knots (escp_drake/between_knots.py)
+    between_knots: int = (
+        0  # > 0: also at that many states between each two knots (transcription/between_knots.py)
+    )
     violation_slack: float = 0.0  # how far a row may exceed 0 before the constraint itself fails (a margin built in)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .system import EmbeddedSystem
+from ..model.system import EmbeddedSystem
 
 SCHEMES = ("midpoint", "trapezoidal", "gauss2")
 _S3 = np.sqrt(3.0) / 6.0

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .result import ScpResult
+from ..scp.result import ScpResult
 
 
 def scene_camera(scene, robot_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

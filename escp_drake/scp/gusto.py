@@ -17,18 +17,18 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import discretization
-from .between_knots import declared_samples
+from ..transcription import discretization
+from ..transcription.between_knots import declared_samples
 from .coarse_start import coarse_grid, coarse_problem, refine
-from .kkt_newton import contact_set, kkt_newton
-from .leocp import LeocpBuilder, Linearized
+from ..finish.kkt_newton import contact_set, kkt_newton
+from ..transcription.leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
-from .penalty import as_penalty, hinge_total
-from .penalty_rows import row_states
-from .problem import Problem
+from ..model.penalty import as_penalty, hinge_total
+from ..transcription.penalty_rows import row_states
+from ..model.problem import Problem
 from .result import Duals, IterationRecord, ScpResult, Status
-from .shooting import shoot
-from .solvers import make_solver
+from ..finish.shooting import shoot
+from ..transcription.solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
 
 
@@ -215,7 +215,7 @@ class GustoSolver:
         return all(np.isfinite(a).all() for a in arrays)
 
     def _first_iterate(self, start: float) -> tuple[np.ndarray, np.ndarray, Optional[ScpResult]]:
-        """The problem's guess, or the coarse start's trajectory (escp_drake/coarse_start.py) with
+        """The problem's guess, or the coarse start's trajectory (escp_drake/scp/coarse_start.py) with
         its result; the coarse solve shares the time limit."""
         p, params = self.problem, self.params
         cs = params.coarse_start

@@ -1,0 +1,1 @@
+"""Simulation and display: the Drake Simulator diagram that validates an answer, and Meshcat."""
