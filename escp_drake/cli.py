@@ -57,8 +57,8 @@ def _unwritable(path: str, is_dir: bool) -> str:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from . import GustoParameters, solve
-    from .finish.shooting import ShootingParameters
+    from . import GustoParameters, NewtonParameters, ShootingParameters, solve
+    from .scp.parameters import ConvexSolverParameters, ScpParameters
     from .examples import EXAMPLES
 
     names = list(SCENE_DEMOS) + sorted(EXAMPLES)
@@ -84,11 +84,10 @@ def _demo(args: argparse.Namespace) -> int:
         # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish;
         # OSQP solves QPs only: its trust region is the quadratic one
         params = GustoParameters(
+            scp=ScpParameters(trust_region="quadratic" if args.solver == "osqp" else "penalty"),
+            convex=ConvexSolverParameters(name=args.solver),
+            finishes=(ShootingParameters(),) if args.shooting else (NewtonParameters(),),
             verbose=args.verbose,
-            solver=args.solver,
-            shooting=ShootingParameters() if args.shooting else None,
-            **({"newton": None} if args.shooting else {}),
-            **({"trust_region": "quadratic"} if args.solver == "osqp" else {}),
         )
         from .scp.gusto import GustoSolver
 

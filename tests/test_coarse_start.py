@@ -1,6 +1,7 @@
 """The coarse start: grids, the carrying of trajectories between them, and that the fine solve
 lands on the same solution from it, in fewer iterations, with the coarse solve accounted for."""
 
+from escp_drake import ConvexSolverParameters
 import dataclasses
 
 import numpy as np
@@ -94,7 +95,7 @@ def test_an_early_newton_attempt_after_the_coarse_start_finishes_without_a_settl
     first = next(r for r in result.newton if not r.screened)
     assert first.early and first.success and first.scp_iteration < 1 + NewtonParameters().settled
     # without early attempts the same solve waits for the contact set to settle
-    waited = solve(problem, GustoParameters(newton=NewtonParameters(early_attempts=0)))
+    waited = solve(problem, GustoParameters(finishes=(NewtonParameters(early_attempts=0),)))
     assert waited.converged and waited.iterations > result.iterations
     assert not any(r.early for r in waited.newton)
     assert abs(waited.cost - result.cost) <= 1e-9 * result.cost
@@ -113,7 +114,7 @@ def test_the_loose_tolerances_switch_clarabels_options_and_leave_the_users_own()
     cs.loosen_tolerances(None)
     opts = cs.options.options[ClarabelSolver.id().name()]
     assert opts["tol_feas"] == 1e-11 and opts["tol_gap_rel"] == 1e-11
-    with pytest.raises(ValueError, match="parameters.loose_tolerance"):
-        GustoParameters(loose_tolerance=-1.0)
+    with pytest.raises(ValueError, match="parameters.convex.loose_tolerance"):
+        GustoParameters(convex=ConvexSolverParameters(loose_tolerance=-1.0))
     with pytest.raises(ValueError, match="newton.early_attempts"):
         NewtonParameters(early_attempts=-1)

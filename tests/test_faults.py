@@ -182,21 +182,26 @@ def test_a_guess_off_the_manifold_is_refused_naming_its_first_knot():
 
 
 @pytest.mark.parametrize(
-    "kwargs, field",
+    "group, kwargs, field",
     [
-        ({"time_limit": True}, "time_limit"),
-        ({"trust_region_tolerance": True}, "trust_region_tolerance"),
-        ({"verbose": "yes"}, "verbose"),
-        ({"rho0": "0.1"}, "rho0"),
-        ({"rho1": "a"}, "rho1"),
-        ({"beta_fail": "0.5"}, "beta_fail"),
-        ({"time_limit": "1"}, "time_limit"),
-        ({"step_tolerance": "1e-6"}, "step_tolerance"),
+        (None, {"time_limit": True}, "time_limit"),
+        ("scp", {"trust_region_tolerance": True}, "scp.trust_region_tolerance"),
+        (None, {"verbose": "yes"}, "verbose"),
+        ("scp", {"rho0": "0.1"}, "scp.rho0"),
+        ("scp", {"rho1": "a"}, "scp.rho1"),
+        ("scp", {"beta_fail": "0.5"}, "scp.beta_fail"),
+        (None, {"time_limit": "1"}, "time_limit"),
+        ("scp", {"step_tolerance": "1e-6"}, "scp.step_tolerance"),
+        ("convex", {"loose_step": "0.05"}, "convex.loose_step"),
+        ("convex", {"options": [1]}, "convex.options"),
     ],
 )
-def test_parameter_types_are_named(kwargs, field):
+def test_parameter_types_are_named(group, kwargs, field):
+    from escp_drake import ConvexSolverParameters, ScpParameters
+
+    make = {None: GustoParameters, "scp": ScpParameters, "convex": ConvexSolverParameters}[group]
     with pytest.raises(ValueError, match=rf"parameters\.{field}"):
-        GustoParameters(**kwargs)
+        make(**kwargs)
 
 
 def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are_off():

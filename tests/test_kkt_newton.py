@@ -1,6 +1,8 @@
 """The KKT Newton finish: it lands where SCP converges, its derivatives match differences, its duals
 match the LEOCP's, its answers validate in the Simulator, and a failing attempt falls back to SCP."""
 
+from dataclasses import replace
+from escp_drake import ScpParameters
 import numpy as np
 import pytest
 
@@ -15,7 +17,9 @@ from conftest import newton_jacobian_check
 # From the problems' own guesses: from a coarse start (escp_drake/scp/coarse_start.py) these small
 # problems are converged by the SCP in a few iterations, before Newton's trigger.
 FROM_GUESS = GustoParameters(coarse_start=None)
-PLAIN = FROM_GUESS.replace(newton=None, step_tolerance=1e-9)  # SCP alone, far into its linear tail
+PLAIN = replace(
+    FROM_GUESS, scp=replace(FROM_GUESS.scp, step_tolerance=1e-9), finishes=()
+)  # SCP alone, far into its linear tail
 
 
 def _spacecraft(scheme="midpoint"):
@@ -51,7 +55,7 @@ def test_newton_jacobian_matches_central_differences_among_obstacles(scheme):
     """J_F v against (F(w + eps v) - F(w - eps v)) / 2 eps, with contact candidates and active balls
     (for gauss2 the dynamics Hessian is the stage equations' second-order adjoint)."""
     problem = _spacecraft(scheme)
-    r = solve(problem, FROM_GUESS.replace(newton=None, max_iterations=6))
+    r = solve(problem, replace(FROM_GUESS, scp=replace(FROM_GUESS.scp, max_iterations=6), finishes=()))
     Jv, fd, act = newton_jacobian_check(problem, r)
     assert act.candidates  # the instance rides an obstacle
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()
@@ -86,7 +90,7 @@ def test_contacts_with_one_gradient_leave_the_newton_matrix_regular():
     gradient and only the sum of their multipliers is determined. Newton still finishes from there,
     at the SCP's answer (without the dual regularisation its matrix was exactly singular)."""
     problem = make_instance("spacecraft", 22).problem
-    plain = solve(problem, GustoParameters(newton=None, step_tolerance=1e-7))
+    plain = solve(problem, GustoParameters(scp=ScpParameters(step_tolerance=1e-7), finishes=()))
     assert plain.converged
     kn = KktNewton(problem, plain.omega, NewtonParameters())
     act = kn.initial_active_set(plain.states, plain.controls, plain.duals)
@@ -119,7 +123,7 @@ def test_chord_steps_land_on_the_newton_answer():
     steps throughout, to rounding."""
     problem = _spacecraft()
     chord = solve(problem, FROM_GUESS)
-    newton = solve(problem, FROM_GUESS.replace(newton=NewtonParameters(chord_residual=1e-300)))
+    newton = solve(problem, replace(FROM_GUESS, finishes=(NewtonParameters(chord_residual=1e-300),)))
     assert chord.finished_by == newton.finished_by == "newton"
     assert sum(r.chord_steps for r in chord.newton) > 0 and sum(r.chord_steps for r in newton.newton) == 0
     assert abs(chord.cost - newton.cost) <= 1e-12 * newton.cost
@@ -131,42 +135,42 @@ def test_a_residual_stuck_at_its_rounding_floor_is_accepted():
     """A tolerance no float can meet: Newton stops decreasing |F| near 1e-15 and the answer is
     taken there, with the errors and the cost of a converged solve."""
     problem = attitude_slew(seed=0)
-    result = solve(problem, FROM_GUESS.replace(newton=NewtonParameters(tolerance=1e-300, floor_tolerance=1e-10)))
+    result = solve(problem, replace(FROM_GUESS, finishes=(NewtonParameters(tolerance=1e-300, floor_tolerance=1e-10),)))
     assert result.finished_by == "newton", [r.message for r in result.newton]
     assert "rounding floor" in result.newton[-1].message
     assert result.newton[-1].residuals[-1] <= 1e-10
     assert result.dynamics_error < 1e-13 and result.manifold_error < 1e-11
-    plain = solve(problem, FROM_GUESS.replace(newton=None))
+    plain = solve(problem, replace(FROM_GUESS, finishes=()))
     assert abs(result.cost - plain.cost) < 1e-8 * plain.cost
     with pytest.raises(ValueError, match="newton.floor_tolerance"):
         NewtonParameters(tolerance=1e-8, floor_tolerance=1e-9)
 
 
-def test_the_warmup_scheme_hands_over_to_the_problems_scheme():
-    """gauss2 with the SCP warming up in the midpoint rule: the answer is gauss2's, whether
-    Newton finishes it or (never converging) the SCP goes on in gauss2 after the first attempt."""
+def test_the_gauss_step_answer_is_the_same_with_or_without_newton():
+    """In the Gauss step the answer is gauss2's, whether Newton finishes it or (never converging)
+    the SCP goes on after its attempt; and it differs measurably from the midpoint rule's."""
     problem = torus_arm(seed=1, discretization="gauss2")
-    plain = solve(problem, FROM_GUESS.replace(newton=None, step_tolerance=1e-9))
+    plain = solve(problem, replace(FROM_GUESS, scp=replace(FROM_GUESS.scp, step_tolerance=1e-9), finishes=()))
     fast = solve(problem, FROM_GUESS)
     assert fast.finished_by == "newton" and fast.dynamics_error < 1e-13
     assert abs(fast.cost - plain.cost) <= 1e-8 * plain.cost
     never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
-    slow = solve(problem, FROM_GUESS.replace(newton=never, step_tolerance=1e-9))
+    slow = solve(problem, replace(FROM_GUESS, scp=replace(FROM_GUESS.scp, step_tolerance=1e-9), finishes=(never,)))
     assert slow.finished_by == "scp" and slow.converged
-    assert any("on in gauss2" in r.note for r in slow.history)
+    assert slow.newton and slow.newton[0].counted and not slow.newton[0].success
     assert abs(slow.cost - plain.cost) <= 1e-8 * plain.cost and slow.dynamics_error < 1e-12
-    # the midpoint answer is measurably another one: the scheme did hand over
-    midpoint = solve(torus_arm(seed=1), FROM_GUESS.replace(newton=None))
+    # the midpoint answer is measurably another one: the schemes are told apart
+    midpoint = solve(torus_arm(seed=1), replace(FROM_GUESS, finishes=()))
     assert abs(midpoint.cost - plain.cost) > 1e-6 * plain.cost
 
 
 def test_a_failing_newton_falls_back_to_scp():
     problem = attitude_slew(seed=0)
     never = NewtonParameters(tolerance=1e-300, floor_tolerance=1e-300, max_iterations=1, max_attempts=1)
-    result = solve(problem, FROM_GUESS.replace(newton=never))
+    result = solve(problem, replace(FROM_GUESS, finishes=(never,)))
     assert result.status is Status.CONVERGED and result.finished_by == "scp"
     assert len([r for r in result.newton if not r.screened]) == 1 and not any(r.success for r in result.newton)
-    plain = solve(problem, FROM_GUESS.replace(newton=None))
+    plain = solve(problem, replace(FROM_GUESS, finishes=()))
     assert abs(result.cost - plain.cost) < 1e-12 * plain.cost and result.iterations == plain.iterations
 
 
@@ -175,9 +179,9 @@ def test_newton_bad_input_is_rejected_before_any_work():
         NewtonParameters(trigger_step=0.0)
     with pytest.raises(ValueError, match="newton.max_iterations"):
         NewtonParameters(max_iterations=0)
-    with pytest.raises(ValueError, match="newton.warmup_discretization"):
-        NewtonParameters(warmup_discretization="gauss2")
+    with pytest.raises(ValueError, match="parameters.finishes must be a tuple"):
+        GustoParameters(finishes=NewtonParameters())
     with pytest.raises(ValueError, match="newton.settled"):
         NewtonParameters(settled=-1)
-    with pytest.raises(ValueError, match="parameters.newton"):
-        GustoParameters(newton="yes")
+    with pytest.raises(ValueError, match=r"parameters.finishes\[0\]"):
+        GustoParameters(finishes=("yes",))

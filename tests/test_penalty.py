@@ -1,5 +1,6 @@
 """Penalised state constraints (the G_b hook obstacles use): avoided when possible, omega_max otherwise."""
 
+from escp_drake import ScpParameters
 import numpy as np
 
 from escp_drake import FunctionPenalty, GustoParameters, Status, solve
@@ -31,7 +32,7 @@ def test_ball_in_the_embedding_is_avoided():
 def test_unsatisfiable_penalty_ends_with_omega_max():
     pen = FunctionPenalty(lambda x: np.array([1.0 + 0.0 * x[0]]), num_rows=1, name="always violated")
     problem, _, _ = torus_problem(seed=4, penalties=[pen])
-    result = solve(problem, GustoParameters(omega_max=1e3))
+    result = solve(problem, GustoParameters(scp=ScpParameters(omega_max=1e3)))
     assert result.status is Status.OMEGA_MAX_EXCEEDED
     assert result.omega > 1e3
     assert result.penalty > 0

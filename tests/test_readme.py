@@ -59,3 +59,17 @@ def test_readme_unicycle_example_runs():
     assert result.status is Status.CONVERGED and result.manifold_error < 1e-12
     assert np.allclose(result.states[-1, :2], [6.0, 1.0], atol=1e-8)
     assert scope["field"].penalties[0].between_knots == 1
+
+
+def test_readme_parameters_example_runs_gusto_alone():
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    first = next(b for b in blocks if "def pointing" in b)
+    groups = next(b for b in blocks if "finishes=()" in b)
+    scope: dict = {}
+    exec(compile(first, "README.md", "exec"), scope)
+    with_newton = scope["result"]
+    exec(compile(groups, "README.md", "exec"), scope)
+    alone = scope["result"]
+    assert with_newton.finished_by == "newton" and alone.finished_by == "scp"
+    assert alone.finishes == [] and alone.iterations <= 30
+    assert alone.converged and abs(alone.cost - with_newton.cost) <= 1e-6 * with_newton.cost

@@ -1,5 +1,7 @@
 """Answers off the tuned instances: rows between the knots, virtual controls, default guesses, statuses."""
 
+from dataclasses import replace
+from escp_drake import ScpParameters
 import numpy as np
 import pytest
 
@@ -144,7 +146,7 @@ def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_
             problem.constraints,
             initial_guess=(elastic.states, elastic.controls),
         ),
-        params.replace(virtual_control=False),
+        replace(params, scp=replace(params.scp, virtual_control=False)),
     )
     assert hard.converged and hard.cost == pytest.approx(elastic.cost, rel=1e-8)
 
@@ -152,7 +154,10 @@ def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_
 def test_a_solve_where_no_step_is_ever_accepted_is_reported_stalled():
     """The torus from a constant guess with rho1 = 0 rejects every candidate: nothing moved."""
     problem, _, _ = torus_problem(seed=3)
-    result = solve(problem, GustoParameters(rho0=0.0, rho1=0.0, max_iterations=5, coarse_start=None, newton=None))
+    result = solve(
+        problem,
+        GustoParameters(scp=ScpParameters(rho0=0.0, rho1=0.0, max_iterations=5), finishes=(), coarse_start=None),
+    )
     assert result.status is Status.STALLED
     assert "no step accepted" in result.message and "dynamics residual" in result.message
     assert "still moving" not in result.message
@@ -214,7 +219,7 @@ def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_diffe
     from escp_drake.finish.kkt_newton import _is_between
 
     problem = make_instance("manipulator", 199007).problem
-    r = solve(problem, GustoParameters(newton=None, max_iterations=8))
+    r = solve(problem, GustoParameters(scp=ScpParameters(max_iterations=8), finishes=()))
     Jv, fd, act = newton_jacobian_check(problem, r)
     assert any(_is_between(c[1]) for c in act.candidates)
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()

@@ -4,6 +4,7 @@ The solution with them screened is the one with every term in the program, itera
 iteration, so the solves here keep the solver's tight tolerances throughout and start from the
 problems' own guesses."""
 
+from escp_drake import ScpParameters, ConvexSolverParameters
 import numpy as np
 import pytest
 
@@ -17,7 +18,10 @@ def _run(problem, screen, iterations=4, cones=True):
     solver = GustoSolver(
         problem,
         GustoParameters(
-            loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations, virtual_control=False
+            scp=ScpParameters(max_iterations=iterations, virtual_control=False),
+            convex=ConvexSolverParameters(loose_tolerance=None),
+            finishes=(),
+            coarse_start=None,
         ),
     )
     solver.builder.penalty_rows.screen = screen
@@ -47,7 +51,13 @@ def test_screened_rows_give_the_solution_with_every_row(problem, screen):
 def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     full, _ = _run(problem, np.inf, iterations=8, cones=False)
     solver = GustoSolver(
-        problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8)
+        problem,
+        GustoParameters(
+            scp=ScpParameters(max_iterations=8),
+            convex=ConvexSolverParameters(loose_tolerance=None),
+            finishes=(),
+            coarse_start=None,
+        ),
     )
     screened = solver.solve()
     assert len(solver.builder.tr_bindings) < problem.num_knots - 1  # cones were left out
@@ -64,7 +74,15 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     from escp_drake.benchmark.methods import manifold_penalty_problem
 
     q = manifold_penalty_problem(spacecraft_problem(seed=0)[0])
-    solver = GustoSolver(q, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=4))
+    solver = GustoSolver(
+        q,
+        GustoParameters(
+            scp=ScpParameters(max_iterations=4),
+            convex=ConvexSolverParameters(loose_tolerance=None),
+            finishes=(),
+            coarse_start=None,
+        ),
+    )
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message
     assert result.iterations == 4 and solver.builder.solve_count > 4
@@ -75,7 +93,10 @@ def _box_run(problem, screen, iterations=6):
     solver = GustoSolver(
         problem,
         GustoParameters(
-            loose_tolerance=None, coarse_start=None, newton=None, max_iterations=iterations, virtual_control=False
+            scp=ScpParameters(max_iterations=iterations, virtual_control=False),
+            convex=ConvexSolverParameters(loose_tolerance=None),
+            finishes=(),
+            coarse_start=None,
         ),
     )
     builder = solver.builder
@@ -127,9 +148,13 @@ def test_assumed_steps_screen_the_first_leocp_and_give_the_solution_with_every_t
     only the rows within the pool's screen; the exact re-solves still give the full solution."""
     problem = spacecraft_problem(seed=1)[0]
     X, U = problem.default_guess()
-    full = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None))
+    full = GustoSolver(
+        problem, GustoParameters(convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None)
+    )
     full.builder.screen_trust_region = False
-    assumed = GustoSolver(problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None))
+    assumed = GustoSolver(
+        problem, GustoParameters(convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None)
+    )
     assumed.builder.assume_steps(np.zeros(problem.num_knots))
     lin, _, _ = full._evaluate(X, U)
     for solver in (full, assumed):
@@ -154,7 +179,13 @@ def test_screened_control_balls_give_the_solution_with_every_ball(horizon, binds
     runs = []
     for screen in (False, True):
         solver = GustoSolver(
-            problem, GustoParameters(loose_tolerance=None, coarse_start=None, newton=None, max_iterations=8)
+            problem,
+            GustoParameters(
+                scp=ScpParameters(max_iterations=8),
+                convex=ConvexSolverParameters(loose_tolerance=None),
+                finishes=(),
+                coarse_start=None,
+            ),
         )
         solver.builder.screen_controls = screen
         runs.append((solver.solve(), solver.builder))

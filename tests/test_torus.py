@@ -1,5 +1,6 @@
 """Torus T^n without obstacles: the optimum is the geodesic (constant joint speeds)."""
 
+from escp_drake import ScpParameters, ConvexSolverParameters
 import numpy as np
 import pytest
 
@@ -32,10 +33,10 @@ def test_geodesic_cost_and_manifold(scheme):
 
 def test_history_is_recorded(torus):
     problem, _, _ = torus
-    result = solve(problem, GustoParameters(newton=None))  # SCP's own history, to its step tolerance
+    result = solve(problem, GustoParameters(finishes=()))  # SCP's own history, to its step tolerance
     assert result.iterations == len(result.history) >= 2
     accepted = [r for r in result.history if r.accepted]
-    assert accepted and accepted[-1].step <= GustoParameters().step_tolerance
+    assert accepted and accepted[-1].step <= GustoParameters().scp.step_tolerance
     for rec in result.history:
         assert rec.time_solve > 0 and rec.time_update > 0 and rec.time_linearize > 0
         assert rec.delta > 0 and rec.omega >= 1
@@ -51,7 +52,10 @@ def test_trust_region_modes_agree(trust_region):
     ref = solve(problem)
     # the quadratic region's Delta is a proximal weight 1/Delta, not a radius: it wants a larger delta0
     res = solve(
-        problem, GustoParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5)
+        problem,
+        GustoParameters(
+            scp=ScpParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5)
+        ),
     )
     assert res.status is Status.CONVERGED
     assert np.allclose(res.controls, ref.controls, atol=1e-6)
@@ -59,8 +63,18 @@ def test_trust_region_modes_agree(trust_region):
 
 def test_osqp_and_clarabel_give_the_same_solution():
     problem, _, _ = torus_problem(seed=7)
-    a = solve(problem, GustoParameters(solver="clarabel", trust_region="quadratic", delta0=10.0))
-    b = solve(problem, GustoParameters(solver="osqp", trust_region="quadratic", delta0=10.0))
+    a = solve(
+        problem,
+        GustoParameters(
+            scp=ScpParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="clarabel")
+        ),
+    )
+    b = solve(
+        problem,
+        GustoParameters(
+            scp=ScpParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="osqp")
+        ),
+    )
     assert a.status is b.status is Status.CONVERGED
     assert np.allclose(a.states, b.states, atol=1e-6)
     assert np.allclose(a.controls, b.controls, atol=1e-6)

@@ -35,7 +35,7 @@ from ..model.instance import (  # noqa: F401 (Instance, make_instance and the na
     check_robot_and_guess,
     make_instance,
 )
-from ..scp.parameters import GustoParameters
+from ..scp.parameters import GustoParameters, ScpParameters
 
 RECORD_FIELDS = (
     "method",
@@ -148,7 +148,7 @@ def _run_trial(
     record.update(method=method, trial=trial, seed=seed, success=False)
     try:
         instance = make_instance(robot_kind, seed, scene, init)
-        params = GustoParameters(time_limit=time_limit, max_iterations=max_iterations)
+        params = GustoParameters(scp=ScpParameters(max_iterations=max_iterations), time_limit=time_limit)
         out = METHODS[method](instance, params)
         p = instance.problem
         record.update(

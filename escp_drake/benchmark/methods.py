@@ -59,11 +59,11 @@ def run_escp(instance, params: GustoParameters) -> MethodOutput:
 
 
 def run_escp_shooting(instance, params: GustoParameters) -> MethodOutput:
-    return _from_result(solve(instance.problem, params.replace(shooting=ShootingParameters(), newton=None)))
+    return _from_result(solve(instance.problem, dataclasses.replace(params, finishes=(ShootingParameters(),))))
 
 
 def run_escp_plain(instance, params: GustoParameters) -> MethodOutput:
-    return _from_result(solve(instance.problem, params.replace(newton=None)))
+    return _from_result(solve(instance.problem, dataclasses.replace(params, finishes=())))
 
 
 def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:

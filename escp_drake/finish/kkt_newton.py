@@ -82,6 +82,7 @@ from ..model.checks import finite_positive, integer_at_least
 from ..model.penalty import LinearPenalty, as_penalty, rows_by_label
 from ..model.problem import Problem
 from ..scp.result import Duals
+from .base import Finish, FinishParameters, Iterate
 from .complementarity import fischer_burmeister
 
 
@@ -95,7 +96,7 @@ _ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (
 
 
 @dataclass
-class NewtonParameters:
+class NewtonParameters(FinishParameters):
     """Settings of the KKT Newton finish (on by default in :class:`GustoParameters`).
 
     Args:
@@ -138,13 +139,6 @@ class NewtonParameters:
         max_distance: the answer must lie within this many last SCP steps of the iterate
             (relative, like the step).
         fd_step: the difference step of the Hessians.
-        warmup_discretization: for a problem in the Gauss step ("gauss2"), the scheme the SCP
-            iterates in until the first Newton attempt that is not screened out, Newton itself
-            working in the problem's scheme (from there on, or once the SCP has converged, the
-            SCP too). It was made when the arm's Gauss linearisation cost 1.4 ms against 0.2 ms
-            (without it arm instances 0-39 took 7 % more time); with the torus's closed-form
-            Gauss residual both cost 0.2 ms, and the warm-up and none measured within 2 % of
-            each other. None: the problem's scheme throughout.
     """
 
     trigger_step: float = 3e-2
@@ -162,7 +156,6 @@ class NewtonParameters:
     rounds: int = 3
     max_distance: float = 20.0
     fd_step: float = 1e-6
-    warmup_discretization: Optional[str] = "midpoint"
 
     def __post_init__(self) -> None:
         for name, minimum in (
@@ -186,15 +179,13 @@ class NewtonParameters:
             "fd_step",
         ):
             finite_positive(f"newton.{name}", getattr(self, name))
-        if self.warmup_discretization is not None and self.warmup_discretization not in ("midpoint", "trapezoidal"):
-            raise ValueError(
-                f"newton.warmup_discretization must be 'midpoint', 'trapezoidal' or None, "
-                f"got {self.warmup_discretization!r}"
-            )
         if self.floor_tolerance < self.tolerance:
             raise ValueError(
                 f"newton.floor_tolerance must be >= newton.tolerance = {self.tolerance!r}, got {self.floor_tolerance!r}"
             )
+
+    def create(self) -> "NewtonFinish":
+        return NewtonFinish(self)
 
 
 @dataclass
@@ -218,6 +209,10 @@ class NewtonReport:
     controls: Optional[np.ndarray] = None
     duals: Optional[Duals] = None  # the KKT multipliers, in the LEOCP's (Drake's) convention
     wall_time: float = 0.0
+
+    @property
+    def counted(self) -> bool:
+        return not self.screened
 
 
 def contact_set(
@@ -889,3 +884,69 @@ def kkt_newton(
 ) -> NewtonReport:
     """One attempt of the KKT Newton finish from the SCP iterate (X, U) and its LEOCP duals."""
     return KktNewton(problem, omega, params or NewtonParameters()).run(X, U, duals, last_step, scp_cost, scp_iteration)
+
+
+class NewtonFinish(Finish):
+    """The KKT Newton finish in one solve (the rules of :class:`NewtonParameters`).
+
+    A regular attempt needs the LEOCP's contact set settled for ``settled`` accepted iterations;
+    after a coarse start, ``early_attempts`` may come before that. After a failed real attempt
+    of either kind the next of that kind waits for the step to halve."""
+
+    name = "newton"
+
+    def __init__(self, params: NewtonParameters):
+        self.params = params
+        self.reports: list[NewtonReport] = []
+        self._contacts: Optional[frozenset] = None
+        self._settled = 0  # accepted iterations for which the contact set has held
+        self._regular_step = np.inf  # the step at the last failed regular attempt
+        self._early_step = np.inf  # the step at the last failed early attempt
+        self._early = False  # the attempt that ``ready`` announced is an early one
+
+    def observe(self, iterate: Iterate) -> None:
+        p = iterate.problem
+        now = contact_set(
+            iterate.penalty_multipliers(), iterate.omega_used, p.knot_weights, self.params.contact_tolerance, p.steps
+        )
+        self._settled = self._settled + 1 if now == self._contacts else 0
+        self._contacts = now
+
+    def _made(self, early: bool) -> int:
+        return sum(r.counted and r.early == early for r in self.reports)
+
+    def ready(self, iterate: Iterate) -> bool:
+        nw = self.params
+        if iterate.step > nw.trigger_step or iterate.rows_violated or iterate.elastic:
+            return False
+        settled = self._settled >= nw.settled
+        regular = settled and iterate.step <= 0.5 * self._regular_step and self._made(False) < nw.max_attempts
+        early = (
+            not settled
+            and iterate.coarse_started
+            and iterate.step <= 0.5 * self._early_step
+            and self._made(True) < nw.early_attempts
+        )
+        self._early = early
+        return regular or early
+
+    def attempt(self, iterate: Iterate) -> NewtonReport:
+        report = kkt_newton(
+            iterate.problem,
+            iterate.states,
+            iterate.controls,
+            iterate.duals(),
+            iterate.omega,
+            self.params,
+            iterate.step,
+            iterate.cost,
+            iterate.iteration,
+        )
+        report.early = self._early
+        self.reports.append(report)
+        if not report.success and report.counted:
+            if report.early:
+                self._early_step = iterate.step
+            else:
+                self._regular_step = iterate.step
+        return report

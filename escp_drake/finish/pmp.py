@@ -11,13 +11,14 @@ from typing import Optional
 import numpy as np
 
 from ..model.checks import integer_at_least
+from .base import FinishParameters
 from .complementarity import fischer_burmeister  # noqa: F401 (re-exported for the shooters)
 from ..model.problem import Problem
 from ..scp.result import Duals
 
 
 @dataclass
-class ShootingParameters:
+class ShootingParameters(FinishParameters):
     """Settings of the shooting finisher.
 
     Args:
@@ -77,6 +78,11 @@ class ShootingParameters:
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"shooting.{name} must be a finite number > 0, got {v!r}")
 
+    def create(self):
+        from .shooting import ShootingFinish  # shooting.py builds on this module
+
+        return ShootingFinish(self)
+
 
 @dataclass
 class Contact:
@@ -106,6 +112,8 @@ class ShootingReport:
     controls: Optional[np.ndarray] = None  # (K-1, m) Simpson means per interval
     costates: Optional[np.ndarray] = None  # (K, 2, N): p(t_k-) and p(t_k+)
     wall_time: float = 0.0
+    counted = True  # every attempt integrates
+    duals = None  # the result keeps the SCP iterate's duals
 
     @property
     def dual_agreement(self) -> float:

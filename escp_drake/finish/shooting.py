@@ -51,6 +51,7 @@ from typing import Optional
 
 import numpy as np
 
+from .base import Finish, Iterate
 from .complementarity import fischer_burmeister
 from .multiple_shooting import MultipleShooter
 from .pmp import (  # noqa: F401 (ShootingParameters, ShootingReport and the PMP pieces are imported from here too)
@@ -352,3 +353,28 @@ def shoot(
     P[0] = p0
     shooter = MultipleShooter(problem, omega, params, contacts)
     return shooter.solve(shooter.pack(X, P, jumps, U=U))
+
+
+class ShootingFinish(Finish):
+    """The shooting finish in one solve: after an accepted iteration whose relative step is at most
+    ``trigger_step`` and whose iterate keeps every penalised row (so that its duals have settled),
+    up to ``max_attempts`` attempts."""
+
+    name = "shooting"
+
+    def __init__(self, params: ShootingParameters):
+        self.params = params
+        self.attempts = 0
+
+    def ready(self, iterate: Iterate) -> bool:
+        sp = self.params
+        return (
+            iterate.step <= sp.trigger_step
+            and not iterate.rows_violated
+            and not iterate.elastic
+            and self.attempts < sp.max_attempts
+        )
+
+    def attempt(self, iterate: Iterate) -> ShootingReport:
+        self.attempts += 1
+        return shoot(iterate.problem, iterate.duals(), iterate.states, iterate.omega, self.params, iterate.controls)

@@ -138,9 +138,7 @@ class FunctionPenalty(PenaltyBase):
     function: Callable[[np.ndarray], np.ndarray]
     num_rows: int
     name: str = "penalty"
-    between_knots: int = (
-        0  # > 0: also at that many states between each two knots (transcription/between_knots.py)
-    )
+    between_knots: int = 0  # > 0: also at that many states between each two knots (transcription/between_knots.py)
     violation_slack: float = 0.0  # how far a row may exceed 0 before the constraint itself fails (a margin built in)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

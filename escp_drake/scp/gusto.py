@@ -12,6 +12,7 @@ or simply ``result = solve(problem)``.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import replace
 import time
 from typing import Callable, Optional
 
@@ -20,14 +21,13 @@ import numpy as np
 from ..transcription import discretization
 from ..transcription.between_knots import declared_samples
 from .coarse_start import coarse_grid, coarse_problem, refine
-from ..finish.kkt_newton import contact_set, kkt_newton
+from ..finish.base import Iterate
 from ..transcription.leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
 from ..model.penalty import as_penalty, hinge_total
 from ..transcription.penalty_rows import row_states
 from ..model.problem import Problem
-from .result import Duals, IterationRecord, ScpResult, Status
-from ..finish.shooting import shoot
+from .result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
 from ..transcription.solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
 
@@ -67,9 +67,8 @@ class GustoSolver:
         self.params = parameters if parameters is not None else GustoParameters()
         if not isinstance(self.params, GustoParameters):
             raise ValueError(f"parameters must be GustoParameters, got {type(self.params).__name__}")
-        self.convex_solver = make_solver(self.params.solver, self.params.solver_options)
-        self.builder = LeocpBuilder(problem, self.params.trust_region, self.convex_solver)
-        self.scheme = problem.discretization  # the scheme the SCP iterates in (see solve)
+        self.convex_solver = make_solver(self.params.convex.name, self.params.convex.options)
+        self.builder = LeocpBuilder(problem, self.params.scp.trust_region, self.convex_solver)
         # the program's own terms: any a user adds to ``prog`` before solve() shows as more than these
         self._own_terms = self._term_count()
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve (reset by solve)
@@ -92,22 +91,6 @@ class GustoSolver:
         """How many costs, constraints and variables a user has added to ``prog`` (0 if none)."""
         return max(self._term_count() - self._own_terms, 0)
 
-    def _end_warmup(
-        self,
-        X: np.ndarray,
-        U: np.ndarray,
-        record: Optional[IterationRecord] = None,
-        final: bool = False,
-        within: Optional[np.ndarray] = None,
-    ) -> Linearized:
-        """Leave the warm-up scheme for the problem's own; (X, U) evaluated in it, the penalties
-        to the depth ``within`` (that of the iterate's own evaluation). ``final``: for the
-        result's figures only, which read the penalty rows above their kink (its hinge)."""
-        self.scheme = self.problem.discretization
-        if record is not None:
-            record.note += f"; on in {self.scheme}"
-        return self._evaluate(X, U, np.zeros(self.problem.num_knots) if final else within)[0]
-
     # -- nonlinear evaluations --------------------------------------------------------------
     def _penalty_within(self, X_new: np.ndarray, X_ref: np.ndarray) -> Optional[np.ndarray]:
         """How far below its kink a penalty row at each knot of the candidate X_new can matter to
@@ -128,7 +111,7 @@ class GustoSolver:
         deeper than that below their kink (see _penalty_within and StateConstraintPenalty)."""
         p = self.problem
         t0 = time.perf_counter()
-        dyn = discretization.linearize(p.system, self.scheme, X, U, p.steps)
+        dyn = discretization.linearize(p.system, p.discretization, X, U, p.steps)
         t1 = time.perf_counter()
         gvals, gjacs = [], []
         for c, k in zip(p.constraints, p.constraint_knots):
@@ -173,7 +156,7 @@ class GustoSolver:
         # always finer than the rows themselves, whose samples it would otherwise only repeat
         rows = max(declared_samples(pen) for pen in pens)
         worst, k, s = self.builder.intervals.max_violation(X, max(CHECK_SAMPLES, 2 * rows + 1), slack)
-        if worst > self.params.constraint_tolerance:
+        if worst > self.params.scp.constraint_tolerance:
             t = self.problem.times
             return Status.UNSAFE, (
                 f"{message}, but a penalised row is violated by {worst:.3g} between knots {k} and "
@@ -223,11 +206,10 @@ class GustoSolver:
         if knots is None:
             return (*p.default_guess(), None)
         limit = None if params.time_limit is None else max(params.time_limit - (time.perf_counter() - start), 1e-3)
-        coarse_params = params.replace(
-            step_tolerance=cs.step_tolerance,
-            max_iterations=cs.max_iterations,
-            newton=None,
-            shooting=None,
+        coarse_params = replace(
+            params,
+            scp=replace(params.scp, step_tolerance=cs.step_tolerance, max_iterations=cs.max_iterations),
+            finishes=(),
             coarse_start=None,
             time_limit=limit,
             verbose=False,
@@ -252,15 +234,13 @@ class GustoSolver:
         between the knots (UNSAFE) is taken up again with more rows between the knots (each such
         penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
         added = self.user_terms()
-        if added and (
-            self.params.coarse_start is not None or self.params.newton is not None or self.params.shooting is not None
-        ):
+        if added and (self.params.coarse_start is not None or self.params.finishes):
             # the phases built from the Problem alone would drop the user's terms: off for this solve
-            self.params = self.params.replace(coarse_start=None, newton=None, shooting=None)
+            self.params = replace(self.params, coarse_start=None, finishes=())
             result = self._solve_once(callback)
             result.message += (
                 f"; the program has {added} terms added by the user, which the coarse start and the "
-                f"Newton and shooting finishes cannot see: they were off"
+                f"finishes cannot see: they were off"
             )
             return result
         result = self._solve_once(callback)
@@ -280,14 +260,10 @@ class GustoSolver:
                 if self.params.time_limit is None
                 else max(self.params.time_limit - (time.perf_counter() - start), 1e-3)
             )
-            again = GustoSolver(problem, self.params.replace(coarse_start=None, time_limit=left))._solve_once(callback)
+            again = GustoSolver(problem, replace(self.params, coarse_start=None, time_limit=left))._solve_once(callback)
             again.history = result.history + again.history
             again.iterations = len(again.history)
-            again.newton, again.shooting, again.coarse = (
-                result.newton + again.newton,
-                result.shooting + again.shooting,
-                result.coarse,
-            )
+            again.finishes, again.coarse = result.finishes + again.finishes, result.coarse
             again.message += (
                 f" (rows between the knots refined to {max(declared_samples(q) for q in finer)} per interval)"
             )
@@ -306,11 +282,6 @@ class GustoSolver:
             # the first LEOCP has no trust-region cones and only the rows within the pool's screen
             # (arm instances 0-39: 4 % less time, the same iterates)
             builder.assume_steps(np.zeros(p.num_knots))
-        # the warm-up: with the Newton finish on, the SCP iterates in a cheaper scheme (the midpoint
-        # rule for gauss2) until Newton, which works in the problem's own, is first tried for real
-        nw = params.newton
-        warm = nw.warmup_discretization if nw is not None else None
-        self.scheme = warm if warm is not None and p.discretization == "gauss2" else p.discretization
         lin_within: Optional[np.ndarray] = None  # the depth lin's penalties were evaluated to (None: every row)
         if coarse_started and builder.penalty_rows is not None:
             # that first LEOCP reads only the rows within the pool's screen: the signed distances are
@@ -322,46 +293,36 @@ class GustoSolver:
             raise ValueError(
                 "problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess"
             )
-        state = TrustRegionState(params.delta0, params.omega0, params.omega0)
+        scp = params.scp
+        state = TrustRegionState(scp.delta0, scp.omega0, scp.omega0)
         history: list[IterationRecord] = []
-        duals: Optional[Duals] = None
-        pending = None  # the accepted iterate's duals, still to be read (LeocpBuilder.deferred_duals)
-
-        def iterate_duals() -> Optional[Duals]:
-            nonlocal duals, pending
-            if pending is not None:
-                duals, pending = Duals(*pending()), None
-            return duals
-
+        duals = _LazyDuals()  # the accepted iterate's LEOCP duals
+        finishes = [f.create() for f in params.finishes]
+        attempts: list = []  # every finish's reports, in order
         X_prev: Optional[np.ndarray] = None
-        status, message = Status.ITERATION_LIMIT, f"still moving after {params.max_iterations} iterations"
+        status, message = Status.ITERATION_LIMIT, f"still moving after {scp.max_iterations} iterations"
         last_accepted = 0  # the last iteration whose candidate was accepted
         forced = 0  # consecutive rejections whose step the hard rows pushed out of the trust region
-        w = p.knot_weights
-        shots: list = []
-        newtons: list = []
-        newton_step = np.inf  # the step at the last failed Newton attempt
-        early_step = np.inf  # the step at the last failed early attempt (NewtonParameters.early_attempts)
         last_step = np.inf  # the last accepted iteration's relative step
-        contacts, settled = None, 0  # the LEOCP's contact set, and for how many accepted iterations it has held
         finished_by = "scp"
 
-        for it in range(1, params.max_iterations + 1):
+        for it in range(1, scp.max_iterations + 1):
             if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
                 status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
                 break
             # far from a solution the answer only sets the next linearisation point
-            if params.loose_tolerance is not None:
-                self.convex_solver.loosen_tolerances(params.loose_tolerance if last_step > params.loose_step else None)
+            convex = params.convex
+            if convex.loose_tolerance is not None:
+                self.convex_solver.loosen_tolerances(convex.loose_tolerance if last_step > convex.loose_step else None)
             t0 = time.perf_counter()
             builder.update(lin, state.delta, state.omega, state.tr_weight)
             t1 = time.perf_counter()
             if builder.elastic:
-                builder.set_elastic(True, params.virtual_weight * state.omega)
+                builder.set_elastic(True, scp.virtual_weight * state.omega)
             sol = builder.solve()
-            if not sol.success and not builder.elastic and params.virtual_control:
+            if not sol.success and not builder.elastic and scp.virtual_control:
                 # the linearisation about this iterate is infeasible: virtual controls make it feasible
-                builder.set_elastic(True, params.virtual_weight * state.omega)
+                builder.set_elastic(True, scp.virtual_weight * state.omega)
                 sol = builder.solve()
             t2 = time.perf_counter()
             delta_used, omega_used = state.delta, state.omega
@@ -409,19 +370,17 @@ class GustoSolver:
             step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
             step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
             tr_excess = step_sq - state.delta
-            tr_violated = params.trust_region == "penalty" and tr_excess > params.trust_region_tolerance * max(
+            tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(
                 state.delta, 1.0
             )
             tr_binding = tr_excess > -0.01 * state.delta
             # omega rises only when the subproblem itself chose to violate the linearised rows
             # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
             # with zero slacks is linearisation error, which the next iterations remove.
-            lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > params.constraint_tolerance
-            pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > params.constraint_tolerance
+            lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > scp.constraint_tolerance
+            pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > scp.constraint_tolerance
             # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
-            stationary = (
-                finite and step <= params.step_tolerance and not tr_violated and self.convex_solver.loose is None
-            )
+            stationary = finite and step <= scp.step_tolerance and not tr_violated and self.convex_solver.loose is None
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
             # for ever (seen on the arm among obstacles): a candidate that returns next to the
             # iterate before the current one, with a step as long as the last, is a cycle and is
@@ -432,20 +391,18 @@ class GustoSolver:
                 and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev)))
             )
 
-            slack_left = slack > params.slack_tolerance
+            slack_left = slack > scp.slack_tolerance
             if stationary:
                 accepted, note = True, "stationary"
                 if pen_violated:
-                    state.omega *= params.gamma_fail
+                    state.omega *= scp.gamma_fail
                     note += ", penalised constraints violated: omega raised"
                 elif slack_left:
-                    state.omega *= params.gamma_fail
+                    state.omega *= scp.gamma_fail
                     note += ", virtual controls non-zero: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
-                accepted, note = state.decide(
-                    params, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq
-                )
+                accepted, note = state.decide(scp, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq)
 
             dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
             rec = IterationRecord(
@@ -477,12 +434,12 @@ class GustoSolver:
                 )
             if callback is not None:
                 callback(rec)
-            if not accepted and tr_violated and params.virtual_control and not builder.elastic:
+            if not accepted and tr_violated and scp.virtual_control and not builder.elastic:
                 # the hard rows force a step out of the trust region (a guess far from the dynamics):
                 # twice in a row, and the rows go elastic, so that a step may stay inside it
                 forced += 1
                 if forced >= 2:
-                    builder.set_elastic(True, params.virtual_weight * state.omega)
+                    builder.set_elastic(True, scp.virtual_weight * state.omega)
                     rec.note += "; rows made elastic (the hard rows left the trust region)"
             elif accepted:
                 forced = 0
@@ -493,99 +450,50 @@ class GustoSolver:
                 last_step = step
                 X_prev = X
                 X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
-                duals, pending = None, sol_duals
-                if params.newton is not None:
-                    now = contact_set(
-                        builder.penalty_multipliers(sol.result), omega_used, w, params.newton.contact_tolerance, p.steps
-                    )
-                    settled = settled + 1 if now == contacts else 0
-                    contacts = now
-            if state.omega > params.omega_max:
+                duals.pending(sol_duals)
+                iterate = Iterate(
+                    p,
+                    it,
+                    X,
+                    U,
+                    step,
+                    state.omega,
+                    omega_used,
+                    pen_violated,
+                    builder.elastic,
+                    coarse_started,
+                    self.true_cost(X, U),
+                    duals.get,
+                    lambda result=sol.result: builder.penalty_multipliers(result),
+                )
+                for finish in finishes:
+                    finish.observe(iterate)
+            if state.omega > scp.omega_max:
                 status, message = (
                     Status.OMEGA_MAX_EXCEEDED,
-                    f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g}: only soft state constraints hold",
+                    f"omega {state.omega:.3g} > omega_max {scp.omega_max:.3g}: only soft state constraints hold",
                 )
                 if slack_left:
                     message = (
-                        f"omega {state.omega:.3g} > omega_max {params.omega_max:.3g} with the virtual controls at "
+                        f"omega {state.omega:.3g} > omega_max {scp.omega_max:.3g} with the virtual controls at "
                         f"{slack:.1e}: the linearised dynamics and goal rows could not be met"
                     )
                 break
             # converged only on a hard LEOCP: no virtual control in the rows at all
             if stationary and not pen_violated and sol.dynamics_slack is None:
-                if self.scheme != p.discretization:  # converged in the warm-up scheme: on in the problem's
-                    lin = self._end_warmup(X, U, rec, within=lin_within)
-                    continue
-                status, message = Status.CONVERGED, f"relative step {step:.2e} <= {params.step_tolerance:.1e}"
+                status, message = Status.CONVERGED, f"relative step {step:.2e} <= {scp.step_tolerance:.1e}"
                 break
-            # the Newton finish: once the step is small, the iterate keeps every penalised row and
-            # the contact set has settled; after a failed attempt, wait for the step to halve.
-            # After a coarse start, early attempts need no settled contact set, and their failures
-            # cost only their own time.
-            ready = nw is not None and accepted and step <= nw.trigger_step and not pen_violated and not builder.elastic
-            regular = (
-                ready
-                and settled >= nw.settled
-                and step <= 0.5 * newton_step
-                and sum(not r.screened and not r.early for r in newtons) < nw.max_attempts
-            )
-            early = (
-                ready
-                and settled < nw.settled
-                and coarse_started
-                and step <= 0.5 * early_step
-                and sum(not r.screened and r.early for r in newtons) < nw.early_attempts
-            )
-            if regular or early:
-                report = kkt_newton(p, X, U, iterate_duals(), state.omega, nw, step, self.true_cost(X, U), it)
-                report.early = early
-                newtons.append(report)
-                if params.verbose:
-                    print(
-                        f"[escp] Newton after iteration {it}: {report.message} ({report.iterations} its, "
-                        f"{report.wall_time * 1e3:.0f} ms)",
-                        flush=True,
-                    )
-                if report.success:  # Newton's answer is in the problem's scheme, warm-up or not
-                    X, U, duals, pending = report.states, report.controls, report.duals, None
-                    lin = self._end_warmup(X, U, final=True)
-                    finished_by = "newton"
-                    status, message = Status.CONVERGED, f"KKT Newton after SCP iteration {it}: {report.message}"
-                    break
-                if early:
-                    if not report.screened:
-                        early_step = step
-                elif not report.screened:  # a real attempt failed, not just the start residual's screen
-                    newton_step = step
-                    if self.scheme != p.discretization:
-                        lin = self._end_warmup(X, U, rec, within=lin_within)
-            sp = params.shooting
-            # the trigger: a small accepted step whose iterate keeps every penalised row, so that its
-            # duals have settled (attempts from iterates violating rows were measured to fail)
-            if (
-                sp is not None
-                and accepted
-                and step <= sp.trigger_step
-                and not pen_violated
-                and not builder.elastic
-                and len(shots) < sp.max_attempts
-            ):
-                report = shoot(p, iterate_duals(), X, state.omega, sp, U)
-                shots.append(report)
-                if params.verbose:
-                    print(
-                        f"[escp] shooting after iteration {it}: {report.message} ({report.wall_time * 1e3:.0f} ms)",
-                        flush=True,
-                    )
-                if report.success:
-                    X, U = report.states, report.controls
-                    lin, _, _ = self._evaluate(X, U)
-                    finished_by = "shooting"
-                    status, message = Status.CONVERGED, f"shooting after SCP iteration {it}: {report.message}"
-                    break
+            done = self._try_finishes(finishes, iterate, attempts) if accepted else None
+            if done is not None:
+                report = done.report
+                X, U = report.states, report.controls
+                if getattr(report, "duals", None) is not None:
+                    duals.set(report.duals)
+                lin = self._evaluate(X, U, np.zeros(p.num_knots))[0]  # for the figures: every row above its kink
+                finished_by = done.finish
+                status, message = Status.CONVERGED, f"{done.finish} finish after SCP iteration {it}: {report.message}"
+                break
 
-        if self.scheme != p.discretization:  # stopped in the warm-up: the figures in the problem's scheme
-            lin = self._end_warmup(X, U, final=True)
         dyn_err = float(np.max(np.abs(lin.dynamics.residual), initial=0.0))
         if status is Status.CONVERGED and builder.Q and self.check_between_knots:
             status, message = self._check_between_knots(X, status, message)
@@ -611,15 +519,52 @@ class GustoSolver:
             manifold_error=p.system.manifold_error(X),
             constraint_errors=[float(np.max(np.abs(g))) for g in lin.constraint_values],
             history=history,
-            duals=iterate_duals(),
+            duals=duals.get(),
             wall_time=time.perf_counter() - start,
             omega=state.omega,
             delta=state.delta,
             finished_by=finished_by,
-            shooting=shots,
-            newton=newtons,
+            finishes=attempts,
             coarse=coarse,
         )
+
+    def _try_finishes(self, finishes: list, iterate: Iterate, attempts: list) -> Optional[FinishAttempt]:
+        """Each ready finish attempts from the accepted ``iterate`` in turn; the first attempt whose
+        report has ``success``, or None. Every attempt goes to ``attempts``."""
+        for finish in finishes:
+            if not finish.ready(iterate):
+                continue
+            report = finish.attempt(iterate)
+            attempts.append(FinishAttempt(finish.name, iterate.iteration, report))
+            if self.params.verbose:
+                print(
+                    f"[escp] {finish.name} after iteration {iterate.iteration}: {report.message} "
+                    f"({report.wall_time * 1e3:.0f} ms)",
+                    flush=True,
+                )
+            if report.success:
+                return attempts[-1]
+        return None
+
+
+class _LazyDuals:
+    """The accepted iterate's LEOCP duals, read from the solve only when asked for (a pass over
+    the bindings), or set by a finish."""
+
+    def __init__(self) -> None:
+        self._duals: Optional[Duals] = None
+        self._read: Optional[Callable] = None
+
+    def pending(self, read: Callable) -> None:
+        self._duals, self._read = None, read
+
+    def set(self, duals: Duals) -> None:
+        self._duals, self._read = duals, None
+
+    def get(self) -> Optional[Duals]:
+        if self._read is not None:
+            self._duals, self._read = Duals(*self._read()), None
+        return self._duals
 
 
 def solve(problem: Problem, parameters: Optional[GustoParameters] = None, callback=None) -> ScpResult:

@@ -1,13 +1,13 @@
-"""All parameters of the SCP procedure (GuSTO) in one object, with the defaults chosen here.
+"""The parameters of a solve, grouped by what they configure, in one :class:`GustoParameters`.
 
-Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
+GuSTO's own settings (:class:`ScpParameters`; Bonalli et al. 2019, as run by the E-SCP paper):
 
 - trust region, per knot, in squared state units (``trust_region``):
   ``"penalty"`` (default, the paper's ref:Cost_k): omega_tr * h(||x - x_k||^2 - Delta) with
   h(s) = max(0, s), written exactly with a slack and a rotated Lorentz cone (conic solver);
   ``"hard"``: ||x - x_k||^2 <= Delta; ``"quadratic"``: (w_k / Delta) ||x - x_k||^2, a
   proximal term, so the LEOCP is a QP that OSQP can solve; there Delta is a weight, not a
-  radius, and delta0 = 10 suits unit-scale costs (0.5 makes it crawl). 0 < Delta <= delta0.
+  radius. 0 < Delta <= delta0.
 - acceptance ratio rho = (sum of |nonlinear - linearised| over the dynamics residuals and
   the knots' hinge sums G_b) / (sum of |linearised|), as in the authors' code (trust_region.py).
   rho > rho1 rejects the candidate and sets Delta = beta_fail * min(Delta, max_k ||x_k - x_k^-||^2)
@@ -16,72 +16,72 @@ Meaning (GuSTO, Bonalli et al. 2019, as run by the E-SCP paper):
   rho < rho0 accepts it and grows Delta by beta_succ up to delta0, if the region held the
   step back (max_k ||x_k - x_k^-||^2 >= Delta / 4); in between, accepts it. A candidate that
   lands next to the iterate before the current one with a step as long as the last is a
-  cycle, and is rejected like rho > rho1 (GuSTO's rule alone let the arm cycle). An accepted
-  candidate whose LEOCP slacks are non-zero while the trust region did not bind (omega too
-  weak, not the region) raises omega by gamma_fail, and so does a stationary point that
-  violates the rows.
+  cycle, and is rejected like rho > rho1. An accepted candidate whose LEOCP slacks are
+  non-zero while the trust region did not bind (omega too weak, not the region) raises omega
+  by gamma_fail, and so does a stationary point that violates the rows.
 - termination (Corollary 1): omega > omega_max -> only soft constraints hold; a relative
   step max|x - x_k| / max(1, max|x_k|) (and likewise for u) below step_tolerance ->
-  stationary point; max_iterations or time_limit.
-- the KKT Newton finish (on by default, ``newton=NewtonParameters()``; ``None`` is GuSTO
-  alone): once the step is small and the LEOCP's contact set has settled, Newton's method on
-  the discrete problem's KKT conditions finishes the solve (escp_drake/finish/kkt_newton.py); GuSTO's
-  own tail is linear (0.77 per iteration on the arm, 46-52 iterations to a step of 1e-6).
-- shooting (Section IV, off by default): with ``shooting=ShootingParameters()``, after an
-  accepted iteration whose relative step is at most ``shooting.trigger_step``, a shooting
-  method warm-started from the duals tries to finish the solve (escp_drake/finish/shooting.py);
-  use it with ``newton=None``, or the Newton finish, tried first, usually ends the solve.
-  The result's ``finished_by`` says which one finished.
+  stationary point; max_iterations, or the solve's time_limit.
 - virtual controls (``virtual_control``, on): when a hard LEOCP fails (its linearisation
   about a poor iterate infeasible), the dynamics and pointwise rows get l1-penalised slacks at
   ``virtual_weight * omega`` per unit (leocp.py, elastic mode), so that the SCP moves on; the
   slacks leave the program again after the first accepted step whose slack is at most
   ``slack_tolerance``, and a stationary point with slack raises omega, so a converged answer
   has the dynamics hard (no slack variable in its rows).
-- the coarse start (on by default, ``coarse_start=CoarseStartParameters()``; ``None`` to
-  start from the problem's guess): a problem of 50 knots or more is first solved on a grid of
-  about 25, and the fine SCP starts from that trajectory (escp_drake/scp/coarse_start.py).
 
-Defaults chosen by measurement (scripts/bench_iteration.py and the tests' problems: T^3 and
-T^7 rest-to-rest, attitude slews, a point on S^2):
-- delta0 = 0.5: median 10 iterations on T^7 against 14 for 10 (the authors' range 1..1000
-  is for their scalings); rho1 = 0.3: 0.5 accepted a step that left the torus far enough
-  (|x| ~ 0.1) to lose controllability, then the LEOCP went unbounded.
-- "penalty" trust region: the ball-shaped regions took 4-5 iterations on the attitude slews
-  where the quadratic one took 70-100 (its weight is relative to the cost's scale, which
-  there is small); on T^7 "quadratic" solves 2.5x faster per iteration (8 ms, a QP) but
-  took a median 81 iterations to the ball's 9. It is the one that converged on a unicycle
-  (R^2 x S^1), where the ball-shaped regions cycled between two iterates.
-- step_tolerance = 1e-6: the dynamics residual after a step of size s is O(s^2), so this
-  leaves dynamics errors near 1e-14 and manifold errors near 1e-13 on T^7.
-- loose_tolerance = 1e-6 while the last accepted relative step exceeds loose_step = 0.05 (from
-  the first iteration): the LEOCP's answer there only sets the next linearisation point, and
-  Clarabel takes fewer interior-point iterations; after, the solver's own tolerances (1e-11).
-  Arm instances 0-39 with the coarse start: 5 % less time in all, the same iterations and costs;
-  1e-4 was 4 % slower, and a tolerance graded with the step took more SCP iterations. None: the
-  solver's tolerances throughout.
-- Clarabel: about 16 ms per arm-sized LEOCP with the penalty rows and trust-region cones
-  screened (leocp.py, penalty_rows.py; 54.6 ms with every row and cone), against 16-165 ms for
-  Drake's OSQP (solvers.py).
+The convex solver (:class:`ConvexSolverParameters`): ``loose_tolerance`` is the LEOCP's
+tolerance while the last accepted relative step exceeds ``loose_step``, where its answer only
+sets the next linearisation point; after, the solver's own tolerances. None: the solver's
+throughout.
+
+The coarse start (:class:`CoarseStartParameters`, on; None to start from the problem's guess):
+a problem of 50 knots or more is first solved on a grid of about 25, and the fine SCP starts
+from that trajectory (coarse_start.py).
+
+The finishes (``finishes``, escp_drake/finish/): after an accepted iteration, each in turn may
+try to end the solve; the result's ``finished_by`` says which did. By default the KKT Newton
+finish: GuSTO's own tail converges only linearly. ``ShootingParameters()`` adds the paper's
+shooting method (Section IV), warm-started from the duals.
+
+Why each default is what it is: docs/design.md, "The defaults".
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
 
+from ..finish.base import FinishParameters
+from ..finish.kkt_newton import NewtonParameters
 from ..model.checks import finite_positive, integer_at_least
 from .coarse_start import CoarseStartParameters
-from ..finish.kkt_newton import NewtonParameters
-from ..finish.shooting import ShootingParameters
 
 TRUST_REGIONS = ("penalty", "hard", "quadratic")
 
 
+def _numbers(prefix: str, obj, names: tuple, optional: tuple = ()) -> None:
+    """Each field a real number (not a bool, not a string), so that the checks after compare
+    numbers and a wrong type names its field."""
+    for name in names + optional:
+        v = getattr(obj, name)
+        if v is None and name in optional:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{prefix}.{name} must be a number{' or None' if name in optional else ''}, got {v!r}")
+
+
+def _flag(prefix: str, obj, name: str) -> None:
+    if not isinstance(getattr(obj, name), bool):
+        raise ValueError(f"{prefix}.{name} must be True or False, got {getattr(obj, name)!r}")
+
+
 @dataclass
-class GustoParameters:
+class ScpParameters:
+    """GuSTO's own settings: the trust region, the penalty weight, acceptance, termination and the
+    virtual controls (see this module's docstring for each)."""
+
     delta0: float = 0.5
     omega0: float = 10.0
     omega_max: float = 1e10
@@ -95,94 +95,130 @@ class GustoParameters:
     trust_region_tolerance: float = 1e-6
     constraint_tolerance: float = 1e-6
     trust_region: str = "penalty"
-    solver: str = "clarabel"
-    solver_options: dict = field(default_factory=dict)
-    loose_tolerance: Optional[float] = 1e-6
-    loose_step: float = 0.05
-    time_limit: Optional[float] = None
-    verbose: bool = False
-    newton: Optional[NewtonParameters] = field(default_factory=NewtonParameters)
-    shooting: Optional[ShootingParameters] = None
-    coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
     virtual_control: bool = True
     virtual_weight: float = 100.0
     slack_tolerance: float = 1e-8
 
     def __post_init__(self) -> None:
-        # every number is a real number first (not a bool, not a string), so that each check below
-        # compares numbers and a wrong type names its field
-        numbers = (
-            "delta0",
-            "omega0",
-            "omega_max",
-            "rho0",
-            "rho1",
-            "beta_succ",
-            "beta_fail",
-            "gamma_fail",
-            "step_tolerance",
-            "trust_region_tolerance",
-            "constraint_tolerance",
-            "loose_step",
-            "virtual_weight",
-            "slack_tolerance",
+        f = "parameters.scp"
+        _numbers(
+            f,
+            self,
+            (
+                "delta0",
+                "omega0",
+                "omega_max",
+                "rho0",
+                "rho1",
+                "beta_succ",
+                "beta_fail",
+                "gamma_fail",
+                "step_tolerance",
+                "trust_region_tolerance",
+                "constraint_tolerance",
+                "virtual_weight",
+                "slack_tolerance",
+            ),
         )
-        optional = ("loose_tolerance", "time_limit")
-        for name in numbers + optional:
-            v = getattr(self, name)
-            if v is None and name in optional:
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(
-                    f"parameters.{name} must be a number{' or None' if name in optional else ''}, got {v!r}"
-                )
-        for name in ("verbose", "virtual_control"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"parameters.{name} must be True or False, got {getattr(self, name)!r}")
-        if not isinstance(self.solver, str):
-            raise ValueError(f"parameters.solver must be a solver name, got {self.solver!r}")
+        _flag(f, self, "virtual_control")
         for name in ("delta0", "omega0", "omega_max", "beta_succ", "gamma_fail", "step_tolerance"):
-            finite_positive(f"parameters.{name}", getattr(self, name))
+            finite_positive(f"{f}.{name}", getattr(self, name))
         for name in ("trust_region_tolerance", "constraint_tolerance"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
-                raise ValueError(f"parameters.{name} must be finite and >= 0, got {v!r}")
+                raise ValueError(f"{f}.{name} must be finite and >= 0, got {v!r}")
         if not 0.0 <= self.rho0 <= self.rho1:
-            raise ValueError(f"parameters.rho0 = {self.rho0} and rho1 = {self.rho1} must satisfy 0 <= rho0 <= rho1")
+            raise ValueError(f"{f}.rho0 = {self.rho0} and rho1 = {self.rho1} must satisfy 0 <= rho0 <= rho1")
         if not 0.0 < self.beta_fail < 1.0:
-            raise ValueError(f"parameters.beta_fail must be in (0, 1), got {self.beta_fail!r}")
+            raise ValueError(f"{f}.beta_fail must be in (0, 1), got {self.beta_fail!r}")
         if self.beta_succ < 1.0 or self.gamma_fail <= 1.0:
             raise ValueError(
-                f"parameters.beta_succ must be >= 1 and gamma_fail > 1, got {self.beta_succ!r}, {self.gamma_fail!r}"
+                f"{f}.beta_succ must be >= 1 and gamma_fail > 1, got {self.beta_succ!r}, {self.gamma_fail!r}"
             )
         if self.omega0 < 1.0 or self.omega0 > self.omega_max:
-            raise ValueError(f"parameters.omega0 must be in [1, omega_max], got {self.omega0!r}")
-        integer_at_least("parameters.max_iterations", self.max_iterations, 1)
-        if not isinstance(self.virtual_control, bool):
-            raise ValueError(f"parameters.virtual_control must be True or False, got {self.virtual_control!r}")
-        finite_positive("parameters.virtual_weight", self.virtual_weight)
-        finite_positive("parameters.slack_tolerance", self.slack_tolerance)
+            raise ValueError(f"{f}.omega0 must be in [1, omega_max], got {self.omega0!r}")
+        integer_at_least(f"{f}.max_iterations", self.max_iterations, 1)
+        finite_positive(f"{f}.virtual_weight", self.virtual_weight)
+        finite_positive(f"{f}.slack_tolerance", self.slack_tolerance)
         if self.trust_region not in TRUST_REGIONS:
-            raise ValueError(f"parameters.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
+            raise ValueError(f"{f}.trust_region must be one of {TRUST_REGIONS}, got {self.trust_region!r}")
+
+
+@dataclass
+class ConvexSolverParameters:
+    """The convex solver of the LEOCPs: its name ("clarabel", "osqp", ...; transcription/solvers.py),
+    its options, and the loose tolerance far from a solution (this module's docstring)."""
+
+    name: str = "clarabel"
+    options: dict = field(default_factory=dict)
+    loose_tolerance: Optional[float] = 1e-6
+    loose_step: float = 0.05
+
+    def __post_init__(self) -> None:
+        f = "parameters.convex"
+        if not isinstance(self.name, str):
+            raise ValueError(f"{f}.name must be a solver name, got {self.name!r}")
+        if not isinstance(self.options, dict):
+            raise ValueError(f"{f}.options must be a dict, got {type(self.options).__name__}")
+        _numbers(f, self, ("loose_step",), ("loose_tolerance",))
         if self.loose_tolerance is not None:
-            finite_positive("parameters.loose_tolerance", self.loose_tolerance)
-        finite_positive("parameters.loose_step", self.loose_step)
-        if self.time_limit is not None and (not np.isfinite(self.time_limit) or self.time_limit <= 0):
-            raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
-        if not isinstance(self.solver_options, dict):
-            raise ValueError(f"parameters.solver_options must be a dict, got {type(self.solver_options).__name__}")
-        if self.newton is not None and not isinstance(self.newton, NewtonParameters):
-            raise ValueError(f"parameters.newton must be NewtonParameters or None, got {type(self.newton).__name__}")
-        if self.shooting is not None and not isinstance(self.shooting, ShootingParameters):
-            raise ValueError(
-                f"parameters.shooting must be ShootingParameters or None, got {type(self.shooting).__name__}"
-            )
+            finite_positive(f"{f}.loose_tolerance", self.loose_tolerance)
+        finite_positive(f"{f}.loose_step", self.loose_step)
+
+
+def _default_finishes() -> tuple:
+    return (NewtonParameters(),)
+
+
+@dataclass
+class GustoParameters:
+    """Every setting of a solve, grouped by what it configures; change one with
+    ``dataclasses.replace``, e.g. ``replace(p, scp=replace(p.scp, max_iterations=20))``.
+
+    Args:
+        scp: GuSTO's own settings (:class:`ScpParameters`).
+        convex: the LEOCPs' convex solver (:class:`ConvexSolverParameters`).
+        coarse_start: the coarse start (:class:`CoarseStartParameters`), or None to start from
+            the problem's guess.
+        finishes: the finishes tried after accepted iterations, in this order (each a
+            :class:`FinishParameters`: ``NewtonParameters``, ``ShootingParameters``); ``()`` is
+            GuSTO alone.
+        time_limit: wall-time budget of the whole solve in seconds (the coarse start's included), or None.
+        verbose: print a line per iteration.
+    """
+
+    scp: ScpParameters = field(default_factory=ScpParameters)
+    convex: ConvexSolverParameters = field(default_factory=ConvexSolverParameters)
+    coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
+    finishes: tuple = field(default_factory=_default_finishes)
+    time_limit: Optional[float] = None
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        for name, kind in (("scp", ScpParameters), ("convex", ConvexSolverParameters)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"parameters.{name} must be {kind.__name__}, got {type(getattr(self, name)).__name__}")
         if self.coarse_start is not None and not isinstance(self.coarse_start, CoarseStartParameters):
             raise ValueError(
                 f"parameters.coarse_start must be CoarseStartParameters or None, got {type(self.coarse_start).__name__}"
             )
+        if not isinstance(self.finishes, (tuple, list)):
+            raise ValueError(
+                f"parameters.finishes must be a tuple of finish parameters (e.g. (NewtonParameters(),)), "
+                f"got {type(self.finishes).__name__}"
+            )
+        self.finishes = tuple(self.finishes)
+        for i, fin in enumerate(self.finishes):
+            if not isinstance(fin, FinishParameters):
+                raise ValueError(
+                    f"parameters.finishes[{i}] must be finish parameters (NewtonParameters, ShootingParameters, "
+                    f"or a FinishParameters of your own), got {type(fin).__name__}"
+                )
+        _numbers("parameters", self, (), ("time_limit",))
+        if self.time_limit is not None and (not np.isfinite(self.time_limit) or self.time_limit <= 0):
+            raise ValueError(f"parameters.time_limit must be > 0 seconds or None, got {self.time_limit!r}")
+        _flag("parameters", self, "verbose")
 
-    def replace(self, **changes) -> "GustoParameters":
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values.update(changes)
-        return GustoParameters(**values)
+    def finish(self, kind: type) -> Optional[FinishParameters]:
+        """The first of ``finishes`` of type ``kind`` (e.g. ``NewtonParameters``), or None."""
+        return next((f for f in self.finishes if isinstance(f, kind)), None)

@@ -80,6 +80,16 @@ class Duals:
 
 
 @dataclass
+class FinishAttempt:
+    """One attempt of a finish (escp_drake/finish/base.py): its name, the SCP iteration it started
+    from, and its report."""
+
+    finish: str
+    iteration: int
+    report: object
+
+
+@dataclass
 class ScpResult:
     status: Status
     message: str
@@ -97,25 +107,34 @@ class ScpResult:
     wall_time: float = 0.0
     omega: float = 0.0
     delta: float = 0.0
-    finished_by: str = (
-        "scp"  # "scp", "newton" or "shooting" (escp_drake/finish/)
-    )
-    shooting: list = field(default_factory=list)  # ShootingReport of every shooting attempt
-    newton: list = field(default_factory=list)  # NewtonReport of every KKT Newton attempt
+    finished_by: str = "scp"  # "scp", or the name of the finish that ended the solve ("newton", "shooting")
+    finishes: list = field(default_factory=list)  # a FinishAttempt per attempt of every finish, in order
     coarse: Optional["ScpResult"] = None  # the coarse start's solve (escp_drake/scp/coarse_start.py), if any
 
     @property
     def converged(self) -> bool:
         return self.status is Status.CONVERGED
 
+    def attempts(self, finish: str) -> list:
+        """The reports of the finish named ``finish``, in order."""
+        return [a.report for a in self.finishes if a.finish == finish]
+
+    @property
+    def newton(self) -> list:
+        """The KKT Newton finish's reports (``NewtonReport``)."""
+        return self.attempts("newton")
+
+    @property
+    def shooting(self) -> list:
+        """The shooting finish's reports (``ShootingReport``)."""
+        return self.attempts("shooting")
+
     def phase_times(self) -> dict[str, float]:
-        """Total seconds per phase over all iterations, and the shooting attempts' when there were any."""
+        """Total seconds per phase over all iterations, and each finish's attempts' when there were any."""
         keys = ("time_linearize", "time_constraints", "time_update", "time_solve")
         phases = {k[5:]: float(sum(getattr(r, k) for r in self.history)) for k in keys}
-        if self.newton:
-            phases["newton"] = float(sum(s.wall_time for s in self.newton))
-        if self.shooting:
-            phases["shooting"] = float(sum(s.wall_time for s in self.shooting))
+        for name in dict.fromkeys(a.finish for a in self.finishes):
+            phases[name] = float(sum(r.wall_time for r in self.attempts(name)))
         if self.coarse is not None:
             phases["coarse"] = float(self.coarse.wall_time)
         return phases
@@ -146,16 +165,16 @@ class ScpResult:
                 [
                     f"finished by       {self.finished_by} ("
                     + ", ".join(
-                        f"{sum(not a.success for a in attempts)} failed {name} attempts"
-                        for name, attempts in (
-                            ("Newton", [a for a in self.newton if not a.screened]),
-                            ("shooting", self.shooting),
+                        f"{sum(not r.success for r in counted)} failed {name} attempts"
+                        for name, counted in (
+                            (name, [r for r in self.attempts(name) if r.counted])
+                            for name in dict.fromkeys(a.finish for a in self.finishes)
                         )
-                        if attempts
+                        if counted
                     )
                     + ")"
                 ]
-                if self.shooting or self.newton
+                if self.finishes
                 else []
             ),
             f"wall time         {self.wall_time:.3f} s  "

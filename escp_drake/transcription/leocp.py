@@ -17,7 +17,7 @@ knot k >= 1 whose cone has been in the program (``LeocpBuilder.T``, made with th
                S_kj >= 0,  S_kj >= g_j(x_k^-) + dg_j/dx (x_k - x_k^-)
                u_k in U (box bounds; Lorentz cones for balls)
 
-The trust-region term (parameters.trust_region) is
+The trust-region term (parameters.scp.trust_region) is
 - "penalty": omega_tr sum_k w_k T_k with T_k >= 0 and ||x_k - x_k^-||^2 <= Delta + T_k (a rotated
   Lorentz cone): exactly omega h(||x - x_k^-||^2 - Delta) with h = max(0, .);
 - "hard": ||x_k - x_k^-||^2 <= Delta;
@@ -168,13 +168,13 @@ class LeocpBuilder:
         if not solver.supports_cones:
             if trust_region != "quadratic":
                 raise ValueError(
-                    f"parameters.trust_region = {trust_region!r} needs a conic solver; "
-                    f"parameters.solver = {solver.name!r} solves QPs only "
-                    "(use trust_region='quadratic' or solver='clarabel')"
+                    f"parameters.scp.trust_region = {trust_region!r} needs a conic solver; "
+                    f"parameters.convex.name = {solver.name!r} solves QPs only "
+                    "(use ScpParameters(trust_region='quadratic') or ConvexSolverParameters(name='clarabel'))"
                 )
             if problem.system.control_set.needs_conic_solver:
                 raise ValueError(
-                    f"system.control_set has Euclidean balls, which parameters.solver = {solver.name!r} "
+                    f"system.control_set has Euclidean balls, which parameters.convex.name = {solver.name!r} "
                     "cannot handle; use 'clarabel'"
                 )
         self.problem = problem

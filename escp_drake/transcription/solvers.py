@@ -60,12 +60,12 @@ class ConvexSolver:
 def make_solver(name: str, overrides: dict | None = None) -> ConvexSolver:
     """The Drake solver called ``name`` with the project's options, updated by ``overrides``."""
     if not isinstance(name, str) or name.lower() not in _SOLVERS:
-        raise ValueError(f"parameters.solver = {name!r} is not a known solver; choose one of {SOLVER_NAMES}")
+        raise ValueError(f"parameters.convex.name = {name!r} is not a known solver; choose one of {SOLVER_NAMES}")
     ctor, cones, defaults = _SOLVERS[name.lower()]
     solver = ctor()
     if not solver.available() or not solver.enabled():
         raise ValueError(
-            f"parameters.solver = {name!r} is not available here (Drake build or licence missing); "
+            f"parameters.convex.name = {name!r} is not available here (Drake build or licence missing); "
             f"use 'clarabel' or 'osqp'"
         )
     opts = SolverOptions()
