@@ -3,8 +3,8 @@
 Prints, per configuration, the median per-iteration time of each phase (linearise,
 constraint evaluation, program update, convex solve) over all iterations of several seeded
 solves, the median iterations and wall time per solve, and the converged errors. The
-work outside the convex solve (linearise + constraints + update) is the figure the core
-issue bounds at 5 ms.
+work outside the convex solve (linearise + constraints + update) is the engine's own
+overhead per iteration.
 
     python scripts/bench_iteration.py [--seeds 5] [--quick]
 """

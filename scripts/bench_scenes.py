@@ -1,4 +1,4 @@
-"""Speed of the systems-in-scenes issue: signed distances and E-SCP solves of the default instances.
+"""Speed in the robots' scenes: signed distances and E-SCP solves of the default instances.
 
     python scripts/bench_scenes.py [--repeats 7]
 

@@ -1,9 +1,8 @@
 """Newton's method on the KKT conditions of the discrete problem: the quadratic finish of E-SCP.
 
 **Why.** The LEOCP keeps the cost's Hessian but linearises the dynamics, so it never sees
-their curvature: near a solution the SCP iterates converge only linearly. On the arm the
-relative step shrank by a factor of about 0.77 per iteration, and it took 46 to 52
-iterations to reach a step of 1e-6. A fixed point of the SCP, with the trust region
+their curvature: near a solution the SCP iterates converge only linearly (docs/design.md,
+"The defaults"). A fixed point of the SCP, with the trust region
 inactive, is a KKT point of the discrete problem that the LEOCP linearises:
 
     minimise   J(z) = sum_k h_k u_k' R u_k + omega sum_k w_k sum_j max(0, g_j(x_k))
@@ -89,8 +88,8 @@ from .complementarity import fischer_burmeister
 # Added to d phi / d nu of every contact's Fischer-Burmeister row in the Newton matrix (F itself is
 # unchanged, so the answers are too). Where the body touches two geometries with the same normal at
 # one knot (the ISS module's adjoining wall boxes), their rows' gradients coincide and only the sum of
-# the two multipliers is determined: without it the LU split them as +-7.6e17 (spacecraft instance
-# 25) or found the matrix exactly singular (instance 22), and every attempt failed.
+# the two multipliers is determined: without it the LU splits them arbitrarily or finds the matrix
+# singular, and the attempts fail.
 _DUAL_REGULARIZATION = 1e-9
 _ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (KktNewton._penalties)
 
@@ -104,32 +103,26 @@ class NewtonParameters(FinishParameters):
             this, and whose iterate keeps every penalised row.
         settled: ... and only once the LEOCP's contact set (the hinge rows with a multiplier
             above ``contact_tolerance * omega * w_k``) has stayed the same for this many accepted
-            iterations. On the arm the set settled after about half of the SCP iterations, and
-            Newton failed from every iterate before that.
+            iterations: before that, Newton's contact guess is wrong and it fails.
         max_attempts: attempts per solve. After a failed attempt, the next one waits until
             the step has halved.
         early_attempts: after a coarse start (escp_drake/scp/coarse_start.py), attempts before the
             contact set has settled, from the first accepted iteration whose step is at most
-            ``trigger_step``: the fine SCP starts close to its solution, and on arm instances
-            0-39 the first such attempt succeeded on 25 (from a median of 4 fine iterations to
-            2). A failed early attempt neither counts among ``max_attempts`` nor ends the
-            warm-up nor delays the others; the next early one waits for the step to halve.
+            ``trigger_step``: the fine SCP starts close to its solution. A failed early attempt
+            neither counts among ``max_attempts`` nor delays the others; the next early one
+            waits for the step to halve.
         max_iterations: Newton iterations per round of an attempt.
         chord_residual: below this residual, an iteration first tries a chord step: the full step
             with the round's last factorisation of J_F, one evaluation of F instead of new
-            Hessians and a new LU (about half of an iteration's time on the arm). It is kept if
+            Hessians and a new LU. It is kept if
             it cuts the residual tenfold, else the iteration is a Newton step as usual.
         tolerance: convergence bound on the infinity norm of F, its gradient rows divided by
             max(1, |grad J|). Tight, because every dynamics residual left adds to the manifold
-            error along the knots (the SCP's own answers carry about 1e-14).
-        floor_tolerance: a residual at most this is accepted where Newton stops decreasing it.
-            On spacecraft instance 11 it stalled at 3.7e-12 with dynamics errors of 8e-16, and
-            four attempts failed on ``tolerance`` alone (0.37 s) before SCP finished five
-            iterations later.
+            error along the knots.
+        floor_tolerance: a residual at most this is accepted where Newton stops decreasing it
+            (rounding: the gradient rows are sums of many terms).
         start_residual: an attempt whose |F| at the iterate exceeds this stops there (one
-            evaluation, a few ms). On the arm attempts converged from 5.8e-3 and 6.8e-3
-            (instances 3 and 1: the SCP had needed 42 and 20 iterations); 2e-2 left the
-            spacecraft's figures as they were.
+            evaluation, a few ms), far from where Newton converges.
         contact_band: rows with g > -contact_band at the iterate are contact candidates
             (in the penalty's units: metres for signed distances).
         contact_tolerance: so are rows whose LEOCP hinge multiplier exceeds this fraction of

@@ -110,9 +110,7 @@ class ControlBox:
     """The box lower <= u_k <= upper of U in a program, as one bounding-box binding whose
     entries can be left out (written as -inf / +inf) while they cannot bind.
 
-    Left-out entries cost the solver nothing; on the arm, whose joint speeds stay below 4 % of
-    their limits, leaving out its 2 x 833 bounds took Clarabel's time per interior-point
-    iteration from 1.53 to 1.32 ms. A program solved without
+    Left-out entries cost the solver nothing. A program solved without
     some bounds has the full program's solution whenever that solution keeps every left-out
     bound strictly (``refill`` checks, and the caller solves again if not): the full program's
     feasible set is smaller and contains it.
@@ -186,9 +184,7 @@ class ControlBalls:
     A cone is added when a control it bounds (the reference's, the last solution's, or a
     solution that does not keep it strictly) comes within ``band`` of its radius, and stays from
     then on: a cone that cannot bind changes no solution, and removing it would cost as much as
-    adding it. The spacecraft's controls use at most 28 % of their balls' radii: its LEOCPs now
-    have none of the 2 x 99 cones they had, and Clarabel takes 10.0 ms per fine LEOCP instead of
-    13.5 ms (17 % less time in all on spacecraft instances 0-29).
+    adding it.
     The solution of a program without some cones is that of the full program whenever it keeps
     every left-out ball strictly (``refill`` checks, and the caller solves again if not).
     """

@@ -150,7 +150,7 @@ def polyline_speeds(Q: np.ndarray, horizon: float, scheme: str = "midpoint") -> 
 
 
 # (nodes, neighbours) of the roadmaps tried in turn; the later ones only where the first finds no
-# route (5 of the benchmark's first 50 arm instances), so the instances it solves keep their guess
+# route, so the instances the first solves keep their guess
 ROADMAP_SCHEDULE = ((400, 8), (1000, 16), (2000, 16), (4000, 16))
 
 

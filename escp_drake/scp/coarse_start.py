@@ -1,15 +1,11 @@
 """The coarse start: the SCP's first iterate from the same problem solved on a coarser grid.
 
 **Why.** Far from a solution the SCP's steps are held back by the trust region, not by the
-model: on the arm the first three to five iterations each move the roadmap guess by about the
-region's radius (rho ~ 0.05), and each costs a full LEOCP of 120 knots. The same moves on a
-grid of 25 knots cost about a third as much per iteration. Once the coarse iterate has settled,
-its trajectory, carried over to the fine grid, is within the fine problem's own linear tail of
-its solution, and the fine SCP (with its Newton finish, tried early after a coarse start:
-NewtonParameters.early_attempts) takes only the last few iterations. On arm instances 0-39 the
-median solve went from 0.49 s to 0.30 s and the fine iterations from 671 to 391 in all, the
-costs the same to 1e-6 on 38 (one 3e-5 higher, one 9.6 % lower); grids of 30, 35, 40 and 55
-knots were slower in median, and so was a coarse solve in the Gauss step.
+model, and each costs a full LEOCP; the same moves on a coarse grid cost a fraction as much.
+Once the coarse iterate has settled, its trajectory, carried over to the fine grid, is within
+the fine problem's own linear tail of its solution, and the fine SCP (with its Newton finish,
+tried early after a coarse start: NewtonParameters.early_attempts) takes only the last few
+iterations (docs/design.md, "The coarse start").
 
 **What.** With ``GustoParameters.coarse_start = CoarseStartParameters()`` (the default), a
 problem of at least ``min_ratio * knots`` knots is first solved on a grid of about ``knots``
@@ -17,7 +13,7 @@ problem of at least ``min_ratio * knots`` knots is first solved on a grid of abo
 nearby count qualifies, there is no coarse start):
 
 - the coarse problem has the same system, horizon, start, constraints, cost and penalties, in
-  ``discretization`` (the midpoint rule by default, as the fine SCP's own warm-up); its initial
+  ``discretization`` (the midpoint rule by default); its initial
   guess is the fine one restricted to the coarse grid (:func:`restrict`: states at the coarse
   times, controls averaged over each coarse interval, which keeps the displacement of the
   control-affine kinematics);

@@ -278,14 +278,13 @@ class GustoSolver:
         X, U, coarse = self._first_iterate(start)
         coarse_started = coarse is not None and coarse.converged  # the first iterate is the coarse start's
         if coarse_started:
-            # the first fine step is small (1e-2 relative on the arm): screened as a late iteration's,
-            # the first LEOCP has no trust-region cones and only the rows within the pool's screen
-            # (arm instances 0-39: 4 % less time, the same iterates)
+            # the first fine step is small: screened as a late iteration's, the first LEOCP has no
+            # trust-region cones and only the rows within the pool's screen
             builder.assume_steps(np.zeros(p.num_knots))
         lin_within: Optional[np.ndarray] = None  # the depth lin's penalties were evaluated to (None: every row)
         if coarse_started and builder.penalty_rows is not None:
             # that first LEOCP reads only the rows within the pool's screen: the signed distances are
-            # queried that deep (arm: 4.3 ms against 12.4 ms for the full cut-off). A row deeper that
+            # queried only that deep. A row deeper that
             # the first step reaches shows at the candidate, which is evaluated to the step's reach.
             lin_within = np.full(p.num_knots, builder.penalty_rows.screen)
         lin, _, _ = self._evaluate(X, U, lin_within)
@@ -382,7 +381,7 @@ class GustoSolver:
             # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
             stationary = finite and step <= scp.step_tolerance and not tr_violated and self.convex_solver.loose is None
             # GuSTO's rho alone accepted steps that went back and forth between two iterates
-            # for ever (seen on the arm among obstacles): a candidate that returns next to the
+            # for ever: a candidate that returns next to the
             # iterate before the current one, with a step as long as the last, is a cycle and is
             # rejected; an oscillation that contracts is left alone.
             step_abs = float(np.max(np.abs(dX)))

@@ -12,7 +12,7 @@ Residual of interval k (h_k = t_{k+1} - t_k), for the three schemes:
   dK/dv = M^-1 [A_1; A_2] dv-terms, M = I - h [a_ij A_i] with A_i = dF/dx at stage i.
   A system may give the step's residual in closed form instead (``EmbeddedSystem.gauss2_residual``):
   on the torus, x' = u S x per joint makes the step a rotation by 2 atan2(h u / 2, 1 - (h u)^2 / 12),
-  0.2 ms per linearisation on the arm against 1.3 ms for the stage equations.
+  as cheap to linearise as the midpoint rule.
 
 The LEOCP enforces the first-order expansion of r_k around the previous iterate, jointly in
 (x_k, x_{k+1}, u_k): the discrete counterpart of (ref:AffineDynamics_k). For a control-affine
@@ -22,7 +22,7 @@ Why the midpoint rule is the default: if the flow keeps a quadratic Q(x) = x' S 
 symmetric, x' S F(x, u) = 0 for every u, as circles and unit quaternions), the midpoint
 step keeps it exactly, since Q(x_{k+1}) - Q(x_k) = (x_{k+1} - x_k)' S (x_{k+1} + x_k)
 = 2 h F(x_m, u)' S x_m = 0. Measured on the attitude test: 1e-15 against the
-trapezoidal rule's h^2 |w|^2 / 16 drift (tests/test_attitude.py).
+trapezoidal rule's h^2 |w|^2 / 16 drift (tests/solves/test_attitude.py).
 """
 
 from __future__ import annotations
@@ -113,7 +113,7 @@ _GROUPS: dict = {}  # pattern -> _components(pattern)
 
 def _components(P: np.ndarray) -> list[np.ndarray]:
     C = P | P.T | np.eye(P.shape[0], dtype=bool)
-    while True:  # the transitive closure, by squaring (scipy's connected_components cost 0.5 ms)
+    while True:  # the transitive closure, by squaring (cheaper here than scipy's connected_components)
         C2 = (C.astype(np.int64) @ C.astype(np.int64)) > 0
         if (C2 == C).all():
             break
@@ -131,10 +131,10 @@ class _StageInverse:
     """M^-1 for M = dG/dK = I - h [a_ij A_i] (block row i, block column j) on every interval.
 
     M is block-diagonal up to a permutation, one block per group of coordinates that dF/dx
-    couples (on the arm, seven 4 x 4 blocks per interval for one 28 x 28 matrix, whose solve,
-    3.5 ms as one, was most of the Gauss linearisation); ``blocks`` holds the inverses of the
-    diagonal blocks. For a few intervals (Drake's NLP route asks for one at a time) the grouping's
-    fixed cost, 0.1 ms, is more than it saves: ``dense`` then holds M itself, solved as it is.
+    couples (on the arm, seven 4 x 4 blocks per interval for one 28 x 28 matrix);
+    ``blocks`` holds the inverses of the diagonal blocks. For a few intervals (Drake's NLP route
+    asks for one at a time) the grouping's fixed cost is more than it saves: ``dense`` then holds
+    M itself, solved as it is.
     """
 
     blocks: list  # (rows (groups, 2s): both stages' rows of each group, M_g^-1 (K', groups, 2s, 2s))

@@ -202,8 +202,7 @@ class LeocpBuilder:
         self.X = prog.NewContinuousVariables(K, N, "x")
         self.U = prog.NewContinuousVariables(K - 1, m, "u")
         # the trust-region slacks, made with their knot's first cone: a slack without its cone is
-        # zero at every solution, but in the program it cost Clarabel an interior-point iteration
-        # (8 against 7 on the spacecraft's LEOCPs, 6.2 against 5.5 ms)
+        # zero at every solution, but in the program it costs Clarabel interior-point iterations
         self.T: dict = {}  # k -> (T_k, its linear cost binding)
         self._tr_weight = 0.0
         self.all_vars = np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
@@ -409,9 +408,8 @@ class LeocpBuilder:
         N = self.N
         if self.trust_region in ("penalty", "hard"):
             # cones at the knots whose last step reached 0.9 Delta in ||x - x_k^-||^2 (all of them at
-            # the first iteration). Only 0-6 of the arm's 119 knots reach the region's edge per
-            # solve; 0.25 Delta kept 50-90 cones in for the same iterates, and 0.9 cut the arm's
-            # solve time by 6 % (instances 0-39, an interleaved A/B)
+            # the first iteration): few knots reach the region's edge, and a cone elsewhere
+            # changes no solution
             if self._last_step is None or not self.screen_trust_region:
                 knots = range(1, self.K)
             else:
@@ -530,8 +528,8 @@ class LeocpBuilder:
     ) -> Callable[[], tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray, np.ndarray]]:
         """The duals of ``result`` as a call for later: the bindings of this solve are kept, so the
         call stays right after the program has changed (a re-added dynamics binding, a grown pool).
-        The dynamics' duals cost 2 ms per arm LEOCP, and the SCP needs them only when it hands an
-        iterate to the KKT Newton finish or the shooting, or returns it."""
+        Reading the dynamics' duals is a pass over every binding, and the SCP needs them only when
+        it hands an iterate to a finish, or returns it."""
         dynamics, initial, constraints = self.dynamics, self.initial, list(self.constraints)
         pool, ipool = self.penalty_rows, self.interval_rows
         pool_binding, pool_rows = (pool.binding, pool.rows.copy()) if pool is not None else (None, None)

@@ -5,9 +5,8 @@ The LEOCP writes each penalised row j at knot k as a hinge with a slack (escp_dr
     s >= 0,   s >= g_j(x_k^-) + dg_j/dx (x_k - x_k^-),   cost omega w_k s.
 
 Most rows are far from their kink: obstacles beyond the cut-off, joint limits never
-approached. Yet every row costs the interior-point solver a constraint and a slack. On the
-arm (480 signed-distance rows, 840 joint-limit rows), the rows took 60 % of each
-solve: 54.6 ms with them against 21.8 ms without.
+approached. Yet every row costs the interior-point solver a constraint and a slack, and on
+the arm the rows far from their kink were most of each solve's time.
 
 **Screening, exact.** The program holds a pool of slots, each a slack and a row whose
 coefficients name its knot. An iteration fills the pool with the rows whose value at the

@@ -18,7 +18,7 @@ from escp_drake.robots.arm import (
 )
 from escp_drake.robots.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
 
-SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
+SHARED_ISS = pathlib.Path(__file__).resolve().parents[3] / "shared" / "scenes" / "iss_corner.json"
 ARM_SEED = 1  # a default-scene instance whose straight line collides
 
 
