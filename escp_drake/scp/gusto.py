@@ -351,45 +351,10 @@ class GustoSolver:
 
             # the duals' bindings are this solve's: read before any change of mode rebinds the rows
             sol_duals = builder.deferred_duals(sol.result)
-            cand_within = self._penalty_within(sol.X, X)
-            cand, t_lin, t_con = self._evaluate(sol.X, sol.U, cand_within)
-            finite = self._finite(cand)
-            dX = sol.X - X
-            pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
-            if lin.interval_values is not None:
-                int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
-                pen_lin = _with_intervals(pen_lin, int_lin)
-            pen_new = _with_intervals(cand.penalty_values, cand.interval_values)
-            slack = sol.slack
-            # the linearised residual is -v in elastic mode: the model's error is r + v
-            dyn_model_error = (
-                cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
-            )
-            rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
-            step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
-            step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
-            tr_excess = step_sq - state.delta
-            tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(
-                state.delta, 1.0
-            )
-            tr_binding = tr_excess > -0.01 * state.delta
-            # omega rises only when the subproblem itself chose to violate the linearised rows
-            # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
-            # with zero slacks is linearisation error, which the next iterations remove.
-            lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > scp.constraint_tolerance
-            pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > scp.constraint_tolerance
-            # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
-            stationary = finite and step <= scp.step_tolerance and not tr_violated and self.convex_solver.loose is None
-            # GuSTO's rho alone accepted steps that went back and forth between two iterates
-            # for ever: a candidate that returns next to the
-            # iterate before the current one, with a step as long as the last, is a cycle and is
-            # rejected; an oscillation that contracts is left alone.
-            step_abs = float(np.max(np.abs(dX)))
-            cycling = X_prev is not None and (
-                float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
-                and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev)))
-            )
-
+            c = self._assess(sol, X, U, X_prev, lin, state)
+            cand, cand_within, finite, rho, step = c.lin, c.within, c.finite, c.rho, c.step
+            pen_violated = c.rows_violated
+            stationary, tr_violated, slack = c.stationary, c.tr_violated, sol.slack
             slack_left = slack > scp.slack_tolerance
             if stationary:
                 accepted, note = True, "stationary"
@@ -401,9 +366,11 @@ class GustoSolver:
                     note += ", virtual controls non-zero: omega raised"
             else:
                 # with the step held back by the trust region, omega is not what keeps the rows violated
-                accepted, note = state.decide(scp, rho, tr_violated, lin_violated and not tr_binding, cycling, step_sq)
+                accepted, note = state.decide(
+                    scp, rho, tr_violated, c.linear_rows_violated and not c.tr_binding, c.cycling, c.step_sq
+                )
 
-            dyn_err = float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf
+            dyn_err = c.dynamics_error
             rec = IterationRecord(
                 it,
                 accepted,
@@ -416,8 +383,8 @@ class GustoSolver:
                 step,
                 dyn_err,
                 p.system.manifold_error(sol.X),
-                t_lin,
-                t_con,
+                c.time_linearize,
+                c.time_constraints,
                 t1 - t0,
                 t2 - t1,
                 note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""),
@@ -527,6 +494,60 @@ class GustoSolver:
             coarse=coarse,
         )
 
+    def _assess(self, sol, X, U, X_prev, lin: Linearized, state: TrustRegionState) -> "_Candidate":
+        """The LEOCP's answer ``sol`` as a candidate against the iterate (X, U), linearised in ``lin``:
+        its linearisation, acceptance ratio, step and the tests GuSTO's decision needs."""
+        scp = self.params.scp
+        within = self._penalty_within(sol.X, X)
+        cand, t_lin, t_con = self._evaluate(sol.X, sol.U, within)
+        finite = self._finite(cand)
+        dX = sol.X - X
+        pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
+        if lin.interval_values is not None:
+            int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
+            pen_lin = _with_intervals(pen_lin, int_lin)
+        pen_new = _with_intervals(cand.penalty_values, cand.interval_values)
+        # the linearised residual is -v in elastic mode: the model's error is r + v
+        dyn_model_error = (
+            cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
+        )
+        rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
+        step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
+        step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
+        tr_excess = step_sq - state.delta
+        tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(state.delta, 1.0)
+        # omega rises only when the subproblem itself chose to violate the linearised rows
+        # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
+        # with zero slacks is linearisation error, which the next iterations remove.
+        lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > scp.constraint_tolerance
+        pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > scp.constraint_tolerance
+        # GuSTO's rho alone accepted steps that went back and forth between two iterates for ever:
+        # a candidate that returns next to the iterate before the current one, with a step as long
+        # as the last, is a cycle and is rejected; an oscillation that contracts is left alone.
+        step_abs = float(np.max(np.abs(dX)))
+        cycling = X_prev is not None and (
+            float(np.max(np.abs(sol.X - X_prev))) < 0.1 * step_abs
+            and step_abs >= 0.9 * float(np.max(np.abs(X - X_prev)))
+        )
+        return _Candidate(
+            lin=cand,
+            within=within,
+            finite=finite,
+            rho=rho,
+            step=step,
+            step_sq=step_sq,
+            tr_violated=tr_violated,
+            tr_binding=tr_excess > -0.01 * state.delta,
+            linear_rows_violated=lin_violated,
+            rows_violated=pen_violated,
+            # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
+            stationary=finite and step <= scp.step_tolerance and not tr_violated and self.convex_solver.loose is None,
+            cycling=cycling,
+            dynamics_error=float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf,
+            time_linearize=t_lin,
+            time_constraints=t_con,
+        )
+
     def _try_finishes(self, finishes: list, iterate: Iterate, attempts: list) -> Optional[FinishAttempt]:
         """Each ready finish attempts from the accepted ``iterate`` in turn; the first attempt whose
         report has ``success``, or None. Every attempt goes to ``attempts``."""
@@ -544,6 +565,27 @@ class GustoSolver:
             if report.success:
                 return attempts[-1]
         return None
+
+
+@dataclasses.dataclass
+class _Candidate:
+    """One LEOCP answer assessed against the iterate (GustoSolver._assess)."""
+
+    lin: Linearized
+    within: Optional[np.ndarray]
+    finite: bool
+    rho: float
+    step: float  # relative, in x and u
+    step_sq: float  # max_k ||x_k - x_k^-||^2
+    tr_violated: bool  # left the penalty trust region
+    tr_binding: bool  # the trust region held the step back
+    linear_rows_violated: bool  # the linearised penalised rows violated (the LEOCP chose to)
+    rows_violated: bool  # the nonlinear penalised rows violated at the candidate
+    stationary: bool
+    cycling: bool
+    dynamics_error: float
+    time_linearize: float
+    time_constraints: float
 
 
 class _LazyDuals:

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+
 from escp_drake.benchmark import METHODS, run_benchmark, summarize
 from escp_drake.benchmark.harness import RECORD_FIELDS, make_instance, write_outputs
 
@@ -186,3 +187,31 @@ def test_summary_compares_escp_instance_by_instance():
     md = summary_markdown(s, "spacecraft", "test")
     assert "- slow: escp's cost not higher on 5 of 5; time 3.000 x escp's (median), escp faster on 4 of 5" in md
     assert "lowest of all methods' (to 1e-6) on 4 of the 5 instances" in md
+
+
+def test_the_summary_counts_false_successes():
+    def rec(method, trial, status, success):
+        return {
+            "method": method,
+            "trial": trial,
+            "status": status,
+            "success": success,
+            "dynamics_error": 0.0,
+            "manifold_error": 0.0,
+            "sim_manifold_error": 0.0,
+            "cost": 1.0,
+            "solve_time_s": 0.1,
+            "iterations": 1,
+        }
+
+    records = [
+        rec("escp", 0, "converged", True),
+        rec("escp", 1, "converged", False),
+        rec("escp", 2, "unsafe", False),
+        rec("trajopt", 0, "converged", False),
+        rec("trajopt", 1, "converged", False),
+        rec("trajopt", 2, "iteration_limit", False),
+    ]
+    summary = summarize(records, ["escp", "trajopt"])
+    assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
+    assert summary["methods"]["trajopt"]["false_successes"] == 2

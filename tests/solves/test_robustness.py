@@ -8,7 +8,6 @@ import pytest
 import escp_drake as ed
 from conftest import newton_jacobian_check, torus_problem
 from escp_drake import GustoParameters, Status, solve
-from escp_drake.benchmark.harness import summarize
 from escp_drake.model.instance import make_instance
 from escp_drake.transcription.between_knots import IntervalRows
 from escp_drake.systems.torus import torus_kinematics
@@ -169,34 +168,6 @@ def test_a_cost_of_states_that_violate_the_dynamics_is_flagged_in_the_summary():
     result = ed.ScpResult(Status.STALLED, "x", np.linspace(0, 1, 5), X, U, 0, 0.0, 0.0, 0.1, 0.0, [0.0])
     assert "NOT a trajectory" in result.summary()
     assert system is not None
-
-
-def test_the_summary_counts_false_successes():
-    def rec(method, trial, status, success):
-        return {
-            "method": method,
-            "trial": trial,
-            "status": status,
-            "success": success,
-            "dynamics_error": 0.0,
-            "manifold_error": 0.0,
-            "sim_manifold_error": 0.0,
-            "cost": 1.0,
-            "solve_time_s": 0.1,
-            "iterations": 1,
-        }
-
-    records = [
-        rec("escp", 0, "converged", True),
-        rec("escp", 1, "converged", False),
-        rec("escp", 2, "unsafe", False),
-        rec("trajopt", 0, "converged", False),
-        rec("trajopt", 1, "converged", False),
-        rec("trajopt", 2, "iteration_limit", False),
-    ]
-    summary = summarize(records, ["escp", "trajopt"])
-    assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
-    assert summary["methods"]["trajopt"]["false_successes"] == 2
 
 
 def test_rows_between_the_knots_have_the_chain_rule_jacobian():
