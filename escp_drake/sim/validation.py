@@ -99,13 +99,20 @@ def validate(
     start = time.perf_counter()
     sim = build_simulation_diagram(problem.system, robot, meshcat)
     traj = simulate(sim, result.times, result.controls, problem.x0, substeps=substeps, record=record)
+    report = check(problem, result, traj, knot_tolerance(problem, result.states, result.controls))
+    report.wall_time = time.perf_counter() - start
+    return report
+
+
+def check(problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: float) -> ValidationReport:
+    """The figures of a simulated trajectory against the solution, with the knot tolerance ``tol``
+    (the module's docstring), and the failures among them."""
     dev = np.max(np.abs(traj.knot_states - result.states), axis=1)
     goal_err, goal_gain = 0.0, 1.0
     for c, k in zip(problem.constraints, problem.constraint_knots):
         g, J = c.evaluate(traj.knot_states[k])
         goal_err = max(goal_err, float(np.max(np.abs(g))))
         goal_gain = max(goal_gain, float(np.max(np.sum(np.abs(J), axis=1))))
-    tol = knot_tolerance(problem, result.states, result.controls)
     sim_cost = simulated_cost(problem, traj, result.controls)
     report = ValidationReport(
         knot_deviation=float(dev.max()),
@@ -134,5 +141,4 @@ def validate(
         report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0")
     if abs(sim_cost - result.cost) > report.cost_tolerance * max(1.0, abs(result.cost)):
         report.failures.append(f"simulated cost {sim_cost:.6g} differs from {result.cost:.6g}")
-    report.wall_time = time.perf_counter() - start
     return report

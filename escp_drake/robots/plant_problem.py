@@ -1,0 +1,253 @@
+"""Problems for a plant's embedded system: joint-space goals, joint limits and the plant's own geometry.
+
+- The goal in joint space is one row per degree of freedom on the embedding. For a circle,
+  ``goal_rows="angle"`` (the default) is the wrapped angle to the goal,
+  atan2(-sin(q_g) c + cos(q_g) s, cos(q_g) c + sin(q_g) s), zero at the goal angle only (a swing-up
+  starts at the antipode, where the tangent row below is zero too); ``"tangent"`` is the linear row
+  -sin(q_g) c + cos(q_g) s (model/pointwise.py's torus rows), which suits guesses that never
+  approach the antipode. Then x = q_g for a prismatic joint, the quaternion's three rows
+  (model/pointwise.py) and the position for a floating body; in torque mode also v = v_g.
+- Joint position limits lo <= q <= hi are penalised rows on the embedding: on a circle
+  cos(q - c) >= cos(L) with c = (lo + hi) / 2, L = (hi - lo) / 2, the linear row
+  cos(L) - (cos c, sin c) . (x_c, x_s) <= 0 (exact on the circle when L < pi); for a prismatic
+  joint the two rows q - hi <= 0 and lo - q <= 0.
+- Obstacles and self-collision are the plant's collision geometries, with Drake's collision
+  filters (adjacent bodies and the model's own groups) as SceneGraph applies them, as penalised
+  signed distances (robots/collision.py) through q(x).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from ..model.penalty import LinearPenalty
+from ..model.pointwise import PointwiseConstraint, quaternion_rows
+from ..model.problem import Problem
+from ..model.cost import Cost
+from .collision import SignedDistancePenalty
+from .plant_system import MODES, PlantModel, kinematic_system, torque_system
+
+
+def joint_goal_rows(model: PlantModel, q_goal: np.ndarray, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(C, d) with C x = d exactly at the positions q_goal, one row per degree of freedom."""
+    emb = model.embedding
+    q_goal = np.asarray(q_goal, dtype=float).reshape(-1)
+    if q_goal.shape != (emb.num_positions,):
+        raise ValueError(f"goal_q has shape {q_goal.shape}, expected ({emb.num_positions},) (the plant's positions)")
+    rows, rhs = [], []
+    for b in emb.blocks:
+        s, i = b.x_start, b.q_start
+        if b.kind in ("revolute", "planar"):
+            if b.kind == "planar":
+                for a in range(2):
+                    r = np.zeros(state_dim)
+                    r[s + a] = 1.0
+                    rows.append(r)
+                    rhs.append(q_goal[i + a])
+                s, i = s + 2, i + 2
+            r = np.zeros(state_dim)
+            r[s], r[s + 1] = -np.sin(q_goal[i]), np.cos(q_goal[i])
+            rows.append(r)
+            rhs.append(0.0)
+        elif b.kind == "prismatic":
+            r = np.zeros(state_dim)
+            r[s] = 1.0
+            rows.append(r)
+            rhs.append(q_goal[i])
+        else:  # quaternion floating
+            C, d = quaternion_rows(q_goal[i : i + 4], state_dim, s)
+            rows.extend(C)
+            rhs.extend(d)
+            for a in range(3):
+                r = np.zeros(state_dim)
+                r[s + 4 + a] = 1.0
+                rows.append(r)
+                rhs.append(q_goal[i + 4 + a])
+    return np.array(rows), np.array(rhs)
+
+
+def joint_goal(
+    model: PlantModel, q_goal: np.ndarray, state_dim: int, time: float, goal_v=None, goal_rows: str = "angle"
+) -> PointwiseConstraint:
+    """The goal constraint at ``time`` (the module's docstring); ``goal_v``: the velocities too (torque mode)."""
+    if goal_rows not in ("angle", "tangent"):
+        raise ValueError(f"goal_rows must be 'angle' or 'tangent', got {goal_rows!r}")
+    C, d = joint_goal_rows(model, q_goal, state_dim)
+    emb = model.embedding
+    if goal_v is not None:
+        nv = emb.num_velocities
+        Cv = np.zeros((nv, state_dim))
+        Cv[:, emb.position_dim :] = np.eye(nv)
+        C, d = np.vstack([C, Cv]), np.concatenate([d, np.asarray(goal_v, dtype=float).reshape(nv)])
+    if goal_rows == "tangent":
+        return PointwiseConstraint(time, matrix=C, offset=d, name="goal")
+    # the circles' rows become wrapped angles; the other rows stay linear
+    circles = []  # (row, x index of cos, goal angle)
+    row = 0
+    q_goal = np.asarray(q_goal, dtype=float).reshape(-1)
+    for b in emb.blocks:
+        if b.kind == "revolute":
+            circles.append((row, b.x_start, q_goal[b.q_start]))
+            row += 1
+        elif b.kind == "planar":
+            circles.append((row + 2, b.x_start + 2, q_goal[b.q_start + 2]))
+            row += 3
+        else:
+            row += {"prismatic": 1, "quaternion_floating": 6}[b.kind]
+
+    def residual(x):
+        g = C @ x - d
+        out = np.array(list(g), dtype=object if g.dtype == object else float)
+        for r, s, qg in circles:
+            cg, sg = np.cos(qg), np.sin(qg)
+            with np.errstate(invalid="ignore"):  # at x = 0 (a row count's probe) the angle's gradient is undefined
+                out[r] = np.arctan2(-sg * x[s] + cg * x[s + 1], cg * x[s] + sg * x[s + 1])
+        return out
+
+    return PointwiseConstraint(time, residual=residual, name="goal")
+
+
+def joint_limit_penalty(model: PlantModel, state_dim: int) -> Optional[LinearPenalty]:
+    """The plant's finite position limits as penalised rows (the module's docstring); None if it has none."""
+    emb, plant = model.embedding, model.plant
+    lo, hi = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    A, b = [], []
+    for blk in emb.blocks:
+        i, s = blk.q_start, blk.x_start
+        if blk.kind == "revolute" and np.isfinite(lo[i]) and np.isfinite(hi[i]):
+            c, L = 0.5 * (lo[i] + hi[i]), 0.5 * (hi[i] - lo[i])
+            if L >= np.pi:
+                continue  # the whole circle: nothing to keep out
+            r = np.zeros(state_dim)
+            r[s], r[s + 1] = -np.cos(c), -np.sin(c)
+            A.append(r)
+            b.append(-np.cos(L))
+        elif blk.kind == "prismatic":
+            for bound, sign in ((hi[i], 1.0), (lo[i], -1.0)):
+                if np.isfinite(bound):
+                    r = np.zeros(state_dim)
+                    r[s] = sign
+                    A.append(r)
+                    b.append(sign * bound)
+    return LinearPenalty(np.array(A), np.array(b), name="joint limits") if A else None
+
+
+def velocity_limit_penalty(model: PlantModel, state_dim: int, bounds=None) -> Optional[LinearPenalty]:
+    """Torque mode: lower <= v <= upper as penalised rows on the velocity coordinates; ``bounds`` a
+    scalar b (|v_i| <= b) or (lower, upper), by default the plant's finite velocity limits. None if
+    there are none."""
+    emb, plant = model.embedding, model.plant
+    nv, Nq = emb.num_velocities, emb.position_dim
+    if bounds is None:
+        lo, hi = plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits()
+    elif np.isscalar(bounds):
+        lo, hi = np.full(nv, -float(bounds)), np.full(nv, float(bounds))
+    else:
+        lo, hi = (np.broadcast_to(np.asarray(b, float), (nv,)) for b in bounds)
+    A, b = [], []
+    for i in range(nv):
+        for bound, sign in ((hi[i], 1.0), (lo[i], -1.0)):
+            if np.isfinite(bound):
+                r = np.zeros(state_dim)
+                r[Nq + i] = sign
+                A.append(r)
+                b.append(sign * bound)
+    return LinearPenalty(np.array(A), np.array(b), name="velocity limits") if A else None
+
+
+def has_collision_pairs(model: PlantModel) -> bool:
+    """Whether SceneGraph has any collision candidate pair after its filters."""
+    return len(model.collision.query().inspector().GetCollisionCandidates()) > 0
+
+
+def collision_penalty(
+    model: PlantModel, state_dim: int, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4
+) -> SignedDistancePenalty:
+    """Signed distances of the plant's collision geometry (robots/collision.py), through q(x_q)."""
+    emb = model.embedding
+    Nq = emb.position_dim
+
+    def positions(X):
+        return emb.positions(np.atleast_2d(X)[:, :Nq])
+
+    def positions_jacobian(X):
+        X = np.atleast_2d(X)
+        D = np.zeros((X.shape[0], emb.num_positions, state_dim))
+        D[:, :, :Nq] = emb.positions_jacobian(X[:, :Nq])
+        return D
+
+    return SignedDistancePenalty(model.collision, positions, positions_jacobian, margin, cutoff, num_rows, "collisions")
+
+
+def plant_problem(
+    model: PlantModel,
+    mode: str,
+    start_q: np.ndarray,
+    goal_q: np.ndarray,
+    horizon: float,
+    num_knots: int,
+    start_v: Optional[np.ndarray] = None,
+    goal_v: Optional[np.ndarray] = None,
+    bounds=None,
+    initial_guess=None,
+    collisions: Optional[bool] = None,
+    margin: float = 0.02,
+    discretization: str = "midpoint",
+    R: Optional[np.ndarray] = None,
+    goal_rows: str = "angle",
+    velocity_bounds=None,
+) -> Problem:
+    """A rest-to-rest (or given-velocity) problem between two configurations of ``model``.
+
+    Args:
+        mode: "kinematic" (controls v) or "torque" (controls the actuation).
+        start_q, goal_q: the plant's positions at 0 and at ``horizon``.
+        start_v, goal_v: torque mode only; zero by default (goal_v None: zero too).
+        bounds: velocity bounds (kinematic) or effort bounds (torque), as ``kinematic_system`` /
+            ``torque_system`` take them.
+        initial_guess: (X, U); None for the Problem's default (the chord projected on the manifold).
+        collisions: add the signed-distance rows; None: when SceneGraph has collision candidates.
+        R: the control weight of the cost (identity by default).
+        goal_rows: "angle" or "tangent" for the circles' goal rows (the module's docstring).
+        velocity_bounds: torque mode: penalised velocity rows (``velocity_limit_penalty``); by
+            default the plant's finite velocity limits.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    system = kinematic_system(model, bounds) if mode == "kinematic" else torque_system(model, bounds)
+    emb, N = model.embedding, system.state_dim
+    x0 = emb.embed(np.asarray(start_q, dtype=float).reshape(1, -1))[0]
+    if mode == "torque":
+        nv = emb.num_velocities
+        v0 = np.zeros(nv) if start_v is None else np.asarray(start_v, dtype=float).reshape(nv)
+        x0 = np.concatenate([x0, v0])
+        goal = joint_goal(model, goal_q, N, horizon, np.zeros(nv) if goal_v is None else goal_v, goal_rows)
+    elif start_v is not None or goal_v is not None:
+        raise ValueError("start_v and goal_v: kinematic mode has no velocity state (the velocities are the controls)")
+    else:
+        goal = joint_goal(model, goal_q, N, horizon, None, goal_rows)
+    penalties = []
+    limits = joint_limit_penalty(model, N)
+    if limits is not None:
+        penalties.append(limits)
+    if mode == "torque":
+        speeds = velocity_limit_penalty(model, N, velocity_bounds)
+        if speeds is not None:
+            penalties.append(speeds)
+    elif velocity_bounds is not None:
+        raise ValueError("velocity_bounds: in kinematic mode the velocities are the controls; give them as bounds")
+    if collisions or (collisions is None and has_collision_pairs(model)):
+        penalties.append(collision_penalty(model, N, margin))
+    return Problem(
+        system,
+        horizon,
+        num_knots,
+        x0,
+        [goal],
+        cost=Cost(R=R),
+        penalties=penalties,
+        initial_guess=initial_guess,
+        discretization=discretization,
+    )

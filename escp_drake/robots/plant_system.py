@@ -1,0 +1,395 @@
+"""Any MultibodyPlant as an embedded system: from a model file, a directives file, or a user's plant.
+
+Two modes (``mode``):
+
+- ``"kinematic"``: the controls are the generalized velocities v, x = x_q (the embedded
+  positions, robots/plant_embedding.py) and x' = G(x) v; U is the box of the plant's velocity
+  limits (or the bounds given).
+- ``"torque"``: the state is x = (x_q, v), the controls the actuation u, and
+
+      x_q' = G(x_q) v,    v' = a(q(x_q), v, u) = M(q)^-1 (B u + tau_g(q) - C(q, v) v),
+
+  the plant's own forward dynamics (``CalcTimeDerivatives``), affine in u. dF/dx comes from Drake's
+  AutoDiffXd plant, seeded in (q, v) and carried to x_q by dq/dx; dF/du = [0; M^-1 B] from the
+  mass matrix. U is the box of the actuators' effort limits (or the bounds given: Drake's shipped
+  models declare infinite limits).
+
+Both are control-affine, as E-SCP needs, and the circles' and quaternions' norms are kept by the
+discrete dynamics alone, so the plant's configuration manifold is never constrained.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import numpy as np
+
+from ..model.control_set import ControlSet
+from ..model.system import EmbeddedSystem
+from .collision import CollisionModel
+from .plant_embedding import PlantEmbedding
+
+MODES = ("kinematic", "torque")
+
+
+def drake_model(path: str) -> str:
+    """The absolute path of a model that ships in Drake's wheel, e.g. "drake/examples/acrobot/Acrobot.urdf"."""
+    from pydrake.common import FindResourceOrThrow
+
+    return FindResourceOrThrow(path)
+
+
+@dataclass
+class PlantModel:
+    """A finalized MultibodyPlant (continuous, ``time_step = 0``) with its SceneGraph in a diagram,
+    its embedding and a collision model on the same diagram."""
+
+    diagram: object
+    plant: object
+    scene_graph: object
+    embedding: PlantEmbedding = field(init=False)
+    collision: CollisionModel = field(init=False)
+    source: str = "plant"
+    _dynamics: Optional["PlantDynamics"] = field(init=False, default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.plant.time_step() != 0.0:
+            raise ValueError(
+                f"plant.time_step = {self.plant.time_step()}: the planner needs a continuous plant (time_step = 0)"
+            )
+        self.embedding = PlantEmbedding(self.plant)
+        self.collision = CollisionModel(self.diagram, self.plant, self.scene_graph)
+
+    @property
+    def dynamics(self) -> "PlantDynamics":
+        if self._dynamics is None:
+            self._dynamics = PlantDynamics(self.plant)
+        return self._dynamics
+
+    # the interface the simulation and display use (as ArmModel's)
+    def positions(self, X: np.ndarray) -> np.ndarray:
+        return self.embedding.positions(np.atleast_2d(X)[:, : self.embedding.position_dim])
+
+    def add_to_plant(self, plant, scene_graph) -> None:
+        raise NotImplementedError("a PlantModel is drawn from its own diagram")
+
+
+def load_plant(
+    model: str,
+    package_paths: Optional[dict] = None,
+    scene=None,
+    weld_base: Optional[str] = None,
+) -> PlantModel:
+    """A :class:`PlantModel` from a model file (URDF, SDFormat, MJCF as far as Drake reads it) or a
+    model directives file (``.dmd.yaml``).
+
+    Args:
+        model: the file's path.
+        package_paths: {package name: folder} for ``package://`` URIs.
+        scene: an optional escp_drake scene (name, JSON path or Scene) whose boxes and spheres are
+            added as anchored obstacles.
+        weld_base: the name of a body to weld to the world at the origin (a model whose base would
+            otherwise float).
+    """
+    from pydrake.multibody.parsing import LoadModelDirectives, Parser, ProcessModelDirectives
+    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
+    from pydrake.systems.framework import DiagramBuilder
+
+    if not isinstance(model, (str, os.PathLike)) or not os.path.isfile(model):
+        raise ValueError(f"model = {model!r} is not a file")
+    for name, folder in (package_paths or {}).items():
+        if not os.path.isdir(folder):
+            raise ValueError(f"package path {name}={folder!r} is not a folder")
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    parser = Parser(plant)
+    for name, folder in (package_paths or {}).items():
+        parser.package_map().Add(name, os.path.abspath(folder))
+    model = str(model)
+    try:
+        if model.endswith((".dmd.yaml", ".dmd.yml")):
+            ProcessModelDirectives(LoadModelDirectives(model), plant, parser)
+        else:
+            parser.AddModels(model)
+    except RuntimeError as exc:
+        raise ValueError(f"model {model!r}: Drake's parser refused it: {exc}") from None
+    if weld_base is not None:
+        if not plant.HasBodyNamed(weld_base):
+            raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")
+        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld_base).body_frame())
+    if scene is not None:
+        from .scene import Scene, add_scene_geometry, load_scene
+
+        add_scene_geometry(plant, scene if isinstance(scene, Scene) else load_scene(scene))
+    plant.Finalize()
+    return PlantModel(builder.Build(), plant, scene_graph, source=model)
+
+
+class PlantDynamics:
+    """The plant's forward dynamics a(q, v, u) = M(q)^-1 (B u + tau(q, v) - C(q, v) v) and its
+    Jacobians, knot by knot (Drake has no batch over contexts).
+
+    tau are the force elements' generalized forces (gravity, springs, joint damping), C(q, v) v the
+    bias term; contact is not in it (obstacles are penalised rows), so the plant's SceneGraph query
+    port is never needed. The Jacobians use the AutoDiffXd plant seeded in (q, v):
+    da/dz = M^-1 (d rhs/dz - (dM/dz) a), and da/du = M^-1 B.
+    """
+
+    def __init__(self, plant):
+        from pydrake.autodiffutils import AutoDiffXd
+        from pydrake.multibody.tree import MultibodyForces, MultibodyForces_
+
+        self.plant = plant
+        self.context = plant.CreateDefaultContext()
+        self.forces = MultibodyForces(plant)
+        self.ad_plant = plant.ToAutoDiffXd()
+        self.ad_context = self.ad_plant.CreateDefaultContext()
+        self.ad_forces = MultibodyForces_[AutoDiffXd](self.ad_plant)
+        self.B = plant.MakeActuationMatrix()
+        self.nq, self.nv, self.nu = plant.num_positions(), plant.num_velocities(), plant.num_actuators()
+
+    def _rhs(self, plant, ctx, forces, u):
+        plant.CalcForceElementsContribution(ctx, forces)
+        return self.B @ u + plant.CalcGeneralizedForces(ctx, forces) - plant.CalcBiasTerm(ctx)
+
+    def accelerations(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """a(q, v, u) (K, nv)."""
+        plant, ctx = self.plant, self.context
+        out = np.empty((Q.shape[0], self.nv))
+        for k in range(Q.shape[0]):
+            plant.SetPositions(ctx, Q[k])
+            plant.SetVelocities(ctx, V[k])
+            out[k] = np.linalg.solve(plant.CalcMassMatrix(ctx), self._rhs(plant, ctx, self.forces, U[k]))
+        return out
+
+    def _gradients(self, q, v, u):
+        """(a, da/dq, da/dv, M) at one state, from the AutoDiffXd plant seeded in (q, v)."""
+        from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+
+        ad, ctx, nq, nv = self.ad_plant, self.ad_context, self.nq, self.nv
+        z = InitializeAutoDiff(np.concatenate([q, v]))[:, 0]
+        ad.SetPositions(ctx, z[:nq])
+        ad.SetVelocities(ctx, z[nq:])
+        M_ad = ad.CalcMassMatrix(ctx)
+        rhs_ad = self._rhs(ad, ctx, self.ad_forces, u)
+        M = ExtractValue(M_ad).reshape(nv, nv)
+        a = np.linalg.solve(M, ExtractValue(rhs_ad)[:, 0])
+        dM = ExtractGradient(M_ad.reshape(-1)).reshape(nv, nv, nq + nv)
+        da = np.linalg.solve(M, ExtractGradient(rhs_ad) - np.einsum("ijz,j->iz", dM, a))
+        return a, da[:, :nq], da[:, nq:], M
+
+    def jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):
+        """(a (K, nv), da/dq (K, nv, nq), da/dv (K, nv, nv), da/du (K, nv, nu))."""
+        K = Q.shape[0]
+        a = np.empty((K, self.nv))
+        dq, dv = np.empty((K, self.nv, self.nq)), np.empty((K, self.nv, self.nv))
+        du = np.empty((K, self.nv, self.nu))
+        for k in range(K):
+            a[k], dq[k], dv[k], M = self._gradients(Q[k], V[k], U[k])
+            du[k] = np.linalg.solve(M, self.B)
+        return a, dq, dv, du
+
+    def input_matrices(self, Q: np.ndarray) -> np.ndarray:
+        """M(q)^-1 B (K, nv, nu)."""
+        out = np.empty((Q.shape[0], self.nv, self.nu))
+        for k in range(Q.shape[0]):
+            self.plant.SetPositions(self.context, Q[k])
+            out[k] = np.linalg.solve(self.plant.CalcMassMatrix(self.context), self.B)
+        return out
+
+    def accelerations_autodiff(self, q, v, u):
+        """a(q, v, u) for AutoDiffXd arrays (any seeds): the chain rule through Drake's own
+        derivatives in (q, v) and M^-1 B in u."""
+        from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+
+        qv, uv = ExtractValue(q)[:, 0], ExtractValue(u)[:, 0]
+        a, da_dq, da_dv, M = self._gradients(qv, ExtractValue(v)[:, 0], uv)
+        gq, gv, gu = ExtractGradient(q), ExtractGradient(v), ExtractGradient(u)
+        grad = da_dq @ gq + da_dv @ gv + np.linalg.solve(M, self.B) @ gu
+        return InitializeAutoDiff(a, grad)[:, 0]
+
+
+def _box(name: str, lower: np.ndarray, upper: np.ndarray, labels: Sequence[str]) -> ControlSet:
+    for i, (lo, hi) in enumerate(zip(lower, upper)):
+        if not (np.isfinite(lo) and np.isfinite(hi)) or lo >= hi:
+            raise ValueError(
+                f"{name}[{i}] ({labels[i]}) = [{lo}, {hi}]: the plant declares no finite bound; give "
+                f"{name} = (lower, upper) explicitly"
+            )
+    return ControlSet(dim=len(lower), lower=np.asarray(lower, float), upper=np.asarray(upper, float))
+
+
+def _bounds(given, default_lower, default_upper, n: int, name: str):
+    if given is None:
+        return np.asarray(default_lower, float), np.asarray(default_upper, float)
+    if np.isscalar(given):
+        b = float(given)
+        return np.full(n, -b), np.full(n, b)
+    lo, hi = (np.broadcast_to(np.asarray(g, float), (n,)).copy() for g in given)
+    return lo, hi
+
+
+def kinematic_system(model: PlantModel, velocity_bounds=None) -> EmbeddedSystem:
+    """x = x_q, u = v, x' = G(x) v (the module's docstring). ``velocity_bounds``: a scalar b (|v_i| <= b)
+    or (lower, upper); by default the plant's velocity limits, which must then be finite."""
+    emb, plant = model.embedding, model.plant
+    N, nv = emb.position_dim, emb.num_velocities
+    lo, hi = _bounds(velocity_bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv, "velocity")
+    U = _box("velocity_bounds", lo, hi, velocity_names(model))
+
+    def dynamics(x, u):
+        x2 = np.atleast_2d(x)
+        return (emb.rate_matrix(x2)[0] @ u) if x2.dtype != object else _object_rate(emb, x, u)
+
+    def batch_dynamics(X, V):
+        return emb.rate(X, V)
+
+    def batch_jacobian(X, V):
+        return emb.rate_jacobian(V), emb.rate_matrix(X)
+
+    return EmbeddedSystem(
+        f"{_stem(model)} (kinematic)",
+        N,
+        nv,
+        dynamics,
+        emb.manifold_residual,
+        U,
+        batch_dynamics=batch_dynamics,
+        batch_jacobian=batch_jacobian,
+        batch_input_matrix=emb.rate_matrix,
+    )
+
+
+def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
+    """x = (x_q, v), u = actuation, x' = (G(x_q) v, a(q(x_q), v, u)) (the module's docstring).
+    ``effort_bounds``: a scalar b (|u_i| <= b) or (lower, upper); by default the actuators' effort
+    limits, which must then be finite."""
+    emb, plant, dyn = model.embedding, model.plant, model.dynamics
+    Nq, nv, nu = emb.position_dim, emb.num_velocities, plant.num_actuators()
+    if nu == 0:
+        raise ValueError(f"model {model.source!r} has no actuators: torque mode needs some")
+    limits = np.array([_actuator(plant, i).effort_limit() for i in range(nu)])
+    lo, hi = _bounds(effort_bounds, -limits, limits, nu, "effort")
+    U = _box("effort_bounds", lo, hi, actuator_names(model))
+    N = Nq + nv
+
+    def split(X):
+        return X[:, :Nq], X[:, Nq:]
+
+    def batch_dynamics(X, Uc):
+        Xq, V = split(X)
+        return np.concatenate([emb.rate(Xq, V), dyn.accelerations(emb.positions(Xq), V, Uc)], axis=1)
+
+    def batch_jacobian(X, Uc):
+        Xq, V = split(X)
+        K = X.shape[0]
+        _, da_dq, da_dv, da_du = dyn.jacobians(emb.positions(Xq), V, Uc)
+        A = np.zeros((K, N, N))
+        A[:, :Nq, :Nq] = emb.rate_jacobian(V)
+        A[:, :Nq, Nq:] = emb.rate_matrix(Xq)
+        A[:, Nq:, :Nq] = np.einsum("kaq,kqx->kax", da_dq, emb.positions_jacobian(Xq))
+        A[:, Nq:, Nq:] = da_dv
+        Bm = np.zeros((K, N, nu))
+        Bm[:, Nq:] = da_du
+        return A, Bm
+
+    def batch_input_matrix(X):
+        Bm = np.zeros((X.shape[0], N, nu))
+        Bm[:, Nq:] = dyn.input_matrices(emb.positions(X[:, :Nq]))
+        return Bm
+
+    def dynamics(x, u):
+        if np.asarray(x).dtype != object:
+            return batch_dynamics(np.atleast_2d(x), np.atleast_2d(u))[0]
+        xq, v = x[:Nq], x[Nq:]
+        return np.concatenate([_object_rate(emb, xq, v), dyn.accelerations_autodiff(_object_positions(emb, xq), v, u)])
+
+    return EmbeddedSystem(
+        f"{_stem(model)} (torque)",
+        N,
+        nu,
+        dynamics,
+        lambda X: emb.manifold_residual(np.atleast_2d(X)[:, :Nq]),
+        U,
+        batch_dynamics=batch_dynamics,
+        batch_jacobian=batch_jacobian,
+        batch_input_matrix=batch_input_matrix,
+    )
+
+
+def _object_rate(emb: PlantEmbedding, x, v):
+    """G(x) v for one state of AutoDiffXd entries (G is linear in x, so the float matrix's
+    structure applies entry by entry)."""
+    out = np.empty(emb.position_dim, dtype=object)
+    for b in emb.blocks:
+        s, j = b.x_start, b.v_start
+        if b.kind == "revolute":
+            out[s], out[s + 1] = -x[s + 1] * v[j], x[s] * v[j]
+        elif b.kind == "prismatic":
+            out[s] = v[j]
+        elif b.kind == "planar":
+            out[s], out[s + 1] = v[j], v[j + 1]
+            out[s + 2], out[s + 3] = -x[s + 3] * v[j + 2], x[s + 2] * v[j + 2]
+        else:  # quaternion floating: 1/2 (0, w) * quat, then p' = v_p
+            qw, qx, qy, qz = x[s : s + 4]
+            a, bb, c = v[j : j + 3]
+            out[s : s + 4] = 0.5 * np.array(
+                [
+                    -a * qx - bb * qy - c * qz,
+                    a * qw + bb * qz - c * qy,
+                    bb * qw + c * qx - a * qz,
+                    c * qw + a * qy - bb * qx,
+                ],
+                dtype=object,
+            )
+            out[s + 4 : s + 7] = v[j + 3 : j + 6]
+    return out
+
+
+def _object_positions(emb: PlantEmbedding, x):
+    q = np.empty(emb.num_positions, dtype=object)
+    for b in emb.blocks:
+        s, i = b.x_start, b.q_start
+        if b.kind == "revolute":
+            q[i] = np.arctan2(x[s + 1], x[s])
+        elif b.kind == "prismatic":
+            q[i] = x[s]
+        elif b.kind == "planar":
+            q[i], q[i + 1], q[i + 2] = x[s], x[s + 1], np.arctan2(x[s + 3], x[s + 2])
+        else:
+            q[i : i + 7] = x[s : s + 7]
+    return q
+
+
+def _actuator(plant, i: int):
+    from pydrake.multibody.tree import JointActuatorIndex
+
+    return plant.get_joint_actuator(JointActuatorIndex(i))
+
+
+def _stem(model: PlantModel) -> str:
+    return os.path.splitext(os.path.basename(str(model.source)))[0]
+
+
+def velocity_names(model: PlantModel) -> list[str]:
+    """A label per generalized velocity, from the joints' names."""
+    names = [""] * model.embedding.num_velocities
+    for b in model.embedding.blocks:
+        parts = {"revolute": [""], "prismatic": [""], "planar": ["vx", "vy", "w"]}.get(
+            b.kind, ["wx", "wy", "wz", "vx", "vy", "vz"]
+        )
+        for i, p in enumerate(parts):
+            names[b.v_start + i] = f"{p} {b.name}".strip() if p else f"v {b.name}"
+    return names
+
+
+def actuator_names(model: PlantModel) -> list[str]:
+    return [_actuator(model.plant, i).name() for i in range(model.plant.num_actuators())]
+
+
+def state_names(model: PlantModel, mode: str) -> list[str]:
+    """A label per embedded state coordinate in ``mode``."""
+    names = model.embedding.coordinate_names()
+    return names + velocity_names(model) if mode == "torque" else names

@@ -1,0 +1,145 @@
+"""Validation by the plant's own physics: the MultibodyPlant integrated by Drake's Simulator.
+
+The optimiser works on the embedded equations (robots/plant_system.py); this replays its controls
+on the plant itself, continuous (``time_step = 0``), so that nothing the embedding or its
+extension did is taken on trust:
+
+- torque mode: the plant's diagram (with its SceneGraph) with the actuation input held at u_k over
+  each interval; the plant's state (q, v) is the simulation's;
+- kinematic mode: the positions integrated through the plant's own q' = N(q) v
+  (``MapVelocityToQDot``) with v = u_k held, in a LeafSystem.
+
+The simulated positions are embedded back (robots/plant_embedding.py) and compared with the knots;
+the report, its figures and tolerances are those of sim/validation.py, with the minimum signed
+distance from the plant's SceneGraph at every sample.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+
+from ..model.problem import Problem
+from ..robots.plant_system import PlantModel
+from ..scp.result import ScpResult
+from .simulation import SimulatedTrajectory
+from .validation import ValidationReport, check, knot_tolerance
+
+
+class _KinematicPositions(LeafSystem):
+    """q' = N(q) v with the plant's own N, input port "v", continuous state q."""
+
+    def __init__(self, plant):
+        super().__init__()
+        self._plant = plant
+        self._context = plant.CreateDefaultContext()
+        nq, nv = plant.num_positions(), plant.num_velocities()
+        self.DeclareContinuousState(nq)
+        self.DeclareVectorInputPort("v", BasicVector(nv))
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        q = context.get_continuous_state_vector().CopyToVector()
+        v = self.get_input_port(0).Eval(context)
+        self._plant.SetPositions(self._context, q)
+        derivatives.get_mutable_vector().SetFromVector(self._plant.MapVelocityToQDot(self._context, v))
+
+
+def simulate_plant(
+    model: PlantModel,
+    mode: str,
+    times: np.ndarray,
+    controls: np.ndarray,
+    x0: np.ndarray,
+    substeps: int = 4,
+    accuracy: float = 1e-11,
+    distance_cutoff: float = 1.0,
+) -> SimulatedTrajectory:
+    """The plant's trajectory under the held controls, sampled ``substeps`` times per interval, in
+    the embedded coordinates (x_q, and v in torque mode)."""
+    start = time.perf_counter()
+    emb, plant = model.embedding, model.plant
+    Nq = emb.position_dim
+    q0 = emb.positions(np.asarray(x0, dtype=float)[None, :Nq])[0]
+    if mode == "torque":
+        diagram = model.diagram
+        context = diagram.CreateDefaultContext()
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, q0)
+        plant.SetVelocities(plant_context, np.asarray(x0, dtype=float)[Nq:])
+        port = plant.get_actuation_input_port()
+
+        def hold(u):
+            port.FixValue(plant_context, u)
+
+        def state():
+            return np.concatenate(
+                [emb.embed(plant.GetPositions(plant_context)[None])[0], plant.GetVelocities(plant_context)]
+            )
+
+        def positions():
+            return plant.GetPositions(plant_context)
+    else:
+        builder = DiagramBuilder()
+        system = builder.AddSystem(_KinematicPositions(plant))
+        builder.ExportInput(system.get_input_port(0), "v")
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        sys_context = system.GetMyMutableContextFromRoot(context)
+        sys_context.SetContinuousState(q0)
+        port = diagram.get_input_port(0)
+
+        def hold(u):
+            port.FixValue(context, u)
+
+        def positions():
+            return sys_context.get_continuous_state_vector().CopyToVector()
+
+        def state():
+            return emb.embed(positions()[None])[0]
+
+    context.SetTime(float(times[0]))
+    hold(controls[0])
+    simulator = Simulator(diagram, context)
+    h = float(np.min(np.diff(times)))
+    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta5", h)
+    integrator.set_target_accuracy(accuracy)
+    integrator.set_maximum_step_size(h)
+    simulator.Initialize()
+
+    def distance():
+        return model.collision.min_distance(positions(), distance_cutoff)
+
+    fine_t, fine_x, dists = [float(times[0])], [state()], [distance()]
+    knots = [fine_x[0]]
+    for k in range(len(times) - 1):
+        hold(controls[k])
+        for j in range(1, substeps + 1):
+            t = times[k] + (times[k + 1] - times[k]) * j / substeps
+            simulator.AdvanceTo(float(t))
+            fine_t.append(float(t))
+            fine_x.append(state())
+            dists.append(distance())
+        knots.append(fine_x[-1])
+    has_geometry = len(model.collision.query().inspector().GetCollisionCandidates()) > 0
+    return SimulatedTrajectory(
+        np.array(fine_t),
+        np.array(fine_x),
+        np.array(knots),
+        float(min(dists)) if has_geometry else None,
+        time.perf_counter() - start,
+    )
+
+
+def validate_on_plant(
+    problem: Problem, result: ScpResult, model: PlantModel, mode: str, substeps: int = 4
+) -> ValidationReport:
+    """Replay ``result.controls`` on the plant itself (the module's docstring) and check the figures
+    and tolerances of sim/validation.py."""
+    start = time.perf_counter()
+    traj = simulate_plant(model, mode, result.times, result.controls, problem.x0, substeps)
+    report = check(problem, result, traj, knot_tolerance(problem, result.states, result.controls))
+    report.wall_time = time.perf_counter() - start
+    return report

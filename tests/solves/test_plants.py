@@ -1,0 +1,39 @@
+"""Drake's shipped models planned through the generic plant path and validated on the plant itself."""
+
+import numpy as np
+import pytest
+
+from escp_drake import solve
+from escp_drake.robots.plant_problem import plant_problem
+from escp_drake.robots.plant_system import drake_model, load_plant
+from escp_drake.sim.plant_validation import validate_on_plant
+
+MODELS = {
+    "acrobot": "drake/examples/acrobot/Acrobot.urdf",
+    "cart-pole": "drake/examples/multibody/cart_pole/cart_pole.sdf",
+    "pendulum": "drake/examples/pendulum/Pendulum.urdf",
+}
+
+
+@pytest.mark.parametrize(
+    "name, mode, goal, bound",
+    [
+        ("pendulum", "torque", [1.2], 5.0),
+        ("cart-pole", "torque", [0.5, 0.5], 20.0),
+        ("acrobot", "kinematic", [1.0, -0.5], 2.0),
+    ],
+)
+def test_a_plant_from_a_model_file_is_planned_and_the_plant_agrees(name, mode, goal, bound):
+    model = load_plant(drake_model(MODELS[name]))
+    q0 = np.random.default_rng(0).uniform(-0.1, 0.1, model.embedding.num_positions)
+    problem = plant_problem(model, mode, q0, goal, 3.0, 40, bounds=bound, discretization="gauss2")
+    result = solve(problem)
+    assert result.converged, result.message
+    assert result.manifold_error < 1e-12 and result.dynamics_error < 1e-10
+    assert np.max(np.abs(result.controls)) <= bound + 1e-7
+    report = validate_on_plant(problem, result, model, mode)
+    assert report.passed, report.failures
+    # the plant itself, integrated at 1e-11, lands on the plan: the Gauss step's error, not the tolerance's
+    assert report.knot_deviation < 5e-3 and report.goal_error < 5e-3
+    q_end = model.embedding.positions(report.trajectory.knot_states[-1:, : model.embedding.position_dim])[0]
+    assert np.allclose(q_end, goal, atol=5e-3)
