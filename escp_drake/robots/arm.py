@@ -1,12 +1,12 @@
 """The paper's 7-DoF arm (Section V): kinematic joints on T^7 inside R^14, among obstacles.
 
 The robot is escp_drake/data/panda_spheres.sdf (Panda kinematics, joint and velocity limits, collision
-spheres), loaded by Drake's Parser into a MultibodyPlant with a SceneGraph together with a
-scene's boxes and spheres. Obstacle and self-collision avoidance (between non-adjacent links:
-links two apart do collide, e.g. the wrist folding back on the forearm) are signed-distance
-penalties; joint limits are linear penalties on the circles:
-q in [lo, hi] <=> cos(q - c) >= cos(L) with c = (lo + hi) / 2, L = (hi - lo) / 2, which in
-the embedding is the linear row cos(L) - (cos c, sin c) . (x_i, y_i) <= 0.
+spheres) with a scene's boxes and spheres, through the generic plant path (robots/plant_system.py):
+its embedding is T^7 in R^14, its system the torus's (systems/torus.py), its obstacle and
+self-collision rows the plant's signed distances (between non-adjacent links, which
+MultibodyPlant leaves unfiltered: links two apart do collide, e.g. the wrist folding back on the
+forearm), and its joint limits the circles' linear rows (robots/plant_problem.py). This module adds
+what is the paper's instance: sampled start and goal, the roadmap guess, the benchmark's seeds.
 """
 
 from __future__ import annotations
@@ -16,76 +16,61 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
-from .collision import CollisionModel, SignedDistancePenalty
-from ..model.manifolds import torus_angles, torus_embed
+from ..model.instance import InstanceDescription
+from ..model.manifolds import torus_embed
 from ..model.penalty import LinearPenalty
 from ..model.pointwise import linear_constraint, torus_rows
-from ..model.instance import InstanceDescription
 from ..model.problem import Problem
-from .scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
-from ..systems.torus import torus_kinematics
+from .collision import SignedDistancePenalty
+from .plant_embedding import circle_angle
+from .plant_problem import collision_penalty as plant_collision_penalty
+from .plant_problem import joint_limit_penalty as plant_joint_limit_penalty
+from .plant_system import PlantModel, kinematic_system, load_plant
 from .roadmap import lazy_prm, polyline_at
+from .scene import MODELS_DIR, Scene, add_scene_geometry, load_scene
 
 PANDA_SDF = MODELS_DIR / "panda_spheres.sdf"
 NUM_JOINTS = 7
-SELF_COLLISION_MIN_GAP = 2  # adjacent links (|i - j| = 1) are not checked against each other
 
 
 @dataclass
 class ArmModel:
-    """The arm and its scene in one Drake diagram, with limits read from the model file."""
+    """The arm and its scene in one Drake diagram (a :class:`PlantModel` from the generic plant path),
+    with limits read from the model file."""
 
-    collision: CollisionModel
+    plant_model: PlantModel
     scene: Scene
     lower: np.ndarray
     upper: np.ndarray
     velocity: np.ndarray
 
+    @property
+    def collision(self):
+        return self.plant_model.collision
+
     def add_to_plant(self, plant, scene_graph) -> None:
         """Load the arm and the scene into another (unfinalised) plant, e.g. a display diagram's."""
-        add_arm_and_scene(plant, self.scene)
+        from pydrake.multibody.parsing import Parser
+
+        Parser(plant).AddModels(str(PANDA_SDF))
+        add_scene_geometry(plant, self.scene)
 
     def after_finalize(self, plant, scene_graph) -> None:
-        filter_adjacent_links(plant, scene_graph)
+        """Nothing: MultibodyPlant filters the adjacent links' collisions itself."""
 
-    positions = staticmethod(torus_angles)
-
-
-def add_arm_and_scene(plant, scene: Scene) -> None:
-    from pydrake.multibody.parsing import Parser
-
-    Parser(plant).AddModels(str(PANDA_SDF))
-    add_scene_geometry(plant, scene)
-
-
-def filter_adjacent_links(plant, scene_graph) -> None:
-    from pydrake.geometry import CollisionFilterDeclaration, GeometrySet
-
-    links = [plant.GetBodyByName(f"panda_link{i}") for i in range(NUM_JOINTS + 1)]
-    manager = scene_graph.collision_filter_manager()
-    for i in range(len(links)):
-        for j in range(i + 1, min(i + SELF_COLLISION_MIN_GAP, len(links))):
-            manager.Apply(
-                CollisionFilterDeclaration().ExcludeBetween(
-                    GeometrySet(plant.GetCollisionGeometriesForBody(links[i])),
-                    GeometrySet(plant.GetCollisionGeometriesForBody(links[j])),
-                )
-            )
+    def positions(self, X: np.ndarray) -> np.ndarray:
+        return self.plant_model.embedding.positions(np.atleast_2d(X))
 
 
 def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
-    from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-    from pydrake.systems.framework import DiagramBuilder
-
+    """The Panda of panda_spheres.sdf among ``scene``'s obstacles, through :func:`load_plant`."""
     scene = load_scene(scene) if not isinstance(scene, Scene) else scene
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    add_arm_and_scene(plant, scene)
-    plant.Finalize()
-    filter_adjacent_links(plant, scene_graph)
-    diagram = builder.Build()
+    model = load_plant(str(PANDA_SDF), scene=scene)
+    if not model.embedding.is_torus or model.embedding.num_positions != NUM_JOINTS:
+        raise ValueError(f"{PANDA_SDF} is not a chain of {NUM_JOINTS} revolute joints")
+    plant = model.plant
     return ArmModel(
-        CollisionModel(diagram, plant, scene_graph),
+        model,
         scene,
         plant.GetPositionLowerLimits().copy(),
         plant.GetPositionUpperLimits().copy(),
@@ -94,31 +79,23 @@ def build_arm(scene: Union[str, Scene] = "table_shelves") -> ArmModel:
 
 
 def angles_jacobian(X: np.ndarray) -> np.ndarray:
-    """dq/dx of q_i = atan2(y_i, x_i) at each row of X, (K, 7, 14)."""
-    K = X.shape[0]
-    x, y = X[:, 0::2], X[:, 1::2]
-    r2 = x**2 + y**2
-    J = np.zeros((K, NUM_JOINTS, 2 * NUM_JOINTS))
+    """dq/dx of q_i = atan2(y_i, x_i) at each row of X, (K, 7, 14), from the plant embedding's circle rule."""
+    X = np.atleast_2d(X)
+    J = np.zeros((X.shape[0], NUM_JOINTS, 2 * NUM_JOINTS))
     i = np.arange(NUM_JOINTS)
-    J[:, i, 2 * i] = -y / r2
-    J[:, i, 2 * i + 1] = x / r2
+    _, J[:, i, 2 * i], J[:, i, 2 * i + 1] = circle_angle(X[:, 0::2], X[:, 1::2])
     return J
 
 
-def joint_limit_penalty(lower: np.ndarray, upper: np.ndarray) -> LinearPenalty:
-    c, L = 0.5 * (lower + upper), 0.5 * (upper - lower)
-    A = np.zeros((NUM_JOINTS, 2 * NUM_JOINTS))
-    i = np.arange(NUM_JOINTS)
-    A[i, 2 * i], A[i, 2 * i + 1] = -np.cos(c), -np.sin(c)
-    return LinearPenalty(A, -np.cos(L), name="joint limits")
+def joint_limit_penalty(arm: ArmModel) -> LinearPenalty:
+    """The arm's joint limits as rows on the circles (robots/plant_problem.py)."""
+    return plant_joint_limit_penalty(arm.plant_model, 2 * NUM_JOINTS)
 
 
 def collision_penalty(
     arm: ArmModel, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4
 ) -> SignedDistancePenalty:
-    return SignedDistancePenalty(
-        arm.collision, torus_angles, angles_jacobian, margin, cutoff, num_rows, "arm collisions"
-    )
+    return plant_collision_penalty(arm.plant_model, 2 * NUM_JOINTS, margin, cutoff, num_rows, "arm collisions")
 
 
 def sample_configuration(
@@ -246,7 +223,7 @@ def arm_problem(
         b = np.asarray(qf, dtype=float) if qf is not None else sample_configuration(arm, rng, clearance)
         if given or not require_collision or straight_line_collides(arm, a, b):
             break
-    system = torus_kinematics(NUM_JOINTS, arm.velocity, name="Panda arm T^7")
+    system = kinematic_system(arm.plant_model, name="Panda arm T^7")
     route = (
         joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7]))
         if initialization == "roadmap"
@@ -254,7 +231,7 @@ def arm_problem(
     )
     Q = polyline_at(route if route is not None else np.array([a, b]), np.linspace(0.0, 1.0, num_knots))
     guess = (torus_embed(Q), polyline_speeds(Q, horizon, discretization))
-    penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm.lower, arm.upper)]
+    penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm)]
     goal = linear_constraint(horizon, torus_rows(b, 2 * NUM_JOINTS), name="goal configuration")
     problem = Problem(
         system,

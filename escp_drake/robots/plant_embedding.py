@@ -48,7 +48,7 @@ class JointBlock:
     v_size: int
 
 
-def _circle_angle(c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def circle_angle(c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """atan2(s, c) and its gradient (d/dc, d/ds) = (-s, c) / (c^2 + s^2)."""
     r2 = c * c + s * s
     return np.arctan2(s, c), -s / r2, c / r2
@@ -110,6 +110,14 @@ class PlantEmbedding:
         self._quat = [b for b in blocks if b.kind == "quaternion_floating"]
         self._planar = [b for b in blocks if b.kind == "planar"]
 
+    @property
+    def is_torus(self) -> bool:
+        """Every joint revolute, in the order of the plant's positions: x is T^n's (cos q_1, sin q_1, ...)."""
+        return bool(self.blocks) and all(
+            b.kind == "revolute" and b.x_start == 2 * i and b.q_start == i and b.v_start == i
+            for i, b in enumerate(self.blocks)
+        )
+
     # -- positions --------------------------------------------------------------------------
     def embed(self, Q: np.ndarray) -> np.ndarray:
         """x(q) for each row of Q (K, nq) -> (K, N_q)."""
@@ -147,7 +155,7 @@ class PlantEmbedding:
         K = X.shape[0]
         D = np.zeros((K, self.num_positions, self.position_dim))
         if self._rev_x.size:
-            _, dc, ds = _circle_angle(X[:, self._rev_x], X[:, self._rev_x + 1])
+            _, dc, ds = circle_angle(X[:, self._rev_x], X[:, self._rev_x + 1])
             D[:, self._rev_q, self._rev_x] = dc
             D[:, self._rev_q, self._rev_x + 1] = ds
         D[:, self._pri_q, self._pri_x] = 1.0
@@ -156,7 +164,7 @@ class PlantEmbedding:
             D[:, b.q_start + i, b.x_start + i] = 1.0
         for b in self._planar:
             D[:, b.q_start, b.x_start] = D[:, b.q_start + 1, b.x_start + 1] = 1.0
-            _, dc, ds = _circle_angle(X[:, b.x_start + 2], X[:, b.x_start + 3])
+            _, dc, ds = circle_angle(X[:, b.x_start + 2], X[:, b.x_start + 3])
             D[:, b.q_start + 2, b.x_start + 2] = dc
             D[:, b.q_start + 2, b.x_start + 3] = ds
         return D

@@ -163,7 +163,12 @@ def has_collision_pairs(model: PlantModel) -> bool:
 
 
 def collision_penalty(
-    model: PlantModel, state_dim: int, margin: float = 0.02, cutoff: float = 0.12, num_rows: int = 4
+    model: PlantModel,
+    state_dim: int,
+    margin: float = 0.02,
+    cutoff: float = 0.12,
+    num_rows: int = 4,
+    name: str = "collisions",
 ) -> SignedDistancePenalty:
     """Signed distances of the plant's collision geometry (robots/collision.py), through q(x_q)."""
     emb = model.embedding
@@ -178,7 +183,7 @@ def collision_penalty(
         D[:, :, :Nq] = emb.positions_jacobian(X[:, :Nq])
         return D
 
-    return SignedDistancePenalty(model.collision, positions, positions_jacobian, margin, cutoff, num_rows, "collisions")
+    return SignedDistancePenalty(model.collision, positions, positions_jacobian, margin, cutoff, num_rows, name)
 
 
 def plant_problem(
@@ -229,6 +234,8 @@ def plant_problem(
     else:
         goal = joint_goal(model, goal_q, N, horizon, None, goal_rows)
     penalties = []
+    if collisions or (collisions is None and has_collision_pairs(model)):
+        penalties.append(collision_penalty(model, N, margin))
     limits = joint_limit_penalty(model, N)
     if limits is not None:
         penalties.append(limits)
@@ -238,8 +245,6 @@ def plant_problem(
             penalties.append(speeds)
     elif velocity_bounds is not None:
         raise ValueError("velocity_bounds: in kinematic mode the velocities are the controls; give them as bounds")
-    if collisions or (collisions is None and has_collision_pairs(model)):
-        penalties.append(collision_penalty(model, N, margin))
     return Problem(
         system,
         horizon,

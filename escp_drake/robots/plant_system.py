@@ -231,13 +231,21 @@ def _bounds(given, default_lower, default_upper, n: int, name: str):
     return lo, hi
 
 
-def kinematic_system(model: PlantModel, velocity_bounds=None) -> EmbeddedSystem:
+def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str] = None) -> EmbeddedSystem:
     """x = x_q, u = v, x' = G(x) v (the module's docstring). ``velocity_bounds``: a scalar b (|v_i| <= b)
-    or (lower, upper); by default the plant's velocity limits, which must then be finite."""
+    or (lower, upper); by default the plant's velocity limits, which must then be finite.
+
+    A chain of revolute joints with symmetric bounds is T^n, and gets the torus's system
+    (systems/torus.py) with its closed-form Gauss step."""
     emb, plant = model.embedding, model.plant
     N, nv = emb.position_dim, emb.num_velocities
     lo, hi = _bounds(velocity_bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv, "velocity")
     U = _box("velocity_bounds", lo, hi, velocity_names(model))
+    name = name or f"{_stem(model)} (kinematic)"
+    if emb.is_torus and np.array_equal(lo, -hi):
+        from ..systems.torus import torus_kinematics
+
+        return torus_kinematics(nv, hi, name=name)
 
     def dynamics(x, u):
         x2 = np.atleast_2d(x)
@@ -250,7 +258,7 @@ def kinematic_system(model: PlantModel, velocity_bounds=None) -> EmbeddedSystem:
         return emb.rate_jacobian(V), emb.rate_matrix(X)
 
     return EmbeddedSystem(
-        f"{_stem(model)} (kinematic)",
+        name,
         N,
         nv,
         dynamics,

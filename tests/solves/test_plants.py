@@ -37,3 +37,30 @@ def test_a_plant_from_a_model_file_is_planned_and_the_plant_agrees(name, mode, g
     assert report.knot_deviation < 5e-3 and report.goal_error < 5e-3
     q_end = model.embedding.positions(report.trajectory.knot_states[-1:, : model.embedding.position_dim])[0]
     assert np.allclose(q_end, goal, atol=5e-3)
+
+
+def test_the_arm_through_the_generic_plant_path_gives_arm_pys_answers():
+    """panda_spheres.sdf loaded and posed by the generic builder alone, against arm_problem's instance."""
+    from escp_drake.robots.arm import PANDA_SDF, arm_problem
+
+    reference, arm = arm_problem(seed=3)
+    model = load_plant(str(PANDA_SDF), scene=arm.scene)
+    a, b = reference.instance.start, reference.instance.goal
+    generic = plant_problem(
+        model,
+        "kinematic",
+        a,
+        b,
+        reference.horizon,
+        reference.num_knots,
+        initial_guess=reference.initial_guess,
+        goal_rows="tangent",
+        discretization=reference.discretization,
+    )
+    assert generic.system.state_dim == 14 and [type(p).__name__ for p in generic.penalties] == [
+        type(p).__name__ for p in reference.penalties
+    ]
+    r_ref, r_gen = solve(reference), solve(generic)
+    assert r_ref.converged and r_gen.converged
+    assert r_gen.iterations == r_ref.iterations and r_gen.finished_by == r_ref.finished_by
+    assert abs(r_gen.cost - r_ref.cost) <= 1e-8 * r_ref.cost
