@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 SCENE_DEMOS = ("manipulator", "spacecraft", "unicycle")
+PLANT_DEMOS = ("acrobot", "cart-pole", "pendulum")  # Drake's shipped models (robots/drake_models.py)
 SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", "gauss2": "two-stage Gauss step"}
 
 
@@ -26,6 +27,10 @@ def _build(example: str, seed: int, scene: str | None):
         from .systems.unicycle import unicycle_scene_problem
 
         return unicycle_scene_problem(scene=scene or "unicycle_field", seed=seed)
+    if example in PLANT_DEMOS:
+        from .robots.drake_models import example_problem
+
+        return example_problem(example, seed=seed)
     from .examples import EXAMPLES
 
     return EXAMPLES[example](seed=seed), None
@@ -61,15 +66,15 @@ def _demo(args: argparse.Namespace) -> int:
     from .scp.parameters import ConvexSolverParameters, ScpParameters
     from .examples import EXAMPLES
 
-    names = list(SCENE_DEMOS) + sorted(EXAMPLES)
+    names = list(SCENE_DEMOS) + list(PLANT_DEMOS) + sorted(EXAMPLES)
     if args.example not in names:
         print(f"unknown example {args.example!r}; choose one of {names}", file=sys.stderr)
         return 2
     if args.scene is not None and args.example not in SCENE_DEMOS:
         print(f"--scene applies to {SCENE_DEMOS} only", file=sys.stderr)
         return 2
-    if (args.meshcat or args.html) and args.example not in SCENE_DEMOS:
-        print(f"--meshcat and --html apply to {SCENE_DEMOS} only", file=sys.stderr)
+    if (args.meshcat or args.html) and args.example not in SCENE_DEMOS + PLANT_DEMOS:
+        print(f"--meshcat and --html apply to {SCENE_DEMOS + PLANT_DEMOS} only", file=sys.stderr)
         return 2
     # the output paths are checked before any work, so that a solve is never lost to them
     for option, path, is_dir in (("--html", args.html, False), ("--plots", args.plots, True)):
@@ -96,18 +101,30 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     result = solve(problem, params)
-    scene = f", scene {robot.scene.name}" if robot is not None else ""
+    return _report(
+        args, args.example, problem, result, robot, t_build, "torque" if args.example in PLANT_DEMOS else None
+    )
+
+
+def _report(args, label: str, problem, result, robot, t_build: float, plant_mode) -> int:
+    """Print the solve's summary and its validation (on the plant itself for a plant model, in
+    ``plant_mode``), and write or serve what was asked; 0 when it converged and validated."""
+    from .robots.collision import SignedDistancePenalty
+
+    scene = f", scene {robot.scene.name}" if getattr(robot, "scene", None) is not None else ""
     print(
-        f"example           {args.example} ({problem.system.name}, N = {problem.system.state_dim}, "
+        f"example           {label} ({problem.system.name}, N = {problem.system.state_dim}, "
         f"m = {problem.system.control_dim}, {problem.num_knots} knots, T = {problem.horizon:g} s, "
         f"{SCHEME_NAMES.get(problem.discretization, problem.discretization)}{scene}, seed {args.seed})"
     )
     print(result.summary())
-    if robot is not None:
-        collisions = problem.penalties[0]
+    distances = [p for p in problem.penalties if isinstance(p, SignedDistancePenalty)]
+    if distances:
         print(
-            f"min signed dist   {collisions.min_distance(result.states):.4f} m at the knots "
-            f"(initial guess: {collisions.min_distance(problem.initial_guess[0]):.4f} m)"
+            f"min signed dist   {distances[0].min_distance(result.states):.4f} m at the knots "
+            f"(initial guess: {distances[0].min_distance(problem.initial_guess[0]):.4f} m)"
+            if problem.initial_guess is not None
+            else f"min signed dist   {distances[0].min_distance(result.states):.4f} m at the knots"
         )
     print(f"solve time        {result.wall_time:.3f} s (building the problem: {t_build:.3f} s)")
 
@@ -115,7 +132,14 @@ def _demo(args: argparse.Namespace) -> int:
     if args.meshcat or args.html:
         from .sim.visualization import animate_in_meshcat
 
-        meshcat, report = animate_in_meshcat(problem, result, robot)
+        meshcat, display_report = animate_in_meshcat(problem, result, robot)
+    if plant_mode is not None:
+        from .sim.plant_validation import validate_on_plant
+
+        report = validate_on_plant(problem, result, robot, plant_mode)
+        print("on the plant itself (its own dynamics, not the embedded equations):")
+    elif meshcat is not None:
+        report = display_report
     else:
         from .sim.validation import validate
 
@@ -124,7 +148,7 @@ def _demo(args: argparse.Namespace) -> int:
     if args.plots:
         from .sim.visualization import write_plots
 
-        for path in write_plots(result, args.plots, name=args.example):
+        for path in write_plots(result, args.plots, name=label):
             print(f"wrote             {path}")
     if args.html:
         from .sim.visualization import write_static_html
@@ -138,6 +162,73 @@ def _demo(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
     return 0 if result.converged and report.passed else 1
+
+
+def _floats(text: str | None, name: str):
+    if text is None:
+        return None
+    try:
+        return np.array([float(v) for v in text.replace(",", " ").split()])
+    except ValueError:
+        raise ValueError(f"{name} must be numbers separated by commas or spaces, got {text!r}") from None
+
+
+def _plan(args: argparse.Namespace) -> int:
+    """``escp-drake plan MODEL``: any model file, planned from --start-q to --goal-q."""
+    from . import solve
+    from .robots.plant_problem import plant_problem
+    from .robots.plant_system import load_plant
+
+    for option, path, is_dir in (("--html", args.html, False), ("--plots", args.plots, True)):
+        why = _unwritable(path, is_dir) if path else ""
+        if why:
+            print(f"error: {option} {path!r}: {why}", file=sys.stderr)
+            return 2
+    try:
+        packages = {}
+        for item in args.package_path or []:
+            name, sep, folder = item.partition("=")
+            if not sep or not name or not folder:
+                raise ValueError(f"--package-path must be NAME=DIR, got {item!r}")
+            packages[name] = folder
+        t0 = time.perf_counter()
+        model = load_plant(args.model, packages, scene=args.scene, weld_base=args.weld_base)
+        nq = model.embedding.num_positions
+        start = _floats(args.start_q, "--start-q")
+        goal = _floats(args.goal_q, "--goal-q")
+        if goal is None:
+            raise ValueError(f"--goal-q is needed: {nq} positions of the plant ({', '.join(_position_names(model))})")
+        start = model.plant.GetDefaultPositions() if start is None else start
+        for option, q in (("--start-q", start), ("--goal-q", goal)):
+            if q.shape != (nq,):
+                raise ValueError(f"{option} has {q.size} values; the plant has {nq} positions")
+        bounds = args.bounds
+        problem = plant_problem(
+            model,
+            args.mode,
+            start,
+            goal,
+            args.horizon,
+            args.knots,
+            bounds=bounds,
+            discretization=args.discretization,
+        )
+        t_build = time.perf_counter() - t0
+    except (ValueError, RuntimeError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    from . import GustoParameters
+
+    result = solve(problem, GustoParameters(verbose=args.verbose))
+    args.seed = 0
+    return _report(args, args.model, problem, result, model, t_build, args.mode)
+
+
+def _position_names(model) -> list[str]:
+    names = []
+    for b in model.embedding.blocks:
+        names += [b.name] if b.q_size == 1 else [f"{b.name}[{i}]" for i in range(b.q_size)]
+    return names
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -238,7 +329,8 @@ def main(argv: list[str] | None = None) -> int:
         "example",
         nargs="?",
         default="manipulator",
-        help="manipulator (default), spacecraft, unicycle, torus, attitude or double-integrator",
+        help="manipulator (default), spacecraft, unicycle, acrobot, cart-pole, pendulum (swing-ups of Drake's "
+        "models), torus, attitude or double-integrator",
     )
     demo.add_argument("--seed", type=int, default=1, help="instance seed (default 1)")
     demo.add_argument("--scene", default=None, help="scene name in escp_drake/data/scenes or path to a scene JSON file")
@@ -259,6 +351,24 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--meshcat", action="store_true", help="show the animation in Meshcat and serve until Ctrl-C")
     demo.add_argument("--html", metavar="PATH", help="write the animation as one self-contained HTML page")
     demo.add_argument("--plots", metavar="DIR", help="write convergence.png and trajectory.png")
+    plan = sub.add_parser("plan", help="plan for any model file (URDF, SDFormat, MJCF, .dmd.yaml) in joint space")
+    plan.add_argument("model", help="the model file")
+    plan.add_argument("--package-path", action="append", metavar="NAME=DIR", help="a package:// folder (repeatable)")
+    plan.add_argument("--scene", default=None, help="an escp_drake scene (name or JSON path) of obstacles to add")
+    plan.add_argument("--weld-base", default=None, metavar="BODY", help="weld this body to the world")
+    plan.add_argument("--mode", choices=["kinematic", "torque"], default="kinematic")
+    plan.add_argument("--start-q", default=None, help="the plant's positions at t = 0 (default: its default positions)")
+    plan.add_argument("--goal-q", default=None, help="the plant's positions at t = T")
+    plan.add_argument("--horizon", type=float, default=5.0, help="T in seconds")
+    plan.add_argument("--knots", type=int, default=50)
+    plan.add_argument(
+        "--bounds", type=float, default=None, help="|v| (kinematic) or |effort| (torque) bound; default the model's"
+    )
+    plan.add_argument("--discretization", choices=["midpoint", "trapezoidal", "gauss2"], default="gauss2")
+    plan.add_argument("--verbose", "-v", action="store_true")
+    plan.add_argument("--meshcat", action="store_true")
+    plan.add_argument("--html", metavar="PATH")
+    plan.add_argument("--plots", metavar="DIR")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
     bench.add_argument("robot", choices=["manipulator", "spacecraft", "unicycle"])
     bench.add_argument("--trials", type=int, default=50)
@@ -291,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         return _demo(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "plan":
+        return _plan(args)
     return 2
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -52,6 +52,7 @@ class PlantModel:
     embedding: PlantEmbedding = field(init=False)
     collision: CollisionModel = field(init=False)
     source: str = "plant"
+    loader: Optional[Callable] = None  # adds the same model (and scene) to another plant: add_to_plant
     _dynamics: Optional["PlantDynamics"] = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -73,7 +74,16 @@ class PlantModel:
         return self.embedding.positions(np.atleast_2d(X)[:, : self.embedding.position_dim])
 
     def add_to_plant(self, plant, scene_graph) -> None:
-        raise NotImplementedError("a PlantModel is drawn from its own diagram")
+        """Load the same model and scene into another (unfinalised) plant: a display or validation diagram's."""
+        if self.loader is None:
+            raise ValueError(
+                "this PlantModel was made from a user's plant, which cannot be copied into another diagram; "
+                "load it with load_plant to draw it"
+            )
+        self.loader(plant)
+
+    def after_finalize(self, plant, scene_graph) -> None:
+        """Nothing: the plant's own collision filters apply."""
 
 
 def load_plant(
@@ -102,29 +112,37 @@ def load_plant(
     for name, folder in (package_paths or {}).items():
         if not os.path.isdir(folder):
             raise ValueError(f"package path {name}={folder!r} is not a folder")
+    model = str(model)
+    if scene is not None:
+        from .scene import Scene, load_scene
+
+        scene = scene if isinstance(scene, Scene) else load_scene(scene)
+
+    def loader(plant) -> None:
+        parser = Parser(plant)
+        for name, folder in (package_paths or {}).items():
+            parser.package_map().Add(name, os.path.abspath(folder))
+        try:
+            if model.endswith((".dmd.yaml", ".dmd.yml")):
+                ProcessModelDirectives(LoadModelDirectives(model), plant, parser)
+            else:
+                parser.AddModels(model)
+        except RuntimeError as exc:
+            raise ValueError(f"model {model!r}: Drake's parser refused it: {exc}") from None
+        if weld_base is not None:
+            if not plant.HasBodyNamed(weld_base):
+                raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")
+            plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld_base).body_frame())
+        if scene is not None:
+            from .scene import add_scene_geometry
+
+            add_scene_geometry(plant, scene)
+
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-    parser = Parser(plant)
-    for name, folder in (package_paths or {}).items():
-        parser.package_map().Add(name, os.path.abspath(folder))
-    model = str(model)
-    try:
-        if model.endswith((".dmd.yaml", ".dmd.yml")):
-            ProcessModelDirectives(LoadModelDirectives(model), plant, parser)
-        else:
-            parser.AddModels(model)
-    except RuntimeError as exc:
-        raise ValueError(f"model {model!r}: Drake's parser refused it: {exc}") from None
-    if weld_base is not None:
-        if not plant.HasBodyNamed(weld_base):
-            raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")
-        plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld_base).body_frame())
-    if scene is not None:
-        from .scene import Scene, add_scene_geometry, load_scene
-
-        add_scene_geometry(plant, scene if isinstance(scene, Scene) else load_scene(scene))
+    loader(plant)
     plant.Finalize()
-    return PlantModel(builder.Build(), plant, scene_graph, source=model)
+    return PlantModel(builder.Build(), plant, scene_graph, source=model, loader=loader)
 
 
 class PlantDynamics:
@@ -133,8 +151,8 @@ class PlantDynamics:
 
     tau are the force elements' generalized forces (gravity, springs, joint damping), C(q, v) v the
     bias term; contact is not in it (obstacles are penalised rows), so the plant's SceneGraph query
-    port is never needed. The Jacobians use the AutoDiffXd plant seeded in (q, v):
-    da/dz = M^-1 (d rhs/dz - (dM/dz) a), and da/du = M^-1 B.
+    port is never needed. The Jacobians in (q, v) come from the AutoDiffXd plant's inverse
+    dynamics (``_gradients``), and da/du = M^-1 B.
     """
 
     def __init__(self, plant):
@@ -165,19 +183,24 @@ class PlantDynamics:
         return out
 
     def _gradients(self, q, v, u):
-        """(a, da/dq, da/dv, M) at one state, from the AutoDiffXd plant seeded in (q, v)."""
-        from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
+        """(a, da/dq, da/dv, M) at one state. a from the double plant; its derivatives from the
+        inverse dynamics ID(q, v, a) = M a + C v - tau, differentiated by the AutoDiffXd plant at
+        the fixed a: ID(q, v, a(q, v)) = B u gives da/dz = -M^-1 dID/dz (one recursive pass in
+        autodiff instead of the mass matrix's and the bias term's)."""
+        from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
-        ad, ctx, nq, nv = self.ad_plant, self.ad_context, self.nq, self.nv
+        plant, ctx, nq = self.plant, self.context, self.nq
+        plant.SetPositions(ctx, q)
+        plant.SetVelocities(ctx, v)
+        M = plant.CalcMassMatrix(ctx)
+        a = np.linalg.solve(M, self._rhs(plant, ctx, self.forces, u))
+        ad, actx = self.ad_plant, self.ad_context
         z = InitializeAutoDiff(np.concatenate([q, v]))[:, 0]
-        ad.SetPositions(ctx, z[:nq])
-        ad.SetVelocities(ctx, z[nq:])
-        M_ad = ad.CalcMassMatrix(ctx)
-        rhs_ad = self._rhs(ad, ctx, self.ad_forces, u)
-        M = ExtractValue(M_ad).reshape(nv, nv)
-        a = np.linalg.solve(M, ExtractValue(rhs_ad)[:, 0])
-        dM = ExtractGradient(M_ad.reshape(-1)).reshape(nv, nv, nq + nv)
-        da = np.linalg.solve(M, ExtractGradient(rhs_ad) - np.einsum("ijz,j->iz", dM, a))
+        ad.SetPositions(actx, z[:nq])
+        ad.SetVelocities(actx, z[nq:])
+        ad.CalcForceElementsContribution(actx, self.ad_forces)
+        known = InitializeAutoDiff(a, np.zeros((a.size, z.size)))[:, 0]
+        da = -np.linalg.solve(M, ExtractGradient(ad.CalcInverseDynamics(actx, known, self.ad_forces)))
         return a, da[:, :nq], da[:, nq:], M
 
     def jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):

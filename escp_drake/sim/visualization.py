@@ -13,9 +13,9 @@ from ..scp.result import ScpResult
 def scene_camera(scene, robot_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A camera pose (position, target) that frames the scene's geometry and the robot's path."""
     pts = [np.asarray(robot_points, dtype=float).reshape(-1, 3)]
-    for lo, hi in scene.boxes:
+    for lo, hi in scene.boxes if scene is not None else ():
         pts.append(np.vstack([lo, hi]))
-    for c, r in scene.spheres:
+    for c, r in scene.spheres if scene is not None else ():
         pts.append(np.vstack([c - r, c + r]))
     allp = np.vstack(pts)
     # frame the robot's path with its surroundings, not the whole (possibly huge) station
@@ -30,10 +30,28 @@ def scene_camera(scene, robot_points: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def robot_points(robot, states: np.ndarray) -> np.ndarray:
-    """Points the camera must see: for the arm, its base and reach; for the flyer, its path."""
+    """Points the camera must see: for a plant model, its bodies along the path; for the arm, its
+    base and reach; for the flyer, its path."""
+    from ..robots.plant_system import PlantModel
+
+    if isinstance(robot, PlantModel):
+        return plant_body_points(robot, states)
     if states.shape[1] == 13:
         return states[:, 0:3]
     return np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.1], [0.8, 0.0, 0.6], [-0.4, 0.0, 0.6]])
+
+
+def plant_body_points(model, states: np.ndarray) -> np.ndarray:
+    """The origins of the plant's bodies at every knot (K * bodies, 3)."""
+    from pydrake.multibody.tree import BodyIndex
+
+    plant, ctx = model.plant, model.collision.plant_context
+    bodies = [plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies())]
+    pts = []
+    for q in model.positions(states):
+        plant.SetPositions(ctx, q)
+        pts.extend(plant.EvalBodyPoseInWorld(ctx, b).translation() for b in bodies)
+    return np.array(pts)
 
 
 def animate_in_meshcat(problem, result: ScpResult, robot, meshcat=None, substeps: int = 4):
@@ -46,7 +64,7 @@ def animate_in_meshcat(problem, result: ScpResult, robot, meshcat=None, substeps
     from .validation import validate
 
     meshcat = meshcat if meshcat is not None else Meshcat()
-    camera, target = scene_camera(robot.scene, robot_points(robot, result.states))
+    camera, target = scene_camera(getattr(robot, "scene", None), robot_points(robot, result.states))
     meshcat.SetCameraPose(camera, target)
     report = validate(problem, result, robot, substeps=substeps, meshcat=meshcat, record=True)
     return meshcat, report

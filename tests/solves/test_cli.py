@@ -1,5 +1,7 @@
 """The command line: demos print their summary and exit 0 on convergence; bad names exit 2."""
 
+import pytest
+
 from escp_drake.cli import main
 
 
@@ -28,3 +30,24 @@ def test_unknown_names_exit_2(capsys):
     assert main(["demo", "submarine"]) == 2
     assert main(["demo", "manipulator", "--scene", "nowhere"]) == 2
     assert "not a known scene name" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_plan_takes_any_model_file_and_the_plant_validates_it(capsys, tmp_path):
+    from escp_drake.robots.plant_system import drake_model
+
+    pendulum = drake_model("drake/examples/pendulum/Pendulum.urdf")
+    args = ["plan", pendulum, "--mode", "torque", "--goal-q", "1.2", "--horizon", "3", "--knots", "40"]
+    assert main(args + ["--bounds", "5", "--html", str(tmp_path / "p.html")]) == 0
+    out = capsys.readouterr().out
+    assert "status            converged" in out and "on the plant itself" in out and "validation        passed" in out
+    assert (tmp_path / "p.html").stat().st_size > 10_000
+    # bad input names the option before any work
+    assert main(args[:-4] + ["--goal-q", "1.2,0.3", "--bounds", "5"]) == 2
+    assert "--goal-q has 2 values; the plant has 1 positions" in capsys.readouterr().err
+    assert main(["plan", pendulum, "--mode", "torque", "--goal-q", "1.2"]) == 2
+    assert "effort_bounds[0] (tau)" in capsys.readouterr().err  # the file's effort limit is infinite
+    assert main(["plan", str(tmp_path / "none.urdf"), "--goal-q", "0"]) == 2
+    assert "is not a file" in capsys.readouterr().err
+    assert main(["plan", pendulum, "--goal-q", "0", "--package-path", "x"]) == 2
+    assert "--package-path must be NAME=DIR" in capsys.readouterr().err

@@ -39,6 +39,7 @@ def test_a_plant_from_a_model_file_is_planned_and_the_plant_agrees(name, mode, g
     assert np.allclose(q_end, goal, atol=5e-3)
 
 
+@pytest.mark.slow
 def test_the_arm_through_the_generic_plant_path_gives_arm_pys_answers():
     """panda_spheres.sdf loaded and posed by the generic builder alone, against arm_problem's instance."""
     from escp_drake.robots.arm import PANDA_SDF, arm_problem
