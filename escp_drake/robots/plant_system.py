@@ -128,7 +128,14 @@ def load_plant(
             else:
                 parser.AddModels(model)
         except RuntimeError as exc:
-            raise ValueError(f"model {model!r}: Drake's parser refused it: {exc}") from None
+            how = (
+                "; Drake 1.51 takes collision meshes as OBJ, VTK or glTF: convert the STL files with "
+                "escp_drake.robots.meshes.convert_stl_meshes(model), which writes a copy of the model "
+                "pointing at OBJ files"
+                if ".stl" in str(exc).lower()
+                else ""
+            )
+            raise ValueError(f"model {model!r}: Drake's parser refused it: {exc}{how}") from None
         if weld_base is not None:
             if not plant.HasBodyNamed(weld_base):
                 raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")

@@ -206,3 +206,61 @@ def test_bad_models_and_bounds_are_refused_by_name(models, tmp_path):
         kinematic_system(models["acrobot"])
     with pytest.raises(ValueError, match="package path"):
         load_plant(drake_model(ACROBOT), package_paths={"x": str(tmp_path / "none")})
+
+
+def _tetrahedron_model(folder):
+    import struct
+
+    V = [(0, 0, 0), (0.1, 0, 0), (0, 0.1, 0), (0, 0, 0.1)]
+    faces = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+    with open(folder / "tet.stl", "wb") as f:
+        f.write(b"\0" * 80 + struct.pack("<I", len(faces)))
+        for tri in faces:
+            f.write(struct.pack("<3f", 0, 0, 0))
+            for i in tri:
+                f.write(struct.pack("<3f", *V[i]))
+            f.write(b"\0\0")
+    (folder / "tet.sdf").write_text(
+        """<?xml version="1.0"?><sdf version="1.7"><model name="m"><link name="l">
+<inertial><mass>1</mass><inertia><ixx>0.01</ixx><iyy>0.01</iyy><izz>0.01</izz></inertia></inertial>
+<collision name="c"><geometry><mesh><uri>tet.stl</uri></mesh></geometry></collision></link>
+<joint name="j" type="revolute"><parent>world</parent><child>l</child><axis><xyz>0 0 1</xyz></axis></joint>
+</model></sdf>"""
+    )
+    return folder / "tet.sdf"
+
+
+def test_an_stl_collision_mesh_is_refused_with_the_way_to_convert_it_and_converts(tmp_path):
+    from escp_drake.robots.meshes import convert_stl_meshes
+    from escp_drake.robots.scene import Scene
+
+    model_file = _tetrahedron_model(tmp_path)
+    with pytest.raises(ValueError, match=r"unsupported extension '\.stl'.*convert_stl_meshes"):
+        load_plant(str(model_file))
+    converted = convert_stl_meshes(model_file)
+    assert (tmp_path / "tet.obj").read_text().count("\nv ") + 1 >= 4
+    ball = Scene.from_dict({"obstacle_spheres": [{"center": [0.3, 0.0, 0.0], "radius": 0.1}]})
+    model = load_plant(str(converted), scene=ball)
+    # the hull's nearest point to the ball is the vertex (0.1, 0, 0): 0.2 - 0.1 away; turned by
+    # pi / 2 about z, the nearest is the vertex (0, 0.1, 0) -> (-0.1, 0, 0): farther
+    assert model.collision.min_distance(np.array([0.0])) == pytest.approx(0.1, abs=1e-6)
+    assert model.collision.min_distance(np.array([np.pi / 2])) > 0.1 + 1e-3
+
+
+def test_a_directives_file_with_package_paths_loads(tmp_path):
+    pkg = tmp_path / "mypkg"
+    pkg.mkdir()
+    (pkg / "package.xml").write_text('<?xml version="1.0"?><package format="2"><name>mypkg</name></package>')
+    (pkg / "rail.sdf").write_text(RAIL)
+    (tmp_path / "scene.dmd.yaml").write_text(
+        "directives:\n"
+        "- add_model:\n"
+        "    name: rail\n"
+        "    file: package://mypkg/rail.sdf\n"
+        "- add_model:\n"
+        "    name: pendulum\n"
+        "    file: package://drake/examples/pendulum/Pendulum.urdf\n"
+    )
+    model = load_plant(str(tmp_path / "scene.dmd.yaml"), package_paths={"mypkg": str(pkg)})
+    kinds = sorted(b.kind for b in model.embedding.blocks)
+    assert kinds == ["prismatic", "revolute", "revolute"] and model.embedding.position_dim == 5
