@@ -73,3 +73,11 @@ def test_readme_parameters_example_runs_gusto_alone():
     assert with_newton.finished_by == "newton" and alone.finished_by == "scp"
     assert alone.finishes == [] and alone.iterations <= 30
     assert alone.converged and abs(alone.cost - with_newton.cost) <= 1e-6 * with_newton.cost
+
+
+def test_readme_plant_example_validates_on_the_plant(capsys):
+    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+    block = next(b for b in blocks if "load_plant" in b)
+    scope: dict = {}
+    exec(compile(block, "README.md", "exec"), scope)
+    assert scope["result"].converged and "validation        passed" in capsys.readouterr().out
