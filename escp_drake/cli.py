@@ -148,7 +148,7 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
     if args.plots:
         from .sim.visualization import write_plots
 
-        for path in write_plots(result, args.plots, name=label):
+        for path in write_plots(result, args.plots, name=label, system=problem.system):
             print(f"wrote             {path}")
     if args.html:
         from .sim.visualization import write_static_html

@@ -11,7 +11,7 @@ and never imposes E(x) = 0: hard dynamics keep the iterates on M (Remark 1).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -65,6 +65,9 @@ class EmbeddedSystem:
         gauss2_residual_hessian: with ``gauss2_residual``, the second derivatives of c_k' r_k over
             (x_k, x_{k+1}, u_k), (x_k, x_{k+1}, u_k, h_k, c (K, N)) -> (K, 2N + m, 2N + m), for the
             KKT Newton finish.
+        state_names, control_names: optional labels of each coordinate, for plots and messages.
+        state_groups: optional {group name: coordinate indices} (positions, velocities, attitude,
+            rates), each drawn in a panel of its own.
     """
 
     name: str
@@ -79,6 +82,9 @@ class EmbeddedSystem:
     batch_weighted_hessian: Optional[BatchWeightedHessianFn] = None
     gauss2_residual: Optional[Gauss2ResidualFn] = None
     gauss2_residual_hessian: Optional[Gauss2ResidualHessianFn] = None
+    state_names: Optional[Sequence[str]] = None
+    control_names: Optional[Sequence[str]] = None
+    state_groups: Optional[dict] = None
 
     def __post_init__(self) -> None:
         for field_name in ("state_dim", "control_dim"):
@@ -97,6 +103,22 @@ class EmbeddedSystem:
             raise ValueError(
                 f"system.control_set.dim = {self.control_set.dim} does not match control_dim = {self.control_dim}"
             )
+        for field_name, size in (("state_names", self.state_dim), ("control_names", self.control_dim)):
+            names = getattr(self, field_name)
+            if names is not None and len(names) != size:
+                raise ValueError(f"system.{field_name} has {len(names)} names for {size} coordinates")
+        for group, idx in (self.state_groups or {}).items():
+            if any(not 0 <= int(i) < self.state_dim for i in idx):
+                raise ValueError(f"system.state_groups[{group!r}] = {list(idx)} is outside 0..{self.state_dim - 1}")
+
+    def labels(self) -> tuple[list[str], list[str], dict]:
+        """(state names, control names, state groups), with x0.., u0.. and one group where not given."""
+        states = list(self.state_names) if self.state_names is not None else [f"x{i}" for i in range(self.state_dim)]
+        controls = (
+            list(self.control_names) if self.control_names is not None else [f"u{i}" for i in range(self.control_dim)]
+        )
+        groups = dict(self.state_groups) if self.state_groups else {"embedded state": list(range(self.state_dim))}
+        return states, controls, groups
 
     # -- evaluation over knots -------------------------------------------------------------
     def f(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:

@@ -272,10 +272,17 @@ def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str
     lo, hi = _bounds(velocity_bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv, "velocity")
     U = _box("velocity_bounds", lo, hi, velocity_names(model))
     name = name or f"{_stem(model)} (kinematic)"
+    labels = dict(
+        state_names=emb.coordinate_names(),
+        control_names=velocity_names(model),
+        state_groups=position_groups(model),
+    )
     if emb.is_torus and np.array_equal(lo, -hi):
+        from dataclasses import replace
+
         from ..systems.torus import torus_kinematics
 
-        return torus_kinematics(nv, hi, name=name)
+        return replace(torus_kinematics(nv, hi, name=name), **labels)
 
     def dynamics(x, u):
         x2 = np.atleast_2d(x)
@@ -297,6 +304,7 @@ def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=emb.rate_matrix,
+        **labels,
     )
 
 
@@ -354,6 +362,9 @@ def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,
+        state_names=state_names(model, "torque"),
+        control_names=actuator_names(model),
+        state_groups={**position_groups(model), "velocities": list(range(Nq, N))},
     )
 
 
@@ -425,6 +436,23 @@ def velocity_names(model: PlantModel) -> list[str]:
 
 def actuator_names(model: PlantModel) -> list[str]:
     return [_actuator(model.plant, i).name() for i in range(model.plant.num_actuators())]
+
+
+def position_groups(model: PlantModel) -> dict:
+    """{"joint positions": the circles' and sliders' coordinates, "attitude": quaternions, "position":
+    floating and planar translations} over the embedded positions; empty groups left out."""
+    groups: dict = {"joint positions": [], "attitude": [], "position": []}
+    for b in model.embedding.blocks:
+        idx = list(range(b.x_start, b.x_start + b.x_size))
+        if b.kind == "quaternion_floating":
+            groups["attitude"] += idx[:4]
+            groups["position"] += idx[4:]
+        elif b.kind == "planar":
+            groups["position"] += idx[:2]
+            groups["attitude"] += idx[2:]
+        else:
+            groups["joint positions"] += idx
+    return {k: v for k, v in groups.items() if v}
 
 
 def state_names(model: PlantModel, mode: str) -> list[str]:

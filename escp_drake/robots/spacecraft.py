@@ -90,6 +90,9 @@ def free_flyer(
         batch_jacobian=batch_jacobian,
         batch_input_matrix=constant_input_matrix(batch_jacobian, 13, 6),
         batch_weighted_hessian=batch_weighted_hessian,
+        state_names=["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz"],
+        control_names=["Fx", "Fy", "Fz", "Mx", "My", "Mz"],
+        state_groups={"position": [0, 1, 2], "velocity": [3, 4, 5], "attitude": [6, 7, 8, 9], "rates": [10, 11, 12]},
     )
 
 

@@ -78,9 +78,10 @@ def write_static_html(meshcat, path: os.PathLike) -> Path:
     return path
 
 
-def write_plots(result: ScpResult, directory: os.PathLike, name: str = "solution") -> list[Path]:
+def write_plots(result: ScpResult, directory: os.PathLike, name: str = "solution", system=None) -> list[Path]:
     """convergence.png (cost, Delta, omega, manifold error per iteration) and trajectory.png
-    (controls and states over time)."""
+    (controls with their bounds, and the states in the system's groups, named as the system names
+    them: ``EmbeddedSystem.labels``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -116,21 +117,29 @@ def write_plots(result: ScpResult, directory: os.PathLike, name: str = "solution
     fig.savefig(conv, dpi=110)
     plt.close(fig)
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-    t = result.times
-    U = result.controls
+    states, controls, groups = system.labels() if system is not None else (None, None, None)
+    X, U, t = result.states, result.controls, result.times
+    states = states or [f"x{j}" for j in range(X.shape[1])]
+    controls = controls or [f"u{j}" for j in range(U.shape[1])]
+    groups = groups or {"embedded state": list(range(X.shape[1]))}
+    fig, axes = plt.subplots(1 + len(groups), 1, figsize=(10, 3.2 * (1 + len(groups))), sharex=True)
+    a1 = axes[0]
     for j in range(U.shape[1]):
-        a1.step(t[:-1], U[:, j], where="post", lw=1.2, label=f"u{j}")
-    a1.set_ylabel("controls (held over each interval)")
-    a1.legend(ncol=min(U.shape[1], 7), fontsize=8)
+        line = a1.step(t[:-1], U[:, j], where="post", lw=1.2, label=controls[j])[0]
+        if system is not None:  # the box's finite bounds, dashed in the control's colour
+            for bound in (system.control_set.lower[j], system.control_set.upper[j]):
+                if np.isfinite(bound):
+                    a1.axhline(bound, ls="--", lw=0.8, color=line.get_color(), alpha=0.6)
+    a1.set_ylabel("controls (held)")
+    a1.legend(ncol=min(U.shape[1], 7), fontsize=7)
     a1.grid(alpha=0.3)
-    X = result.states
-    for j in range(X.shape[1]):
-        a2.plot(t, X[:, j], lw=1, label=f"x{j}")
-    a2.set_ylabel("embedded state")
-    a2.set_xlabel("time (s)")
-    a2.legend(ncol=7, fontsize=7)
-    a2.grid(alpha=0.3)
+    for ax, (group, idx) in zip(axes[1:], groups.items()):
+        for j in idx:
+            ax.plot(t, X[:, j], lw=1, label=states[j])
+        ax.set_ylabel(group)
+        ax.legend(ncol=min(len(idx), 7), fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     traj = out / "trajectory.png"
     fig.savefig(traj, dpi=110)

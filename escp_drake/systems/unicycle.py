@@ -68,6 +68,9 @@ def unicycle_system(max_speed: float = 1.0, max_turn_rate: float = 1.0) -> Embed
         control_set=ControlSet(dim=2, lower=[-max_speed, -max_turn_rate], upper=[max_speed, max_turn_rate]),
         batch_dynamics=_batch,
         batch_jacobian=_batch_jacobian,
+        state_names=["x", "y", "cos heading", "sin heading"],
+        control_names=["speed", "turn rate"],
+        state_groups={"position": [0, 1], "heading": [2, 3]},
     )
 
 

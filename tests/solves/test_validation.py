@@ -144,3 +144,19 @@ def test_plots_are_written(arm_solution, tmp_path):
         assert img.shape[0] > 300 and img.shape[1] > 500
         assert len({tuple(c) for c in img.reshape(-1, 3)[::11]}) > 20  # lines in several colours
         assert (img.min(axis=2) < 128).mean() > 0.005  # ink on the page
+
+
+def test_plots_name_and_group_the_coordinates(arm_solution, tmp_path):
+    from escp_drake.robots.spacecraft import free_flyer
+    from escp_drake.sim.visualization import write_plots
+
+    problem, _, result = arm_solution
+    states, controls, groups = problem.system.labels()
+    assert states[:2] == ["cos panda_joint1", "sin panda_joint1"] and controls[0] == "v panda_joint1"
+    assert groups == {"joint positions": list(range(14))}
+    flyer_states, flyer_controls, flyer_groups = free_flyer().labels()
+    assert list(flyer_groups) == ["position", "velocity", "attitude", "rates"] and flyer_controls[3] == "Mx"
+    grouped = _png_pixels(write_plots(result, tmp_path / "g", name="arm", system=problem.system)[1])
+    plain = _png_pixels(write_plots(result, tmp_path / "p", name="arm")[1])
+    assert grouped.shape == plain.shape  # one group: the same panels, now with names and the bounds drawn
+    assert np.abs(grouped.astype(float) - plain.astype(float)).mean() > 0.1
