@@ -22,12 +22,15 @@ from .autodiff import jacobian_x
 
 @dataclass
 class PointwiseConstraint:
-    """G(x(time)) = 0, given either as a function G (float and AutoDiffXd) or linearly as C x - d.
+    """G(x(time)) = 0, given as a function G (float and AutoDiffXd), linearly as C x - d, or as a
+    function with its own Jacobian.
 
     Args:
         time: t_i in (0, T]; it must be a knot time of the problem's grid.
         residual: G(x) -> (r,), for one state; its Jacobian comes from Drake autodiff.
         matrix, offset: the linear form G(x) = C x - d (exact linearisation, no autodiff).
+        evaluator: x -> (G(x) (r,), dG/dx (r, N)) for one float state, for a G autodiff cannot go
+            through (Drake's kinematics of a double plant: robots/task_space.py).
         name: a label used in messages and in the result's duals.
     """
 
@@ -36,10 +39,11 @@ class PointwiseConstraint:
     matrix: Optional[np.ndarray] = None
     offset: Optional[np.ndarray] = None
     name: str = "waypoint"
+    evaluator: Optional[Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]] = None
 
     def __post_init__(self) -> None:
-        if (self.residual is None) == (self.matrix is None):
-            raise ValueError(f"constraint {self.name!r}: give exactly one of residual or matrix")
+        if sum(f is not None for f in (self.residual, self.matrix, self.evaluator)) != 1:
+            raise ValueError(f"constraint {self.name!r}: give exactly one of residual, matrix or evaluator")
         if self.matrix is not None:
             C = np.atleast_2d(np.asarray(self.matrix, dtype=float))
             d = np.zeros(C.shape[0]) if self.offset is None else np.asarray(self.offset, dtype=float).reshape(-1)
@@ -53,11 +57,16 @@ class PointwiseConstraint:
         """G(x) and dG/dx at one state."""
         if self.matrix is not None:
             return self.matrix @ x - self.offset, self.matrix
+        if self.evaluator is not None:
+            g, J = self.evaluator(np.asarray(x, dtype=float))
+            return np.asarray(g, dtype=float).reshape(-1), np.atleast_2d(np.asarray(J, dtype=float))
         return jacobian_x(self.residual, x, f"constraint {self.name!r}")
 
     def value(self, x: np.ndarray) -> np.ndarray:
         if self.matrix is not None:
             return self.matrix @ x - self.offset
+        if self.evaluator is not None:
+            return self.evaluate(x)[0]
         return np.asarray(self.residual(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
 
     def num_rows(self, state_dim: int) -> int:

@@ -109,6 +109,15 @@ def joint_goal(
     return PointwiseConstraint(time, residual=residual, name="goal")
 
 
+def velocity_goal(model: PlantModel, state_dim: int, time: float, goal_v) -> PointwiseConstraint:
+    """v(time) = goal_v (torque mode), linear rows on the velocity coordinates."""
+    from ..model.pointwise import euclidean_rows, linear_constraint
+
+    return linear_constraint(
+        time, euclidean_rows(goal_v, state_dim, model.embedding.position_dim), name="goal velocity"
+    )
+
+
 def joint_limit_penalty(model: PlantModel, state_dim: int) -> Optional[LinearPenalty]:
     """The plant's finite position limits as penalised rows (the module's docstring); None if it has none."""
     emb, plant = model.embedding, model.plant
@@ -190,7 +199,7 @@ def plant_problem(
     model: PlantModel,
     mode: str,
     start_q: np.ndarray,
-    goal_q: np.ndarray,
+    goal_q: Optional[np.ndarray],
     horizon: float,
     num_knots: int,
     start_v: Optional[np.ndarray] = None,
@@ -203,6 +212,7 @@ def plant_problem(
     R: Optional[np.ndarray] = None,
     goal_rows: str = "angle",
     velocity_bounds=None,
+    constraints: Optional[list] = None,
 ) -> Problem:
     """A rest-to-rest (or given-velocity) problem between two configurations of ``model``.
 
@@ -218,21 +228,31 @@ def plant_problem(
         goal_rows: "angle" or "tangent" for the circles' goal rows (the module's docstring).
         velocity_bounds: torque mode: penalised velocity rows (``velocity_limit_penalty``); by
             default the plant's finite velocity limits.
+        constraints: pointwise constraints in place of the joint-space goal (``goal_q`` None), e.g.
+            task-space goals and waypoints (robots/task_space.py), at increasing knot times; in
+            torque mode the velocities at T are still ``goal_v`` (zero by default).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     system = kinematic_system(model, bounds) if mode == "kinematic" else torque_system(model, bounds)
     emb, N = model.embedding, system.state_dim
     x0 = emb.embed(np.asarray(start_q, dtype=float).reshape(1, -1))[0]
+    if goal_q is None and not constraints:
+        raise ValueError("goal_q: give the goal configuration, or constraints (e.g. a task-space goal)")
+    if mode == "kinematic" and (start_v is not None or goal_v is not None):
+        raise ValueError("start_v and goal_v: kinematic mode has no velocity state (the velocities are the controls)")
+    goals = list(constraints or [])
     if mode == "torque":
         nv = emb.num_velocities
         v0 = np.zeros(nv) if start_v is None else np.asarray(start_v, dtype=float).reshape(nv)
         x0 = np.concatenate([x0, v0])
-        goal = joint_goal(model, goal_q, N, horizon, np.zeros(nv) if goal_v is None else goal_v, goal_rows)
-    elif start_v is not None or goal_v is not None:
-        raise ValueError("start_v and goal_v: kinematic mode has no velocity state (the velocities are the controls)")
-    else:
-        goal = joint_goal(model, goal_q, N, horizon, None, goal_rows)
+        vg = np.zeros(nv) if goal_v is None else goal_v
+        if goal_q is not None:
+            goals.append(joint_goal(model, goal_q, N, horizon, vg, goal_rows))
+        else:
+            goals.append(velocity_goal(model, N, horizon, vg))
+    elif goal_q is not None:
+        goals.append(joint_goal(model, goal_q, N, horizon, None, goal_rows))
     penalties = []
     if collisions or (collisions is None and has_collision_pairs(model)):
         penalties.append(collision_penalty(model, N, margin))
@@ -250,7 +270,7 @@ def plant_problem(
         horizon,
         num_knots,
         x0,
-        [goal],
+        goals,
         cost=Cost(R=R),
         penalties=penalties,
         initial_guess=initial_guess,

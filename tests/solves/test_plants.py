@@ -65,3 +65,40 @@ def test_the_arm_through_the_generic_plant_path_gives_arm_pys_answers():
     assert r_ref.converged and r_gen.converged
     assert r_gen.iterations == r_ref.iterations and r_gen.finished_by == r_ref.finished_by
     assert abs(r_gen.cost - r_ref.cost) <= 1e-8 * r_ref.cost
+
+
+@pytest.mark.slow
+def test_a_task_space_goal_puts_the_hand_where_asked():
+    """The Panda's last link to a position (from a sampled reachable configuration), with no joint
+    goal: at T its frame is there, and the plant agrees."""
+    from escp_drake.robots.arm import PANDA_SDF, arm_problem
+    from escp_drake.robots.task_space import frame_constraint
+
+    reference, arm = arm_problem(seed=5)
+    model = load_plant(str(PANDA_SDF), scene=arm.scene)
+    plant = model.plant
+    ctx = plant.CreateDefaultContext()
+    plant.SetPositions(ctx, reference.instance.goal)
+    hand = plant.GetFrameByName("panda_link7")
+    target = plant.CalcRelativeTransform(ctx, plant.world_frame(), hand)
+    for rotation in (None, target.rotation()):
+        goal = frame_constraint(model, "panda_link7", reference.horizon, target.translation(), rotation)
+        problem = plant_problem(
+            model,
+            "kinematic",
+            reference.instance.start,
+            None,
+            reference.horizon,
+            reference.num_knots,
+            initial_guess=reference.initial_guess,
+            discretization="gauss2",
+            constraints=[goal],
+        )
+        result = solve(problem)
+        assert result.converged, result.message
+        plant.SetPositions(ctx, model.embedding.positions(result.states[-1:])[0])
+        reached = plant.CalcRelativeTransform(ctx, plant.world_frame(), hand)
+        assert np.linalg.norm(reached.translation() - target.translation()) < 1e-8
+        if rotation is not None:
+            assert np.abs(reached.rotation().matrix() - target.rotation().matrix()).max() < 1e-8
+        assert validate_on_plant(problem, result, model, "kinematic").passed

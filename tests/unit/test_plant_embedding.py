@@ -264,3 +264,45 @@ def test_a_directives_file_with_package_paths_loads(tmp_path):
     model = load_plant(str(tmp_path / "scene.dmd.yaml"), package_paths={"mypkg": str(pkg)})
     kinds = sorted(b.kind for b in model.embedding.blocks)
     assert kinds == ["prismatic", "revolute", "revolute"] and model.embedding.position_dim == 5
+
+
+@pytest.mark.parametrize("name, frame", [("acrobot", "lower_link"), ("cart-pole", "Pole"), ("flyer", "body")])
+@pytest.mark.parametrize("what", ["position", "rotation", "pose"])
+def test_task_space_rows_have_their_exact_jacobians(models, name, frame, what):
+    from escp_drake.robots.task_space import frame_constraint
+
+    model = models[name]
+    rng = np.random.default_rng(11)
+    target = dict(
+        position=rng.standard_normal(3) if what != "rotation" else None,
+        rotation=rng.uniform(-1, 1, 3) if what != "position" else None,
+    )
+    con = frame_constraint(model, frame, 1.0, **target)
+    for q in _random_positions(model, rng, 3):
+        x = model.embedding.embed(q[None])[0] * 1.01  # off the manifold too
+        g, J = con.evaluate(x)
+        assert g.size == {"position": 3, "rotation": 3, "pose": 6}[what]
+        eps = 1e-6
+        for j in range(x.size):
+            e = np.zeros(x.size)
+            e[j] = eps
+            fd = (con.value(x + e) - con.value(x - e)) / (2 * eps)
+            assert np.abs(fd - J[:, j]).max() < 1e-6
+
+
+def test_task_space_rows_vanish_exactly_at_the_frames_pose(models):
+    from pydrake.math import RollPitchYaw
+
+    from escp_drake.robots.task_space import frame_constraint
+
+    model = models["acrobot"]
+    q = np.array([0.7, -1.1])
+    ctx = model.plant.CreateDefaultContext()
+    model.plant.SetPositions(ctx, q)
+    X = model.plant.CalcRelativeTransform(ctx, model.plant.world_frame(), model.plant.GetFrameByName("lower_link"))
+    con = frame_constraint(model, "lower_link", 1.0, X.translation(), RollPitchYaw(X.rotation()).vector())
+    x = model.embedding.embed(q[None])[0]
+    assert np.abs(con.value(x)).max() < 1e-12
+    assert np.abs(con.value(model.embedding.embed((q + [0.05, 0.0])[None])[0])).max() > 1e-2
+    with pytest.raises(ValueError, match="neither a frame nor a body"):
+        frame_constraint(model, "no_such_frame", 1.0, [0, 0, 0])
