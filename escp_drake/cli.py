@@ -212,6 +212,7 @@ def _plan(args: argparse.Namespace) -> int:
             args.knots,
             bounds=bounds,
             discretization=args.discretization,
+            margin=args.margin,
         )
         t_build = time.perf_counter() - t0
     except (ValueError, RuntimeError, OSError) as exc:
@@ -365,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         "--bounds", type=float, default=None, help="|v| (kinematic) or |effort| (torque) bound; default the model's"
     )
     plan.add_argument("--discretization", choices=["midpoint", "trapezoidal", "gauss2"], default="gauss2")
+    plan.add_argument("--margin", type=float, default=0.02, help="clearance kept from obstacles and between links (m)")
     plan.add_argument("--verbose", "-v", action="store_true")
     plan.add_argument("--meshcat", action="store_true")
     plan.add_argument("--html", metavar="PATH")

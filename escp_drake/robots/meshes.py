@@ -45,20 +45,26 @@ def stl_to_obj(path, out=None) -> Path:
     return out
 
 
-def convert_stl_meshes(model, out=None) -> Path:
-    """A copy of the model file ``model`` (URDF or SDFormat) whose ``*.stl`` mesh references (relative
-    or absolute file paths; ``package://`` ones too, resolved by ``package_paths`` at load time are
-    not rewritten) point at OBJ files converted beside each STL file; ``out`` by default
-    ``<model>.obj_meshes<suffix>`` beside it."""
+def convert_stl_meshes(model, out=None, package_paths: dict | None = None) -> Path:
+    """A copy of the model file ``model`` (URDF or SDFormat) whose ``*.stl`` mesh references point at
+    OBJ files converted beside each STL file; ``out`` by default ``<model>.obj_meshes<suffix>``
+    beside it. References are file paths (relative to the model), ``file://`` URIs, or
+    ``package://NAME/...`` URIs with NAME in ``package_paths`` ({name: folder}); other packages'
+    are left as they are."""
     model = Path(model)
     text = model.read_text()
     folder = model.parent
+    packages = {k: Path(v) for k, v in (package_paths or {}).items()}
 
     def convert(match):
         ref = match.group(1)
         if ref.startswith("package://"):
-            return match.group(0)
-        stl = (folder / ref.removeprefix("file://")).resolve()
+            name, _, rest = ref.removeprefix("package://").partition("/")
+            if name not in packages:
+                return match.group(0)
+            stl = (packages[name] / rest).resolve()
+        else:
+            stl = (folder / ref.removeprefix("file://")).resolve()
         obj = stl_to_obj(stl)
         return match.group(0).replace(ref, str(obj))
 

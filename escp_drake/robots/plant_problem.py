@@ -256,6 +256,9 @@ def plant_problem(
     penalties = []
     if collisions or (collisions is None and has_collision_pairs(model)):
         penalties.append(collision_penalty(model, N, margin))
+        for label, q in (("start_q", start_q), ("goal_q", goal_q)):
+            if q is not None:
+                model.collision.require_clear(label, np.asarray(q, dtype=float), np.asarray(q, dtype=float), margin)
     limits = joint_limit_penalty(model, N)
     if limits is not None:
         penalties.append(limits)

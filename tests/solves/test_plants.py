@@ -102,3 +102,25 @@ def test_a_task_space_goal_puts_the_hand_where_asked():
         if rotation is not None:
             assert np.abs(reached.rotation().matrix() - target.rotation().matrix()).max() < 1e-8
         assert validate_on_plant(problem, result, model, "kinematic").passed
+
+
+@pytest.mark.slow
+def test_a_third_party_arm_with_mesh_collisions_is_planned_and_validated(tmp_path):
+    """The UR5 of example-robot-data (the optional extra '.[robots]'): STL meshes converted, self
+    collisions between its convex hulls kept at 5 mm, validated on the plant."""
+    from escp_drake.robots.third_party import example_robot_data_folder, load_example_robot
+
+    try:
+        example_robot_data_folder()
+    except ValueError:
+        pytest.skip("example-robot-data is not installed (pip install -e '.[robots]')")
+    model = load_example_robot("robots/ur_description/urdf/ur5_joint_limited_robot.urdf", tmp_path)
+    assert [b.kind for b in model.embedding.blocks] == ["revolute"] * 6
+    start, goal = [0, -1.2, 1.5, -1.8, -1.57, 0], [1.2, -1.0, 1.2, -1.5, -1.57, 0.5]
+    with pytest.raises(ValueError, match="start_q .* is in collision"):
+        plant_problem(model, "kinematic", start, goal, 5.0, 50)  # its meshes are 14 mm apart: inside 2 cm
+    problem = plant_problem(model, "kinematic", start, goal, 5.0, 50, margin=0.005, discretization="gauss2")
+    result = solve(problem)
+    assert result.converged and result.manifold_error < 1e-12
+    report = validate_on_plant(problem, result, model, "kinematic")
+    assert report.passed and report.min_signed_distance >= 0.005 - 1e-6

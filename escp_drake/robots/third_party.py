@@ -1,0 +1,38 @@
+"""Robots from packages nobody here wrote: the PyPI package ``example-robot-data`` (the optional extra
+``pip install -e '.[robots]'``, a 131 MB wheel), whose URDFs reference STL collision meshes by
+``package://example-robot-data/...``.
+"""
+
+from __future__ import annotations
+
+import sysconfig
+from pathlib import Path
+
+from .meshes import convert_stl_meshes
+from .plant_system import PlantModel, load_plant
+
+PACKAGE = "example-robot-data"
+
+
+def example_robot_data_folder() -> Path:
+    """The package's share folder (the target of ``package://example-robot-data``)."""
+    for key in ("purelib", "platlib"):
+        folder = Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share" / PACKAGE
+        if folder.is_dir():
+            return folder
+    raise ValueError(f"{PACKAGE} is not installed: pip install -e '.[robots]' (or pip install {PACKAGE}==6.0.0)")
+
+
+def load_example_robot(urdf: str, out_folder, scene=None) -> PlantModel:
+    """``urdf`` (relative to the package, e.g. "robots/ur_description/urdf/ur5_joint_limited_robot.urdf")
+    with its STL collision meshes converted to OBJ (written beside the STL files, the model copy
+    in ``out_folder``), loaded by :func:`load_plant` with the package's path."""
+    folder = example_robot_data_folder()
+    packages = {PACKAGE: str(folder)}
+    source = folder / urdf
+    if not source.is_file():
+        raise ValueError(f"{urdf!r} is not a file of {PACKAGE} ({folder})")
+    out = Path(out_folder) / (source.stem + ".obj_meshes.urdf")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    converted = convert_stl_meshes(source, out=out, package_paths=packages)
+    return load_plant(str(converted), packages, scene=scene)
