@@ -55,8 +55,9 @@ not change. The steps are damped by a backtracking line search on |F|.
 - every contact multiplier is at most omega w_k (above it, the hinge would prefer to penetrate);
 - every row that is not a candidate is <= 0;
 - U holds, with the multipliers of the active bounds and balls of the right sign;
-- it lies within ``max_distance`` times the last SCP step of the iterate, so it is the point
-  the SCP was converging to and not another;
+- it lies within ``max_distance`` times the last SCP step of the iterate, or twice the distance
+  the SCP's geometric tail has still to go (step / (1 - r), r the steps' recent contraction),
+  whichever is larger, so it is the point the SCP was converging to and not another;
 - its cost is no higher than the iterate's, up to 1e-4 relative.
 
 A violated row, bound or ball joins its set, and a bound or ball with the wrong sign leaves
@@ -696,7 +697,7 @@ class KktNewton:
             report.iterations += 1
             report.residuals.append(res)
             hist = report.residuals
-            if it >= 1 and res > 0.5 * hist[-3]:
+            if it >= 1 and res > 0.5 * hist[-3] and not self._patient:
                 if res <= self.params.floor_tolerance:
                     return True, X, U, y, lam, f"residual {res:.1e}, at its rounding floor"
                 # not halving over two iterations: outside Newton's fast basin, stop paying for it
@@ -796,7 +797,12 @@ class KktNewton:
         last_step: float,
         scp_cost: float,
         scp_iteration: int = 0,
+        patient: bool = False,
     ) -> NewtonReport:
+        """One attempt. ``patient``: a residual that does not halve over two iterations does not end
+        the round (only ``max_iterations`` does): where the SCP's own tail contracts slowly, Newton's
+        iterations are the cheaper ones even outside its fast basin."""
+        self._patient = patient
         start = time.perf_counter()
         report = NewtonReport(False, "", scp_iteration)
         why = self.unsupported()
@@ -874,9 +880,12 @@ def kkt_newton(
     last_step: float = 1.0,
     scp_cost: float = np.inf,
     scp_iteration: int = 0,
+    patient: bool = False,
 ) -> NewtonReport:
     """One attempt of the KKT Newton finish from the SCP iterate (X, U) and its LEOCP duals."""
-    return KktNewton(problem, omega, params or NewtonParameters()).run(X, U, duals, last_step, scp_cost, scp_iteration)
+    return KktNewton(problem, omega, params or NewtonParameters()).run(
+        X, U, duals, last_step, scp_cost, scp_iteration, patient
+    )
 
 
 class NewtonFinish(Finish):
@@ -896,8 +905,10 @@ class NewtonFinish(Finish):
         self._regular_step = np.inf  # the step at the last failed regular attempt
         self._early_step = np.inf  # the step at the last failed early attempt
         self._early = False  # the attempt that ``ready`` announced is an early one
+        self._steps: list[float] = []  # the accepted iterations' relative steps
 
     def observe(self, iterate: Iterate) -> None:
+        self._steps.append(iterate.step)
         p = iterate.problem
         now = contact_set(
             iterate.penalty_multipliers(), iterate.omega_used, p.knot_weights, self.params.contact_tolerance, p.steps
@@ -923,6 +934,21 @@ class NewtonFinish(Finish):
         self._early = early
         return regular or early
 
+    SLOW_TAIL = 0.9  # a contraction of the SCP's steps above this makes the attempts patient
+
+    def tail_rate(self) -> float:
+        """The SCP's recent contraction r: the median ratio of the last three accepted steps (at most 0.99)."""
+        s = self._steps[-4:]
+        ratios = [b / a for a, b in zip(s[:-1], s[1:]) if a > 0.0]
+        return min(float(np.median(ratios)), 0.99) if ratios else 0.0
+
+    def reach(self, step: float) -> float:
+        """The distance scale of the answer's guard, in relative steps: the last step, or twice the
+        distance the SCP's geometric tail has still to go, 2 step / (1 - r) / max_distance, whichever
+        is larger. A slowly contracting SCP (r near 1) is far from its limit although its step is small."""
+        r = self.tail_rate()
+        return step if r <= 0.0 else max(step, 2.0 * step / (1.0 - r) / self.params.max_distance)
+
     def attempt(self, iterate: Iterate) -> NewtonReport:
         report = kkt_newton(
             iterate.problem,
@@ -931,9 +957,10 @@ class NewtonFinish(Finish):
             iterate.duals(),
             iterate.omega,
             self.params,
-            iterate.step,
+            self.reach(iterate.step),
             iterate.cost,
             iterate.iteration,
+            patient=self.tail_rate() > self.SLOW_TAIL,
         )
         report.early = self._early
         self.reports.append(report)
