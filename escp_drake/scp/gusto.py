@@ -73,6 +73,7 @@ class GustoSolver:
         self._own_terms = self._term_count()
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this solve (reset by solve)
         self.check_between_knots = True  # the finer check of a stationary answer (off for a coarse start's solve)
+        self._warm_start = False  # replan(): the guess is the last plan, shifted
 
     @property
     def prog(self):
@@ -233,6 +234,15 @@ class GustoSolver:
         """Iterate to one of the outcomes of Corollary 1. An answer that fails the finer check
         between the knots (UNSAFE) is taken up again with more rows between the knots (each such
         penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
+        before = self._term_count()
+        try:
+            return self._solve(callback)
+        finally:
+            # what the solve itself added (trust-region cones, control balls as they bind) is the
+            # program's own: a later solve or replan must not take it for a user's terms
+            self._own_terms += self._term_count() - before
+
+    def _solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         added = self.user_terms()
         if added and (self.params.coarse_start is not None or self.params.finishes):
             # the phases built from the Problem alone would drop the user's terms: off for this solve
@@ -271,12 +281,49 @@ class GustoSolver:
             result = again
         return result
 
+    def replan(
+        self,
+        x0: np.ndarray,
+        initial_guess: tuple[np.ndarray, np.ndarray],
+        horizon: Optional[float] = None,
+        time_limit: Optional[float] = None,
+        callback: Optional[Callable[[IterationRecord], None]] = None,
+    ) -> ScpResult:
+        """Solve the same problem again from the initial state ``x0`` and the guess ``initial_guess``
+        (a warm start: the last plan shifted in time), on the same program: its x_0 = x0 row, and with
+        ``horizon`` (a shrinking horizon: the same knots over a shorter time, the goal still at the
+        end) the coefficients that hold the steps, are updated in place; nothing is rebuilt, and there
+        is no coarse start. ``time_limit``: this solve's budget (None: the parameters'). Bad input
+        raises ValueError (the Problem's checks)."""
+        old = self.problem
+        changes: dict = dict(x0=np.asarray(x0, dtype=float), initial_guess=initial_guess)
+        if horizon is not None and horizon != old.horizon:
+            if any(abs(c.time - old.horizon) > 1e-12 * old.horizon for c in old.constraints):
+                raise ValueError(
+                    "replan with a new horizon: only constraints at the horizon (the goal) can move with it"
+                )
+            changes["horizon"] = float(horizon)
+            changes["constraints"] = [dataclasses.replace(c, time=float(horizon)) for c in old.constraints]
+        problem = dataclasses.replace(old, **changes)
+        self.problem = problem
+        self.builder.retime(problem)
+        if self.builder.elastic:
+            self.builder.set_elastic(False)
+        saved = self.params
+        self.params = replace(saved, coarse_start=None, time_limit=time_limit if time_limit else saved.time_limit)
+        self._warm_start = True
+        try:
+            return self.solve(callback)
+        finally:
+            self.params, self._warm_start = saved, False
+
     def _solve_once(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
         self._gradient_bound = 0.0
         X, U, coarse = self._first_iterate(start)
-        coarse_started = coarse is not None and coarse.converged  # the first iterate is the coarse start's
+        # the first iterate is near the solution: the coarse start's, or a replan's warm start
+        coarse_started = (coarse is not None and coarse.converged) or self._warm_start
         if coarse_started:
             # the first fine step is small: screened as a late iteration's, the first LEOCP has no
             # trust-region cones and only the rows within the pool's screen

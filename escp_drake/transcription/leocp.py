@@ -230,11 +230,30 @@ class LeocpBuilder:
         self._add_penalty_rows()
         self._add_trust_region()
 
+    def retime(self, problem: Problem) -> None:
+        """Take ``problem``, the same one but for its horizon, start and guess (a replan's), in place:
+        the coefficients that hold the steps h_k and the knot weights w_k are updated, and nothing
+        is rebuilt."""
+        if problem.num_knots != self.K or problem.system is not self.problem.system:
+            raise ValueError("retime: the problem must have the same system and number of knots")
+        self.problem = problem
+        self.h, self.w = problem.steps, problem.knot_weights
+        R = problem.cost_R
+        for k, cost in enumerate(self.control_costs):
+            cost.evaluator().UpdateCoefficients(2.0 * self.h[k] * R, np.zeros(self.m))
+        if self.penalty_rows is not None:
+            self.penalty_rows.w = self.w
+        if self.interval_rows is not None:
+            self.interval_rows.w = self.h
+        self.initial.evaluator().UpdateCoefficients(np.eye(self.N), problem.x0)
+
     # -- construction -----------------------------------------------------------------------
     def _add_costs(self) -> None:
         R = self.problem.cost_R
-        for k in range(self.K - 1):
+        self.control_costs = [
             self.prog.AddQuadraticCost(2.0 * self.h[k] * R, np.zeros(self.m), self.U[k], is_convex=True)
+            for k in range(self.K - 1)
+        ]
         self.linear_cost = self.prog.AddLinearCost(np.zeros(self.all_vars.size), 0.0, self.all_vars)
 
     def _add_penalty_rows(self) -> None:
