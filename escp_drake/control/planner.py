@@ -115,6 +115,7 @@ class EscpPlanner(LeafSystem):
         self.brake = brake if brake is not None else (lambda x: np.zeros(m))
         self.solver = GustoSolver(problem, params)
         self._fresh = True  # the solver has not solved yet: the first replan is cold
+        self.last_result = None
         self.DeclareVectorInputPort("state", BasicVector(state_size))
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlanState()))
         self.DeclareVectorOutputPort("control", BasicVector(m), self._control)
@@ -191,6 +192,7 @@ class EscpPlanner(LeafSystem):
         except (ValueError, RuntimeError) as exc:  # a measured state the problem refuses, a solver error
             ok, status, iterations, result = False, f"error: {exc}", 0, None
         wall = time.perf_counter() - start
+        self.last_result = result  # the latest solve's ScpResult, for inspection (None after an error)
         if ok:
             s.origin, s.times, s.states, s.controls, s.braking = (
                 now,
@@ -208,6 +210,15 @@ class EscpPlanner(LeafSystem):
     def records(self, root_context) -> list[ReplanRecord]:
         """The replans so far, from the context of the diagram holding this system."""
         return list(self._plan_state(self.GetMyContextFromRoot(root_context)).records)
+
+
+def replan_parameters(step_tolerance: float = 1e-3) -> GustoParameters:
+    """The solver's parameters for replanning: a replan stops at a relative step of 1e-3, where the
+    dynamics residual left is of the order of its square (the closed loop corrects it at the next
+    replan, and a solve to 1e-6 costs several more iterations for nothing the plant would notice)."""
+    from ..scp.parameters import ScpParameters
+
+    return GustoParameters(scp=ScpParameters(step_tolerance=step_tolerance))
 
 
 def replan_statistics(records: list[ReplanRecord]) -> dict:

@@ -1,0 +1,82 @@
+"""EscpPlanner in diagrams the tests build themselves: closing the loop, fallbacks, statistics."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import Adder, ConstantVectorSource
+
+from escp_drake import Problem, linear_constraint
+from escp_drake.control.planner import EscpPlanner, replan_parameters, replan_statistics
+from escp_drake.model.pointwise import euclidean_rows
+from escp_drake.sim.simulation import EmbeddedDynamics
+from escp_drake.systems import double_integrator
+
+GOAL = np.array([1.0, -0.5, 0.0, 0.0])  # position, velocity of a planar point mass
+
+
+def _loop(period, push, budget=0.5, fallback="last_plan", brake=None, end=8.0):
+    """A 1 kg point mass in the plane, pushed by a constant force the planner does not know,
+    planned 0 -> GOAL in 6 s with |f| <= 2 N; returns (final state, planner, root context)."""
+    system = double_integrator(2, mass=1.0, force_limit=2.0)
+    problem = Problem(system, 6.0, 31, np.zeros(4), [linear_constraint(6.0, euclidean_rows(GOAL, 4))])
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(EmbeddedDynamics(system))  # the "plant": the same equations, plus the push
+    planner = builder.AddSystem(
+        EscpPlanner(
+            problem,
+            4,
+            lambda s: s,
+            period,
+            budget=budget,
+            fallback=fallback,
+            brake=brake,
+            params=replan_parameters(),
+            min_horizon=1.0,
+        )
+    )
+    adder = builder.AddSystem(Adder(2, 2))
+    force = builder.AddSystem(ConstantVectorSource(np.asarray(push, dtype=float)))
+    builder.Connect(planner.GetOutputPort("control"), adder.get_input_port(0))
+    builder.Connect(force.get_output_port(), adder.get_input_port(1))
+    builder.Connect(adder.get_output_port(), plant.get_input_port(0))
+    builder.Connect(plant.get_output_port(0), planner.GetInputPort("state"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(end)
+    context = simulator.get_context()
+    x = plant.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
+    return x, planner, context
+
+
+def test_the_closed_loop_reaches_the_goal_where_the_first_plan_replayed_misses_it():
+    push = [0.15, 0.1]
+    closed, planner, context = _loop(0.4, push)
+    opened, _, _ = _loop(100.0, push)  # one plan at t = 0, replayed
+    # the push moves the mass about a / 2 period^2 (1.4 cm) between replans, which then correct it
+    assert np.linalg.norm(closed[:2] - GOAL[:2]) < 0.06 and np.linalg.norm(closed[2:]) < 0.1
+    assert np.linalg.norm(opened[:2] - GOAL[:2]) > 0.5
+    records = planner.records(context)
+    assert len(records) == 20 and all(r.status == "converged" and not r.fallback for r in records)
+    stats = replan_statistics(records)
+    assert stats["replans"] == 20 and stats["fallbacks"] == 0 and stats["p50"] > 0
+    plan = planner.GetOutputPort("plan").Eval(planner.GetMyContextFromRoot(context))
+    assert plan.size == 31 * 4
+
+
+def test_a_replan_over_budget_takes_the_fallback_and_the_loop_goes_on():
+    # a budget no solve meets: after the first (cold) plan, every replan runs over and falls back
+    last, planner, context = _loop(0.4, [0.0, 0.0], budget=1e-6)
+    records = planner.records(context)
+    assert len(records) == 20 and not records[0].fallback and all(r.fallback for r in records[1:])
+    # "last_plan": the first plan is followed to its end: undisturbed, it lands at the goal (to the
+    # error of the Simulator's default integrator, which steps across the held controls' switches)
+    assert np.linalg.norm(last[:2] - GOAL[:2]) < 1e-2
+    # "brake": a damper takes over at once and the mass stops short of the goal
+    braked, planner, context = _loop(0.4, [0.0, 0.0], budget=1e-6, fallback="brake", brake=lambda x: -2.0 * x[2:])
+    assert np.linalg.norm(braked[2:]) < 0.05 and np.linalg.norm(braked[:2] - GOAL[:2]) > 0.3
+    problem = Problem(double_integrator(2), 6.0, 31, np.zeros(4), [linear_constraint(6.0, euclidean_rows(GOAL, 4))])
+    with pytest.raises(ValueError, match="fallback must be one of"):
+        EscpPlanner(problem, 4, lambda s: s, 1.0, fallback="pray")
+    with pytest.raises(ValueError, match="period must be finite and > 0"):
+        EscpPlanner(problem, 4, lambda s: s, 0.0)
