@@ -225,6 +225,52 @@ def _plan(args: argparse.Namespace) -> int:
     return _report(args, args.model, problem, result, model, t_build, args.mode)
 
 
+def _mpc(args: argparse.Namespace) -> int:
+    """``escp-drake mpc spacecraft``: the planner in closed loop around Drake's own floating body."""
+    if args.robot != "spacecraft":
+        print(f"error: mpc {args.robot!r}: only 'spacecraft' has a closed loop so far", file=sys.stderr)
+        return 2
+    why = _unwritable(args.html, False) if args.html else ""
+    if why:
+        print(f"error: --html {args.html!r}: {why}", file=sys.stderr)
+        return 2
+    if not (np.isfinite(args.disturbance) and args.disturbance >= 0):
+        print(f"error: --disturbance must be >= 0, got {args.disturbance!r}", file=sys.stderr)
+        return 2
+    from .control.spacecraft_loop import spacecraft_closed_loop
+
+    meshcat = None
+    if args.meshcat or args.html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    r = spacecraft_closed_loop(seed=args.seed, disturbance=args.disturbance, meshcat=meshcat)
+    s = r.statistics
+    print(f"closed loop       spacecraft, seed {args.seed}, disturbance x{args.disturbance:g}")
+    print(
+        f"goal reached      {'yes' if r.reached else 'NO'} (position {r.position_error:.3f} m, attitude "
+        f"{np.rad2deg(r.attitude_error):.2f} deg, speed {r.speed:.3f} m/s)"
+    )
+    print(f"min signed dist   {r.min_signed_distance:.4f} m along the simulation")
+    p50 = "n/a" if s["p50"] is None else f"{s['p50'] * 1e3:.0f} ms"
+    p99 = "n/a" if s["p99"] is None else f"{s['p99'] * 1e3:.0f} ms"
+    print(f"replans           {s['replans']} (cold {s['cold_time'] * 1e3:.0f} ms; warm p50 {p50}, p99 {p99})")
+    print(f"fallbacks         {s['fallbacks']}")
+    print(f"wall time         {r.wall_time:.1f} s")
+    if args.html:
+        from .sim.visualization import write_static_html
+
+        print(f"wrote             {write_static_html(meshcat, args.html)} (opens offline)")
+    if args.meshcat:
+        print(f"meshcat           {meshcat.web_url()}  (Ctrl-C to stop)", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    return 0 if r.success else 1
+
+
 def _position_names(model) -> list[str]:
     names = []
     for b in model.embedding.blocks:
@@ -371,6 +417,12 @@ def main(argv: list[str] | None = None) -> int:
     plan.add_argument("--meshcat", action="store_true")
     plan.add_argument("--html", metavar="PATH")
     plan.add_argument("--plots", metavar="DIR")
+    mpc = sub.add_parser("mpc", help="the planner in closed loop around a simulated plant")
+    mpc.add_argument("robot", choices=["spacecraft", "manipulator", "unicycle"])
+    mpc.add_argument("--seed", type=int, default=1)
+    mpc.add_argument("--disturbance", type=float, default=1.0, help="push size: 1 is 5 %% of the control bounds")
+    mpc.add_argument("--meshcat", action="store_true")
+    mpc.add_argument("--html", metavar="PATH")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
     bench.add_argument("robot", choices=["manipulator", "spacecraft", "unicycle"])
     bench.add_argument("--trials", type=int, default=50)
@@ -405,6 +457,8 @@ def main(argv: list[str] | None = None) -> int:
         return _bench(args)
     if args.command == "plan":
         return _plan(args)
+    if args.command == "mpc":
+        return _mpc(args)
     return 2
 
 

@@ -175,16 +175,19 @@ def spacecraft_closed_loop(
     builder.Connect(plant.get_state_output_port(), wrench.get_input_port(1))
     builder.Connect(planner.get_output_port(0), wrench.get_input_port(0))
     builder.Connect(wrench.get_output_port(0), plant.get_applied_spatial_force_input_port())
+    visualizer = None
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer
 
-        MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     plant.SetPositionsAndVelocities(plant_context, plant_state_of(problem.x0))
     sg_context = scene_graph.GetMyContextFromRoot(context)
     simulator = Simulator(diagram, context)
+    if visualizer is not None:
+        visualizer.StartRecording(False)
     simulator.Initialize()
     times, states, dists = [], [], []
     for t in np.arange(0.0, end_time + settle + 1e-9, sample):
@@ -194,6 +197,14 @@ def spacecraft_closed_loop(
         pairs = scene_graph.get_query_output_port().Eval(sg_context).ComputeSignedDistancePairwiseClosestPoints(1.0)
         dists.append(min((p.distance for p in pairs), default=1.0))
     X = np.array(states)
+    if visualizer is not None:
+        from pydrake.geometry import Rgba
+
+        visualizer.StopRecording()
+        visualizer.PublishRecording()
+        meshcat.SetLine("executed path", X[:, 0:3].T.copy(), 3.0, Rgba(0.9, 0.3, 0.1, 1.0))
+        plan = planner.GetOutputPort("plan").Eval(planner.GetMyContextFromRoot(context)).reshape(-1, 13)
+        meshcat.SetLine("last plan", plan[:, 0:3].T.copy(), 2.0, Rgba(0.1, 0.5, 0.9, 1.0))
     goal = problem.instance.goal
     final = X[-1]
     q_err = abs(float(np.dot(final[6:10], goal[6:10])))
