@@ -51,3 +51,10 @@ def test_plan_takes_any_model_file_and_the_plant_validates_it(capsys, tmp_path):
     assert "is not a file" in capsys.readouterr().err
     assert main(["plan", pendulum, "--goal-q", "0", "--package-path", "x"]) == 2
     assert "--package-path must be NAME=DIR" in capsys.readouterr().err
+
+
+def test_mpc_bad_input_exits_2(capsys):
+    assert main(["mpc", "unicycle"]) == 2
+    assert "only 'spacecraft'" in capsys.readouterr().err
+    assert main(["mpc", "spacecraft", "--disturbance", "-1"]) == 2
+    assert "--disturbance must be >= 0" in capsys.readouterr().err

@@ -80,3 +80,16 @@ def test_a_replan_over_budget_takes_the_fallback_and_the_loop_goes_on():
         EscpPlanner(problem, 4, lambda s: s, 1.0, fallback="pray")
     with pytest.raises(ValueError, match="period must be finite and > 0"):
         EscpPlanner(problem, 4, lambda s: s, 0.0)
+
+
+@pytest.mark.slow
+def test_the_flyer_in_closed_loop_around_drakes_floating_body():
+    """Instance 3 of the flyer, Drake's free body 5 % heavier than the planner's model and pushed:
+    the closed loop ends at the goal, clear of the module; the first plan replayed does not."""
+    from escp_drake.control.spacecraft_loop import spacecraft_closed_loop
+
+    closed = spacecraft_closed_loop(seed=3)
+    opened = spacecraft_closed_loop(seed=3, closed=False)
+    assert closed.success and closed.min_signed_distance >= 0.0
+    assert closed.statistics["replans"] == 60 and closed.statistics["p50"] is not None
+    assert not opened.success and opened.position_error > 0.5
