@@ -226,9 +226,10 @@ def _plan(args: argparse.Namespace) -> int:
 
 
 def _mpc(args: argparse.Namespace) -> int:
-    """``escp-drake mpc spacecraft``: the planner in closed loop around Drake's own floating body."""
-    if args.robot != "spacecraft":
-        print(f"error: mpc {args.robot!r}: only 'spacecraft' has a closed loop so far", file=sys.stderr)
+    """``escp-drake mpc spacecraft|unicycle``: the planner in closed loop (the flyer around Drake's own
+    floating body, pushed; the unicycle past a moving disc)."""
+    if args.robot == "manipulator":
+        print("error: mpc 'manipulator': the arm has no closed loop yet (spacecraft, unicycle)", file=sys.stderr)
         return 2
     why = _unwritable(args.html, False) if args.html else ""
     if why:
@@ -237,6 +238,23 @@ def _mpc(args: argparse.Namespace) -> int:
     if not (np.isfinite(args.disturbance) and args.disturbance >= 0):
         print(f"error: --disturbance must be >= 0, got {args.disturbance!r}", file=sys.stderr)
         return 2
+    if args.robot == "unicycle":
+        if args.meshcat or args.html:
+            print("error: --meshcat and --html: the unicycle's loop has no display yet", file=sys.stderr)
+            return 2
+        from .control.moving_discs import unicycle_closed_loop
+
+        r = unicycle_closed_loop(seed=args.seed)
+        s = r.statistics
+        print(f"closed loop       unicycle past a moving disc, seed {args.seed}")
+        print(
+            f"goal reached      {'yes' if r.reached else 'NO'} (position {r.position_error:.3f} m, heading "
+            f"{np.rad2deg(r.heading_error):.2f} deg)"
+        )
+        print(f"min clearance     {r.min_clearance:.4f} m from the disc along the simulation")
+        print(f"replans           {s['replans']} (warm p50 {s['p50'] * 1e3:.0f} ms, p99 {s['p99'] * 1e3:.0f} ms)")
+        print(f"fallbacks         {s['fallbacks']}")
+        return 0 if r.success else 1
     from .control.spacecraft_loop import spacecraft_closed_loop
 
     meshcat = None

@@ -16,18 +16,24 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
-def run(seed: int, disturbance: float) -> dict:
+def run(seed: int, disturbance: float, robot: str = "spacecraft") -> dict:
+    from escp_drake.control.moving_discs import unicycle_closed_loop
     from escp_drake.control.spacecraft_loop import spacecraft_closed_loop
 
     out = {"seed": seed}
     for closed in (True, False):
-        r = spacecraft_closed_loop(seed=seed, disturbance=disturbance, closed=closed)
+        if robot == "spacecraft":
+            r = spacecraft_closed_loop(seed=seed, disturbance=disturbance, closed=closed)
+            attitude, clearance = r.attitude_error, r.min_signed_distance
+        else:
+            r = unicycle_closed_loop(seed=seed, closed=closed)
+            attitude, clearance = r.heading_error, r.min_clearance
         out["closed" if closed else "open"] = {
             "success": r.success,
             "reached": r.reached,
             "position_error": r.position_error,
-            "attitude_error": r.attitude_error,
-            "min_signed_distance": r.min_signed_distance,
+            "attitude_error": attitude,
+            "min_signed_distance": clearance,
             "statistics": r.statistics,
             "wall_time": r.wall_time,
         }
@@ -38,13 +44,15 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--runs", type=int, default=50)
-    ap.add_argument("--disturbance", type=float, default=1.0)
+    ap.add_argument("--disturbance", type=float, default=1.0, help="spacecraft: push size (1: 5 %% of the bounds)")
+    ap.add_argument("--robot", choices=["spacecraft", "unicycle"], default="spacecraft")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     rows = []
     with ProcessPoolExecutor(args.jobs) as pool:
-        for row in pool.map(run, [1000 * args.seed + i for i in range(args.runs)], [args.disturbance] * args.runs):
+        seeds = [1000 * args.seed + i for i in range(args.runs)]
+        for row in pool.map(run, seeds, [args.disturbance] * args.runs, [args.robot] * args.runs):
             rows.append(row)
             c, o = row["closed"], row["open"]
             print(
@@ -56,8 +64,9 @@ def main() -> int:
     warm = [r["closed"]["statistics"] for r in rows]
     p50 = np.median([s["p50"] for s in warm if s["p50"] is not None])
     p99 = np.median([s["p99"] for s in warm if s["p99"] is not None])
+    closed = sum(r["closed"]["success"] for r in rows)
     print(
-        f"\nseed {args.seed}, disturbance {args.disturbance}: closed loop {sum(r['closed']['success'] for r in rows)}"
+        f"\n{args.robot}, seed {args.seed}, disturbance {args.disturbance}: closed loop {closed}"
         f"/{len(rows)}, open loop {sum(r['open']['success'] for r in rows)}/{len(rows)}; warm replans: median "
         f"of the runs' p50 {p50 * 1e3:.0f} ms, of their p99 {p99 * 1e3:.0f} ms; fallbacks "
         f"{sum(s['fallbacks'] for s in warm)} in {sum(s['replans'] for s in warm)} replans"

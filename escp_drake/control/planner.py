@@ -3,10 +3,13 @@
 Ports:
 - input ``state``: the plant's state as the plant outputs it; ``state_map`` turns it into the
   embedded state x (for a MultibodyPlant: its positions embedded, robots/plant_embedding.py, and
-  the velocities in the planner's convention);
+  the velocities in the planner's convention), which is projected onto the manifold;
 - output ``control``: the current plan's control, held over each of its intervals (u_k on
   [t_k, t_{k+1})), and after the plan's end the fallback's;
-- output ``plan``: the current plan's knot states, flattened (K N), for Meshcat and logging.
+- output ``plan``: the current plan's knot states, flattened (K N), for Meshcat and logging;
+- optional input ``obstacles`` (``obstacle_size`` > 0): what the sensors say of moving obstacles,
+  handed with the replan's time and horizon to ``on_replan`` before each replan, which updates the
+  problem's penalties (e.g. control/moving_discs.py: discs predicted at constant velocity).
 
 A periodic unrestricted update every ``period`` seconds (the first at t = 0) replans:
 - the problem's horizon shrinks to the time left until the mission's end (``end_time``), so the
@@ -82,6 +85,8 @@ class EscpPlanner(LeafSystem):
         fallback: "last_plan" or "brake".
         brake: x -> u, for "brake" and after a plan's end; default zero controls.
         params: the solver's parameters.
+        obstacle_size, on_replan: the ``obstacles`` input's size, and on_replan(time, horizon,
+            obstacles), called before each replan.
     """
 
     def __init__(
@@ -97,6 +102,8 @@ class EscpPlanner(LeafSystem):
         fallback: str = "last_plan",
         brake: Optional[Callable[[np.ndarray], np.ndarray]] = None,
         params: Optional[GustoParameters] = None,
+        obstacle_size: int = 0,
+        on_replan: Optional[Callable[[float, float, np.ndarray], None]] = None,
     ):
         super().__init__()
         if fallback not in FALLBACKS:
@@ -117,6 +124,12 @@ class EscpPlanner(LeafSystem):
         self._fresh = True  # the solver has not solved yet: the first replan is cold
         self.last_result = None
         self.DeclareVectorInputPort("state", BasicVector(state_size))
+        if obstacle_size and on_replan is None:
+            raise ValueError("obstacle_size > 0 needs on_replan, which hands the obstacles to the problem")
+        self.on_replan = on_replan
+        self._obstacles = (
+            self.DeclareVectorInputPort("obstacles", BasicVector(obstacle_size)) if obstacle_size else None
+        )
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(PlanState()))
         self.DeclareVectorOutputPort("control", BasicVector(m), self._control)
         self.DeclareVectorOutputPort(
@@ -163,9 +176,14 @@ class EscpPlanner(LeafSystem):
         s: PlanState = dataclasses.replace(self._plan_state(context))
         s.records = list(s.records)
         now = context.get_time()
-        x0 = np.asarray(self.state_map(self.get_input_port(0).Eval(context)), dtype=float)
+        # a measured state is on the manifold only to the sensor's (or the integrator's) accuracy
+        measured = np.asarray(self.state_map(self.get_input_port(0).Eval(context)), dtype=float)
+        x0 = project_to_manifold(self.problem.system, measured[None])[0]
         horizon = max(self.end_time - now, self.min_horizon)
         start = time.perf_counter()
+        if self.on_replan is not None:
+            seen = self._obstacles.Eval(context) if self._obstacles is not None else np.zeros(0)
+            self.on_replan(now, horizon, np.asarray(seen, dtype=float))
         try:
             if self._fresh:
                 problem = dataclasses.replace(

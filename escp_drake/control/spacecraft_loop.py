@@ -211,7 +211,7 @@ def spacecraft_closed_loop(
     attitude_error = 2.0 * float(np.arccos(min(1.0, q_err)))
     position_error = float(np.linalg.norm(final[0:3] - goal[0:3]))
     speed = float(np.linalg.norm(final[3:6]))
-    reached = position_error <= 0.05 and attitude_error <= np.deg2rad(3.0) and speed <= 0.02
+    reached = bool(position_error <= 0.05 and attitude_error <= np.deg2rad(3.0) and speed <= 0.02)
     return ClosedLoopReport(
         reached,
         position_error,

@@ -54,7 +54,13 @@ def test_plan_takes_any_model_file_and_the_plant_validates_it(capsys, tmp_path):
 
 
 def test_mpc_bad_input_exits_2(capsys):
-    assert main(["mpc", "unicycle"]) == 2
-    assert "only 'spacecraft'" in capsys.readouterr().err
+    assert main(["mpc", "manipulator"]) == 2
+    assert "the arm has no closed loop yet" in capsys.readouterr().err
     assert main(["mpc", "spacecraft", "--disturbance", "-1"]) == 2
     assert "--disturbance must be >= 0" in capsys.readouterr().err
+
+
+def test_mpc_unicycle_prints_its_figures(capsys):
+    assert main(["mpc", "unicycle", "--seed", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "goal reached      yes" in out and "replans           32" in out

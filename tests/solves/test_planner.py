@@ -93,3 +93,27 @@ def test_the_flyer_in_closed_loop_around_drakes_floating_body():
     assert closed.success and closed.min_signed_distance >= 0.0
     assert closed.statistics["replans"] == 60 and closed.statistics["p50"] is not None
     assert not opened.success and opened.position_error > 0.5
+
+
+def test_the_unicycle_dodges_a_moving_disc_that_its_first_plan_hits():
+    """A disc crossing the car's way on a bending path, the car's actuators 5 % weak: the planner
+    sees the disc (centre and velocity) through its obstacles port and predicts it at constant
+    velocity; replanning, the car reaches its goal pose clear of the disc, and the first plan
+    replayed hits it."""
+    from escp_drake.control.moving_discs import MovingDiscsPenalty, unicycle_closed_loop
+
+    closed = unicycle_closed_loop(seed=0)
+    opened = unicycle_closed_loop(seed=0, closed=False)
+    assert closed.success and closed.min_clearance >= 0.0 and closed.statistics["replans"] == 32
+    assert opened.min_clearance < 0.0 and not opened.reached
+    # the penalty's rows against differences, at predicted centres
+    pen = MovingDiscsPenalty(np.array([0.5]))
+    pen.see(1.0, 4.0, np.array([1.0, 2.0, 0.3, -0.2]))
+    X = np.random.default_rng(0).standard_normal((9, 4))
+    G, J = pen.evaluate(X)
+    t = 1.0 + np.linspace(0.0, 4.0, 9)
+    c = np.array([1.0, 2.0]) + (t - 1.0)[:, None] * np.array([0.3, -0.2])
+    assert np.allclose(G[:, 0], 0.55 - np.linalg.norm(X[:, :2] - c, axis=1))
+    e = np.zeros(4)
+    e[1] = 1e-6
+    assert np.allclose((pen.evaluate(X + e)[0] - pen.evaluate(X - e)[0]) / 2e-6, J[:, :, 1], atol=1e-7)
