@@ -229,8 +229,19 @@ def _mpc(args: argparse.Namespace) -> int:
     """``escp-drake mpc spacecraft|unicycle``: the planner in closed loop (the flyer around Drake's own
     floating body, pushed; the unicycle past a moving disc)."""
     if args.robot == "manipulator":
-        print("error: mpc 'manipulator': the arm has no closed loop yet (spacecraft, unicycle)", file=sys.stderr)
-        return 2
+        if args.meshcat or args.html:
+            print("error: --meshcat and --html: the arm's loop has no display yet", file=sys.stderr)
+            return 2
+        from .control.arm_loop import arm_closed_loop
+
+        r = arm_closed_loop(seed=args.seed)
+        s = r.statistics
+        print(f"closed loop       manipulator with a ball crossing its path, seed {args.seed}")
+        print(f"goal reached      {'yes' if r.reached else 'NO'} (max joint error {r.goal_error:.4f} rad)")
+        print(f"min clearance     {r.min_clearance:.4f} m from the ball, {r.min_scene_distance:.4f} m from the scene")
+        print(f"replans           {s['replans']} (warm p50 {s['p50'] * 1e3:.0f} ms, p99 {s['p99'] * 1e3:.0f} ms)")
+        print(f"fallbacks         {s['fallbacks']}")
+        return 0 if r.success else 1
     why = _unwritable(args.html, False) if args.html else ""
     if why:
         print(f"error: --html {args.html!r}: {why}", file=sys.stderr)

@@ -25,13 +25,18 @@ def run(seed: int, disturbance: float, robot: str = "spacecraft") -> dict:
         if robot == "spacecraft":
             r = spacecraft_closed_loop(seed=seed, disturbance=disturbance, closed=closed)
             attitude, clearance = r.attitude_error, r.min_signed_distance
-        else:
+        elif robot == "unicycle":
             r = unicycle_closed_loop(seed=seed, closed=closed)
             attitude, clearance = r.heading_error, r.min_clearance
+        else:
+            from escp_drake.control.arm_loop import arm_closed_loop
+
+            r = arm_closed_loop(seed=seed, closed=closed)
+            attitude, clearance = r.goal_error, min(r.min_clearance, r.min_scene_distance)
         out["closed" if closed else "open"] = {
             "success": r.success,
             "reached": r.reached,
-            "position_error": r.position_error,
+            "position_error": getattr(r, "position_error", r.goal_error if robot == "manipulator" else None),
             "attitude_error": attitude,
             "min_signed_distance": clearance,
             "statistics": r.statistics,
@@ -45,7 +50,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--runs", type=int, default=50)
     ap.add_argument("--disturbance", type=float, default=1.0, help="spacecraft: push size (1: 5 %% of the bounds)")
-    ap.add_argument("--robot", choices=["spacecraft", "unicycle"], default="spacecraft")
+    ap.add_argument("--robot", choices=["spacecraft", "unicycle", "manipulator"], default="spacecraft")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()

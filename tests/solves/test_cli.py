@@ -54,8 +54,8 @@ def test_plan_takes_any_model_file_and_the_plant_validates_it(capsys, tmp_path):
 
 
 def test_mpc_bad_input_exits_2(capsys):
-    assert main(["mpc", "manipulator"]) == 2
-    assert "the arm has no closed loop yet" in capsys.readouterr().err
+    assert main(["mpc", "unicycle", "--html", "x.html"]) == 2
+    assert "no display yet" in capsys.readouterr().err
     assert main(["mpc", "spacecraft", "--disturbance", "-1"]) == 2
     assert "--disturbance must be >= 0" in capsys.readouterr().err
 

@@ -117,3 +117,16 @@ def test_the_unicycle_dodges_a_moving_disc_that_its_first_plan_hits():
     e = np.zeros(4)
     e[1] = 1e-6
     assert np.allclose((pen.evaluate(X + e)[0] - pen.evaluate(X - e)[0]) / 2e-6, J[:, :, 1], atol=1e-7)
+
+
+@pytest.mark.slow
+def test_the_arm_replans_around_a_ball_crossing_its_path():
+    """A ball crossing the first plan's hand path, the joints 5 % slower than commanded: the closed
+    loop ends at the goal configuration clear of the ball and the shelves; the first plan replayed
+    ends off the goal."""
+    from escp_drake.control.arm_loop import arm_closed_loop
+
+    closed = arm_closed_loop(seed=1)
+    opened = arm_closed_loop(seed=1, closed=False)
+    assert closed.success and closed.min_clearance >= 0.0 and closed.min_scene_distance >= 0.0
+    assert not opened.reached and opened.goal_error > 0.1
