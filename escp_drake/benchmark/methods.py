@@ -263,3 +263,17 @@ def _run_nlp(instance, params: GustoParameters, solver: str) -> MethodOutput:
 
 METHODS["drake-nlp-snopt"] = lambda instance, params: _run_nlp(instance, params, "snopt")
 METHODS["drake-nlp-ipopt"] = lambda instance, params: _run_nlp(instance, params, "ipopt")
+
+
+def _run_kto(instance, params: GustoParameters, solver: str) -> MethodOutput:
+    from .drake_kto import solve_kto
+
+    if instance.robot_kind != "manipulator":
+        raise ValueError(
+            f"drake-kto-{solver}: KinematicTrajectoryOptimization is for the arm, not {instance.robot_kind}"
+        )
+    return solve_kto(instance, solver, time_limit=params.time_limit or 60.0)
+
+
+METHODS["drake-kto-snopt"] = lambda instance, params: _run_kto(instance, params, "snopt")
+METHODS["drake-kto-ipopt"] = lambda instance, params: _run_kto(instance, params, "ipopt")

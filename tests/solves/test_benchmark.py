@@ -215,3 +215,47 @@ def test_the_summary_counts_false_successes():
     summary = summarize(records, ["escp", "trajopt"])
     assert summary["methods"]["escp"]["false_successes"] == 1  # an honest "unsafe" is not one
     assert summary["methods"]["trajopt"]["false_successes"] == 2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["drake-kto-snopt", "drake-kto-ipopt"])
+def test_drakes_kinematic_trajectory_optimization_resampled_validates(method, easy_instance):
+    """KTO's spline resampled at the knots with the held controls u_k = (q_{k+1} - q_k) / h is a
+    trajectory of the embedded arm: the Simulator's replay of those controls passes."""
+    from types import SimpleNamespace
+
+    from escp_drake import GustoParameters
+    from escp_drake.sim.validation import validate
+
+    p = easy_instance.problem
+    out = METHODS[method](easy_instance, GustoParameters(time_limit=120.0))
+    assert out.converged, out.message
+    cost = float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls))
+    report = validate(
+        p, SimpleNamespace(times=out.times, states=out.states, controls=out.controls, cost=cost), easy_instance.robot
+    )
+    assert report.passed, report.failures
+    assert report.knot_deviation < 1e-8  # the held controls turn each joint by exactly its chord
+
+
+def test_the_kto_resampling_and_escps_cost_on_a_straight_line():
+    """q(t) = q0 + (qf - q0) t / T resampled: u_k = (qf - q0) / T at every interval, and escp's cost
+    sum_k h |u_k|^2 = |qf - q0|^2 / T, by hand."""
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from escp_drake.benchmark.drake_kto import resample
+    from escp_drake.robots.arm import arm_problem, build_arm
+
+    p, _ = arm_problem(seed=2, arm=build_arm("table_shelves"), num_knots=30)
+    q0, qf = p.instance.start, p.instance.goal
+    line = PiecewisePolynomial.FirstOrderHold([0.0, p.horizon], np.column_stack([q0, qf]))
+    Q, X, U = resample(p, line)
+    assert np.allclose(U, (qf - q0) / p.horizon) and np.allclose(Q[[0, -1]], [q0, qf])
+    assert np.abs(p.system.manifold_error(X)) < 1e-15
+    cost = float(np.einsum("k,ki,ij,kj->", p.steps, U, p.cost_R, U))
+    assert cost == pytest.approx(float(np.sum((qf - q0) ** 2)) / p.horizon, rel=1e-12)
+
+
+def test_kto_on_a_robot_that_is_not_an_arm_is_a_recorded_failure():
+    (rec,) = run_benchmark("spacecraft", trials=1, seed=0, methods=["drake-kto-snopt"], progress=False)
+    assert rec["status"] == "error" and rec["success"] is False and "is for the arm" in rec["message"]
