@@ -183,18 +183,18 @@ def main() -> int:
         r = cli("bench", "spacecraft", "--methods", "escp", "--out", str(tmp / "b"), *args)
         probe(f"13 bench {' '.join(args)}", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2)
 
-    for kw in (
-        "time_limit=True",
-        "trust_region_tolerance=True",
-        "verbose='yes'",
-        "rho0='a'",
-        "beta_fail='0.5'",
-        "time_limit='1'",
+    for group, kw in (
+        ("GustoParameters", "time_limit=True"),
+        ("ScpParameters", "trust_region_tolerance=True"),
+        ("GustoParameters", "verbose='yes'"),
+        ("ScpParameters", "rho0='a'"),
+        ("ScpParameters", "beta_fail='0.5'"),
+        ("GustoParameters", "time_limit='1'"),
+        ("ConvexSolverParameters", "loose_step='x'"),
+        ("GustoParameters", "finishes=3"),
     ):
-        r = api(f"from escp_drake import GustoParameters\nGustoParameters({kw})")
-        probe(
-            f"14 GustoParameters({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr
-        )
+        r = api(f"from escp_drake import {group}\n{group}({kw})")
+        probe(f"14 {group}({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr)
 
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"

@@ -18,11 +18,21 @@ def _fmt(x, spec: str) -> str:
 
 
 def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
     method = "escp"
     if "--method" in argv:
         i = argv.index("--method")
         method = argv[i + 1]
         argv = argv[:i] + argv[i + 2 :]
+    for folder in argv:
+        if not (Path(folder) / "summary.json").is_file() or not (Path(folder) / "settings.json").is_file():
+            print(
+                f"error: {folder!r} has no summary.json and settings.json (a folder escp-drake bench wrote)",
+                file=sys.stderr,
+            )
+            return 2
     if not argv:
         print(__doc__, file=sys.stderr)
         return 2
