@@ -215,3 +215,17 @@ def test_system_errors():
         EmbeddedSystem("s", 0, 1, lambda x, u: x, lambda X: X, ControlSet(dim=1))
     with pytest.raises(ValueError, match=r"system\.control_set\.dim = 2 does not match control_dim = 1"):
         EmbeddedSystem("s", 2, 1, lambda x, u: x, lambda X: X, ControlSet(dim=2))
+
+
+@pytest.mark.parametrize(
+    "kwargs, hint",
+    [
+        (dict(max_iterations=5), r"scp=ScpParameters\(max_iterations=\.\.\.\)"),
+        (dict(solver="osqp"), r"convex=ConvexSolverParameters\(name=\.\.\.\)"),
+        (dict(newton=None), r"finishes=\(NewtonParameters"),
+        (dict(loose_tolerance=None), r"convex=ConvexSolverParameters\(loose_tolerance=\.\.\.\)"),
+    ],
+)
+def test_a_setting_given_where_it_no_longer_lives_names_its_group(kwargs, hint):
+    with pytest.raises(ValueError, match=rf"parameters\.{next(iter(kwargs))} is set in a group now: .*{hint}"):
+        GustoParameters(**kwargs)
