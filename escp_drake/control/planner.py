@@ -185,17 +185,10 @@ class EscpPlanner(LeafSystem):
             seen = self._obstacles.Eval(context) if self._obstacles is not None else np.zeros(0)
             self.on_replan(now, horizon, np.asarray(seen, dtype=float))
         try:
-            if self._fresh:
-                problem = dataclasses.replace(
-                    self.problem,
-                    x0=x0,
-                    horizon=horizon,
-                    constraints=[dataclasses.replace(c, time=horizon) for c in self.problem.constraints],
+            if self._fresh:  # cold, with the coarse start, from the problem's own guess
+                result = self.solver.replan(
+                    x0, self.problem.initial_guess, horizon=horizon, time_limit=self.first_budget, cold=True
                 )
-                self.solver = GustoSolver(
-                    problem, dataclasses.replace(self.solver.params, time_limit=self.first_budget)
-                )
-                result = self.solver.solve()
                 self._fresh = False
             elif s.times is None:
                 raise RuntimeError("no plan to warm-start from")

@@ -6,6 +6,7 @@ naming the field and the value before any work starts.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -187,6 +188,19 @@ class Problem:
                     f"escp_drake.model.guesses.project_to_manifold moves them onto it)"
                 )
         return X, U
+
+    def retimed(self, horizon: float, **changes) -> "Problem":
+        """The same problem over ``horizon`` on the same knots, its constraints at the old horizon
+        (the goal) moved to the new one, and any other field in ``changes`` (one replace, one check);
+        ValueError if a constraint elsewhere would have to move."""
+        horizon = float(horizon)
+        if horizon != self.horizon:
+            if any(abs(c.time - self.horizon) > 1e-12 * self.horizon for c in self.constraints):
+                raise ValueError("problem.retimed: only constraints at the horizon (the goal) can move with it")
+            changes.update(
+                horizon=horizon, constraints=[dataclasses.replace(c, time=horizon) for c in self.constraints]
+            )
+        return dataclasses.replace(self, **changes)
 
     # -- the grid ---------------------------------------------------------------------------
     @property

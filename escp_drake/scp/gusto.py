@@ -284,34 +284,33 @@ class GustoSolver:
     def replan(
         self,
         x0: np.ndarray,
-        initial_guess: tuple[np.ndarray, np.ndarray],
+        initial_guess: Optional[tuple[np.ndarray, np.ndarray]],
         horizon: Optional[float] = None,
         time_limit: Optional[float] = None,
         callback: Optional[Callable[[IterationRecord], None]] = None,
+        cold: bool = False,
     ) -> ScpResult:
         """Solve the same problem again from the initial state ``x0`` and the guess ``initial_guess``
         (a warm start: the last plan shifted in time), on the same program: its x_0 = x0 row, and with
         ``horizon`` (a shrinking horizon: the same knots over a shorter time, the goal still at the
-        end) the coefficients that hold the steps, are updated in place; nothing is rebuilt, and there
-        is no coarse start. ``time_limit``: this solve's budget (None: the parameters'). Bad input
-        raises ValueError (the Problem's checks)."""
-        old = self.problem
-        changes: dict = dict(x0=np.asarray(x0, dtype=float), initial_guess=initial_guess)
-        if horizon is not None and horizon != old.horizon:
-            if any(abs(c.time - old.horizon) > 1e-12 * old.horizon for c in old.constraints):
-                raise ValueError(
-                    "replan with a new horizon: only constraints at the horizon (the goal) can move with it"
-                )
-            changes["horizon"] = float(horizon)
-            changes["constraints"] = [dataclasses.replace(c, time=float(horizon)) for c in old.constraints]
-        problem = dataclasses.replace(old, **changes)
+        end: ``Problem.retimed``) the coefficients that hold the steps, are updated in place; nothing
+        is rebuilt. A warm replan has no coarse start; ``cold`` solves as ``solve`` does (the coarse
+        start as the parameters have it; ``initial_guess`` None: the problem's default).
+        ``time_limit``: this solve's budget (None: the parameters'). Bad input raises ValueError (the
+        Problem's checks)."""
+        problem = self.problem.retimed(
+            self.problem.horizon if horizon is None else horizon,
+            x0=np.asarray(x0, dtype=float),
+            initial_guess=initial_guess,
+        )
         self.problem = problem
         self.builder.retime(problem)
         if self.builder.elastic:
             self.builder.set_elastic(False)
         saved = self.params
-        self.params = replace(saved, coarse_start=None, time_limit=time_limit if time_limit else saved.time_limit)
-        self._warm_start = True
+        limit = time_limit if time_limit else saved.time_limit
+        self.params = replace(saved, time_limit=limit) if cold else replace(saved, coarse_start=None, time_limit=limit)
+        self._warm_start = not cold
         try:
             return self.solve(callback)
         finally:

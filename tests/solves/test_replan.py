@@ -1,7 +1,5 @@
 """Replanning on the same program: a shifted warm start, a shrinking horizon, no rebuild."""
 
-import dataclasses
-
 import numpy as np
 
 from escp_drake import GustoParameters, GustoSolver
@@ -33,13 +31,8 @@ def test_a_warm_replan_reuses_the_program_and_takes_fewer_iterations_than_a_cold
     assert solver.prog is prog and solver.prog.num_vars() == variables  # the same program, no rebuild
     assert warm.converged and warm.finished_by == "newton"  # its finish was not switched off
     assert np.allclose(warm.states[0], x0) and abs(warm.times[-1] - horizon) < 1e-12
-    cold_problem = dataclasses.replace(
-        problem,
-        x0=x0,
-        initial_guess=None,
-        horizon=horizon,
-        constraints=[dataclasses.replace(c, time=horizon) for c in problem.constraints],
-    )
+    cold_problem = problem.retimed(horizon, x0=x0, initial_guess=None)
+    assert cold_problem.constraints[0].time == horizon and cold_problem.horizon == horizon
     cold = GustoSolver(cold_problem).solve()
     assert cold.converged
     cold_iterations = cold.iterations + (cold.coarse.iterations if cold.coarse is not None else 0)
