@@ -23,6 +23,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..model.penalty import PenaltyBase
+from .embedded_loop import ConstantVelocityPrediction, embedded_loop
 
 
 class ArmSpheres:
@@ -70,34 +71,26 @@ class MovingSpherePenalty(PenaltyBase):
     margin: float = 0.02
     cutoff: float = 0.15
     num_rows: int = 3
-    centre: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    seen: float = 0.0
-    t0: float = 0.0
-    horizon: float = 1.0
     name: str = "moving ball"
+    prediction: ConstantVelocityPrediction = field(default_factory=lambda: ConstantVelocityPrediction(3))
 
     @property
     def violation_slack(self) -> float:
         return float(self.margin)
 
     def see(self, now: float, horizon: float, measurement: np.ndarray) -> None:
-        m = np.asarray(measurement, dtype=float).reshape(6)
-        self.centre, self.velocity = m[0:3].copy(), m[3:6].copy()
-        self.seen = self.t0 = float(now)
-        self.horizon = float(horizon)
+        """The ball's (centre, velocity), measured at ``now``."""
+        self.prediction.see(now, horizon, measurement)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         K, N = X.shape
-        t = self.t0 + np.linspace(0.0, self.horizon, K)
+        balls = self.prediction.centres_at(self.prediction.knot_times(K))[:, 0]  # (K, 3)
         Q, dQ = self.positions(X), self.positions_jacobian(X)
         G = np.full((K, self.num_rows), -self.cutoff)
         J = np.zeros((K, self.num_rows, N))
         s = self.arm_spheres
         for k in range(K):
-            c = self.centre + (t[k] - self.seen) * self.velocity
-            P = s.centres(Q[k])
-            d = P - c
+            d = s.centres(Q[k]) - balls[k]
             dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
             g = self.radius + s.radii + self.margin - dist
             for row, i in enumerate(np.argsort(-g)[: self.num_rows]):
@@ -147,14 +140,9 @@ def arm_closed_loop(
     sample: float = 0.1,
 ) -> ArmLoopReport:
     """Instance ``seed`` of the arm with a ball crossing its first plan's hand path (the module's docstring)."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Gain
-
     from ..model.manifolds import torus_angles
     from ..robots.arm import angles_jacobian, arm_problem
     from ..scp.gusto import solve
-    from ..sim.simulation import EmbeddedDynamics
     from .planner import EscpPlanner, replan_parameters, replan_statistics
 
     start = time.perf_counter()
@@ -175,41 +163,27 @@ def arm_closed_loop(
         problem, penalties=list(problem.penalties) + [penalty], initial_guess=(first.states, first.controls)
     )
 
-    builder = DiagramBuilder()
-    plant = builder.AddSystem(EmbeddedDynamics(problem.system))
-    slow = builder.AddSystem(Gain(gain, 7))
-    source = builder.AddSystem(ball)
-    planner = builder.AddSystem(
-        EscpPlanner(
-            problem,
-            14,
-            lambda s: s,
-            period if closed else 100.0 * problem.horizon,
-            min_horizon=2.0,
-            budget=budget,
-            params=replan_parameters(),
-            obstacle_size=6,
-            on_replan=penalty.see,
-        )
+    planner = EscpPlanner(
+        problem,
+        14,
+        lambda s: s,
+        period if closed else 100.0 * problem.horizon,
+        min_horizon=2.0,
+        budget=budget,
+        params=replan_parameters(),
+        obstacle_size=6,
+        on_replan=penalty.see,
     )
-    builder.Connect(plant.get_output_port(0), planner.GetInputPort("state"))
-    builder.Connect(source.get_output_port(0), planner.GetInputPort("obstacles"))
-    builder.Connect(planner.GetOutputPort("control"), slow.get_input_port())
-    builder.Connect(slow.get_output_port(), plant.get_input_port(0))
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    plant.GetMyMutableContextFromRoot(context).SetContinuousState(problem.x0)
-    simulator = Simulator(diagram, context)
-    simulator.Initialize()
+    loop = embedded_loop(problem, planner, gain, ball)
     clear, scene = [], []
-    for t in np.arange(0.0, problem.horizon + settle + 1e-9, sample):
-        simulator.AdvanceTo(float(t))
-        x = plant.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
+
+    def check(t: float, x: np.ndarray) -> None:
         q = torus_angles(x)
         d = np.linalg.norm(spheres.centres(q) - ball.state_at(t)[0:3], axis=1) - spheres.radii - penalty.radius
         clear.append(float(d.min()))
         scene.append(arm.collision.min_distance(q, cutoff=0.3))
-    q = torus_angles(plant.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector())
+
+    q = torus_angles(loop.run(problem.horizon + settle, sample, check))
     wrapped = np.angle(np.exp(1j * (q - problem.instance.goal)))
     goal_error = float(np.max(np.abs(wrapped)))
     return ArmLoopReport(
@@ -217,6 +191,6 @@ def arm_closed_loop(
         goal_error,
         float(min(clear)),
         float(min(scene)),
-        replan_statistics(planner.records(context)),
+        replan_statistics(planner.records(loop.context)),
         time.perf_counter() - start,
     )

@@ -21,28 +21,21 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from ..model.penalty import PenaltyBase
+from .embedded_loop import ConstantVelocityPrediction, embedded_loop
 
 
 @dataclass
 class MovingDiscsPenalty(PenaltyBase):
-    """Discs (``radii``) seen at ``centres`` moving at ``velocities`` at time ``seen``, on a problem
-    starting at ``t0`` over ``horizon`` (set by ``see`` before each replan)."""
+    """Discs (``radii``) predicted at constant velocity from their last measurement (``see``, before
+    each replan)."""
 
     radii: np.ndarray
     margin: float = 0.05
-    centres: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    velocities: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    seen: float = 0.0
-    t0: float = 0.0
-    horizon: float = 1.0
     name: str = "moving discs"
+    prediction: ConstantVelocityPrediction = field(default_factory=lambda: ConstantVelocityPrediction(2))
 
     def __post_init__(self) -> None:
         self.radii = np.asarray(self.radii, dtype=float).reshape(-1)
-        n = self.radii.size
-        if self.centres.shape != (n, 2):
-            self.centres = np.zeros((n, 2))
-            self.velocities = np.zeros((n, 2))
 
     @property
     def num_rows(self) -> int:
@@ -53,21 +46,12 @@ class MovingDiscsPenalty(PenaltyBase):
         return float(self.margin)
 
     def see(self, now: float, horizon: float, measurement: np.ndarray) -> None:
-        """The discs' (centre, velocity) per disc, flattened (4 n), measured at ``now``; the next
-        problem starts at ``now`` over ``horizon``."""
-        m = np.asarray(measurement, dtype=float).reshape(-1, 4)
-        self.centres, self.velocities = m[:, 0:2].copy(), m[:, 2:4].copy()
-        self.seen = self.t0 = float(now)
-        self.horizon = float(horizon)
-
-    def centres_at(self, t: np.ndarray) -> np.ndarray:
-        """Predicted centres (len(t), n, 2)."""
-        return self.centres[None] + (np.asarray(t)[:, None, None] - self.seen) * self.velocities[None]
+        """The discs' (centre, velocity) per disc, flattened (4 n), measured at ``now``."""
+        self.prediction.see(now, horizon, measurement)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         K, N = X.shape
-        t = self.t0 + np.linspace(0.0, self.horizon, K)
-        d = X[:, None, 0:2] - self.centres_at(t)  # (K, n, 2)
+        d = X[:, None, 0:2] - self.prediction.centres_at(self.prediction.knot_times(K))  # (K, n, 2)
         dist = np.maximum(np.linalg.norm(d, axis=2), 1e-12)
         G = self.radii[None] + self.margin - dist
         J = np.zeros((K, self.num_rows, N))
@@ -120,11 +104,6 @@ def unicycle_closed_loop(
     """From (0, 0, 0) to a goal pose 6 m ahead (lateral offset and heading drawn from ``seed``) in
     12 s, while a disc of radius 0.5 m crosses the straight line at 0.3-0.5 m/s from one side,
     bending by 0.3 m; replans every ``period`` (the planner sees the disc's centre and velocity)."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-    from pydrake.systems.primitives import Gain
-
-    from ..sim.simulation import EmbeddedDynamics
     from ..systems.unicycle import pose, unicycle_problem
     from .planner import EscpPlanner, replan_parameters, replan_statistics
 
@@ -141,38 +120,24 @@ def unicycle_closed_loop(
     motion = DiscMotion(c0, np.array([0.0, side * speed]), 0.3, 0.5)
     penalty.see(0.0, problem.horizon, motion.state_at(0.0))
 
-    builder = DiagramBuilder()
-    car = builder.AddSystem(EmbeddedDynamics(problem.system))
-    weak = builder.AddSystem(Gain(gain, 2))
-    disc = builder.AddSystem(motion)
-    planner = builder.AddSystem(
-        EscpPlanner(
-            problem,
-            4,
-            lambda s: s,
-            period if closed else 100.0 * problem.horizon,
-            min_horizon=1.0,
-            budget=budget,
-            params=replan_parameters(),
-            obstacle_size=4,
-            on_replan=penalty.see,
-        )
+    planner = EscpPlanner(
+        problem,
+        4,
+        lambda s: s,
+        period if closed else 100.0 * problem.horizon,
+        min_horizon=1.0,
+        budget=budget,
+        params=replan_parameters(),
+        obstacle_size=4,
+        on_replan=penalty.see,
     )
-    builder.Connect(car.get_output_port(0), planner.GetInputPort("state"))
-    builder.Connect(disc.get_output_port(0), planner.GetInputPort("obstacles"))
-    builder.Connect(planner.GetOutputPort("control"), weak.get_input_port())
-    builder.Connect(weak.get_output_port(), car.get_input_port(0))
-    diagram = builder.Build()
-    context = diagram.CreateDefaultContext()
-    car.GetMyMutableContextFromRoot(context).SetContinuousState(problem.x0)
-    simulator = Simulator(diagram, context)
-    simulator.Initialize()
+    loop = embedded_loop(problem, planner, gain, motion)
     clear = []
-    for t in np.arange(0.0, problem.horizon + settle + 1e-9, sample):
-        simulator.AdvanceTo(float(t))
-        x = car.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
-        clear.append(float(np.linalg.norm(x[0:2] - motion.state_at(t)[0:2]) - radius))
-    x = car.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
+    x = loop.run(
+        problem.horizon + settle,
+        sample,
+        lambda t, x: clear.append(float(np.linalg.norm(x[0:2] - motion.state_at(t)[0:2]) - radius)),
+    )
     position_error = float(np.linalg.norm(x[0:2] - goal[0:2]))
     heading_error = float(abs(np.arctan2(x[3], x[2]) - np.arctan2(goal[3], goal[2])))
     heading_error = min(heading_error, 2 * np.pi - heading_error)
@@ -182,6 +147,6 @@ def unicycle_closed_loop(
         position_error,
         heading_error,
         float(min(clear)),
-        replan_statistics(planner.records(context)),
+        replan_statistics(planner.records(loop.context)),
         time.perf_counter() - start,
     )
