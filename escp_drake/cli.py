@@ -150,6 +150,12 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
 
         for path in write_plots(result, args.plots, name=label, system=problem.system):
             print(f"wrote             {path}")
+    _publish(args, meshcat)
+    return 0 if result.converged and report.passed else 1
+
+
+def _publish(args, meshcat) -> None:
+    """--html: the page written (it opens offline); --meshcat: the animation served until Ctrl-C."""
     if args.html:
         from .sim.visualization import write_static_html
 
@@ -161,7 +167,6 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
-    return 0 if result.converged and report.passed else 1
 
 
 def _floats(text: str | None, name: str):
@@ -286,17 +291,7 @@ def _mpc(args: argparse.Namespace) -> int:
     print(f"replans           {s['replans']} (cold {s['cold_time'] * 1e3:.0f} ms; warm p50 {p50}, p99 {p99})")
     print(f"fallbacks         {s['fallbacks']}")
     print(f"wall time         {r.wall_time:.1f} s")
-    if args.html:
-        from .sim.visualization import write_static_html
-
-        print(f"wrote             {write_static_html(meshcat, args.html)} (opens offline)")
-    if args.meshcat:
-        print(f"meshcat           {meshcat.web_url()}  (Ctrl-C to stop)", flush=True)
-        try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
+    _publish(args, meshcat)
     return 0 if r.success else 1
 
 

@@ -27,7 +27,7 @@ from ..model.pointwise import PointwiseConstraint, quaternion_rows
 from ..model.problem import Problem
 from ..model.cost import Cost
 from .collision import SignedDistancePenalty
-from .plant_system import MODES, PlantModel, kinematic_system, torque_system
+from .plant_system import MODES, PlantModel, kinematic_system, resolve_bounds, torque_system
 
 
 def joint_goal_rows(model: PlantModel, q_goal: np.ndarray, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
@@ -149,12 +149,7 @@ def velocity_limit_penalty(model: PlantModel, state_dim: int, bounds=None) -> Op
     there are none."""
     emb, plant = model.embedding, model.plant
     nv, Nq = emb.num_velocities, emb.position_dim
-    if bounds is None:
-        lo, hi = plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits()
-    elif np.isscalar(bounds):
-        lo, hi = np.full(nv, -float(bounds)), np.full(nv, float(bounds))
-    else:
-        lo, hi = (np.broadcast_to(np.asarray(b, float), (nv,)) for b in bounds)
+    lo, hi = resolve_bounds(bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv)
     A, b = [], []
     for i in range(nv):
         for bound, sign in ((hi[i], 1.0), (lo[i], -1.0)):

@@ -251,7 +251,9 @@ def _box(name: str, lower: np.ndarray, upper: np.ndarray, labels: Sequence[str])
     return ControlSet(dim=len(lower), lower=np.asarray(lower, float), upper=np.asarray(upper, float))
 
 
-def _bounds(given, default_lower, default_upper, n: int, name: str):
+def resolve_bounds(given, default_lower, default_upper, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper) of n coordinates: ``given`` a scalar b (|.| <= b) or a pair (lower, upper),
+    or None for the defaults."""
     if given is None:
         return np.asarray(default_lower, float), np.asarray(default_upper, float)
     if np.isscalar(given):
@@ -269,7 +271,7 @@ def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str
     (systems/torus.py) with its closed-form Gauss step."""
     emb, plant = model.embedding, model.plant
     N, nv = emb.position_dim, emb.num_velocities
-    lo, hi = _bounds(velocity_bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv, "velocity")
+    lo, hi = resolve_bounds(velocity_bounds, plant.GetVelocityLowerLimits(), plant.GetVelocityUpperLimits(), nv)
     U = _box("velocity_bounds", lo, hi, velocity_names(model))
     name = name or f"{_stem(model)} (kinematic)"
     labels = dict(
@@ -317,7 +319,7 @@ def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
     if nu == 0:
         raise ValueError(f"model {model.source!r} has no actuators: torque mode needs some")
     limits = np.array([_actuator(plant, i).effort_limit() for i in range(nu)])
-    lo, hi = _bounds(effort_bounds, -limits, limits, nu, "effort")
+    lo, hi = resolve_bounds(effort_bounds, -limits, limits, nu)
     U = _box("effort_bounds", lo, hi, actuator_names(model))
     N = Nq + nv
 

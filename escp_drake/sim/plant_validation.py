@@ -19,13 +19,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from ..model.problem import Problem
 from ..robots.plant_system import PlantModel
 from ..scp.result import ScpResult
-from .simulation import SimulatedTrajectory
+from .simulation import SimulatedTrajectory, advance_held, configure_integrator
 from .validation import ValidationReport, check, knot_tolerance
 
 
@@ -103,26 +103,15 @@ def simulate_plant(
     context.SetTime(float(times[0]))
     hold(controls[0])
     simulator = Simulator(diagram, context)
-    h = float(np.min(np.diff(times)))
-    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta5", h)
-    integrator.set_target_accuracy(accuracy)
-    integrator.set_maximum_step_size(h)
+    configure_integrator(simulator, times, accuracy)
     simulator.Initialize()
 
-    def distance():
-        return model.collision.min_distance(positions(), distance_cutoff)
+    def sample():
+        return state(), model.collision.min_distance(positions(), distance_cutoff)
 
-    fine_t, fine_x, dists = [float(times[0])], [state()], [distance()]
-    knots = [fine_x[0]]
-    for k in range(len(times) - 1):
-        hold(controls[k])
-        for j in range(1, substeps + 1):
-            t = times[k] + (times[k + 1] - times[k]) * j / substeps
-            simulator.AdvanceTo(float(t))
-            fine_t.append(float(t))
-            fine_x.append(state())
-            dists.append(distance())
-        knots.append(fine_x[-1])
+    fine_t, samples, knot_samples = advance_held(simulator, times, controls, hold, sample, substeps)
+    fine_x, dists = [x for x, _ in samples], [d for _, d in samples]
+    knots = [x for x, _ in knot_samples]
     has_geometry = len(model.collision.query().inspector().GetCollisionCandidates()) > 0
     return SimulatedTrajectory(
         np.array(fine_t),

@@ -106,6 +106,31 @@ class SimulatedTrajectory:
     wall_time: float
 
 
+def configure_integrator(simulator, times: np.ndarray, accuracy: float) -> None:
+    """Runge-Kutta 5(4) at ``accuracy``, its steps no longer than the shortest interval."""
+    h = float(np.min(np.diff(times)))
+    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta5", h)
+    integrator.set_target_accuracy(accuracy)
+    integrator.set_maximum_step_size(h)
+
+
+def advance_held(simulator, times: np.ndarray, controls: np.ndarray, hold, sample, substeps: int):
+    """From an initialised simulator at times[0]: u_k held (``hold(u_k)``) over each interval, the
+    simulator advanced to ``substeps`` points of it, ``sample()`` taken at t_0 and at each point.
+    Returns (the sample times, the samples, the samples at the knots)."""
+    fine_t, samples = [float(times[0])], [sample()]
+    knots = [samples[0]]
+    for k in range(len(times) - 1):
+        hold(controls[k])
+        for j in range(1, substeps + 1):
+            t = times[k] + (times[k + 1] - times[k]) * j / substeps
+            simulator.AdvanceTo(float(t))
+            fine_t.append(float(t))
+            samples.append(sample())
+        knots.append(samples[-1])
+    return fine_t, samples, knots
+
+
 def simulate(
     sim: SimulationDiagram,
     times: np.ndarray,
@@ -123,9 +148,7 @@ def simulate(
     dyn_context.SetContinuousState(np.asarray(x0, dtype=float))
     context.SetTime(float(times[0]))
     simulator = Simulator(sim.diagram, context)
-    integrator = ResetIntegratorFromFlags(simulator, "runge_kutta5", float(np.min(np.diff(times))))
-    integrator.set_target_accuracy(accuracy)
-    integrator.set_maximum_step_size(float(np.min(np.diff(times))))
+    configure_integrator(simulator, times, accuracy)
     u_port = sim.diagram.get_input_port(0)
     u_port.FixValue(context, controls[0])
     if record and sim.visualizer is not None:
@@ -145,21 +168,11 @@ def simulate(
             d = min((p.distance for p in pairs), default=distance_cutoff)
         return x, d
 
-    fine_t, fine_x, dists = [float(times[0])], [], []
-    x, d = sample()
-    fine_x.append(x)
-    dists.append(d)
-    knots = [x]
-    for k in range(len(times) - 1):
-        u_port.FixValue(context, controls[k])
-        for j in range(1, substeps + 1):
-            t = times[k] + (times[k + 1] - times[k]) * j / substeps
-            simulator.AdvanceTo(float(t))
-            x, d = sample()
-            fine_t.append(float(t))
-            fine_x.append(x)
-            dists.append(d)
-        knots.append(x)
+    fine_t, samples, knot_samples = advance_held(
+        simulator, times, controls, lambda u: u_port.FixValue(context, u), sample, substeps
+    )
+    fine_x, dists = [x for x, _ in samples], [d for _, d in samples]
+    knots = [x for x, _ in knot_samples]
     if record and sim.visualizer is not None:
         sim.visualizer.StopRecording()
         sim.visualizer.PublishRecording()

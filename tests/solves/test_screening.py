@@ -13,16 +13,18 @@ from escp_drake.scp.gusto import GustoSolver
 from escp_drake.robots.spacecraft import spacecraft_problem
 
 
+def _scp_only(**scp) -> GustoParameters:
+    """GuSTO alone, its LEOCPs solved to the solver's own tolerances, from the problem's guess."""
+    return GustoParameters(
+        scp=ScpParameters(**scp), convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None
+    )
+
+
 def _run(problem, screen, iterations=4, cones=True):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
     solver = GustoSolver(
         problem,
-        GustoParameters(
-            scp=ScpParameters(max_iterations=iterations, virtual_control=False),
-            convex=ConvexSolverParameters(loose_tolerance=None),
-            finishes=(),
-            coarse_start=None,
-        ),
+        _scp_only(max_iterations=iterations, virtual_control=False),
     )
     solver.builder.penalty_rows.screen = screen
     solver.builder.screen_trust_region = cones
@@ -52,12 +54,7 @@ def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     full, _ = _run(problem, np.inf, iterations=8, cones=False)
     solver = GustoSolver(
         problem,
-        GustoParameters(
-            scp=ScpParameters(max_iterations=8),
-            convex=ConvexSolverParameters(loose_tolerance=None),
-            finishes=(),
-            coarse_start=None,
-        ),
+        _scp_only(max_iterations=8),
     )
     screened = solver.solve()
     assert len(solver.builder.tr_bindings) < problem.num_knots - 1  # cones were left out
@@ -76,12 +73,7 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     q = manifold_penalty_problem(spacecraft_problem(seed=0)[0])
     solver = GustoSolver(
         q,
-        GustoParameters(
-            scp=ScpParameters(max_iterations=4),
-            convex=ConvexSolverParameters(loose_tolerance=None),
-            finishes=(),
-            coarse_start=None,
-        ),
+        _scp_only(max_iterations=4),
     )
     result = solver.solve()
     assert result.status is not Status.SOLVER_FAILURE, result.message
@@ -92,12 +84,7 @@ def _box_run(problem, screen, iterations=6):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
     solver = GustoSolver(
         problem,
-        GustoParameters(
-            scp=ScpParameters(max_iterations=iterations, virtual_control=False),
-            convex=ConvexSolverParameters(loose_tolerance=None),
-            finishes=(),
-            coarse_start=None,
-        ),
+        _scp_only(max_iterations=iterations, virtual_control=False),
     )
     builder = solver.builder
     builder.screen_controls = screen
@@ -148,13 +135,9 @@ def test_assumed_steps_screen_the_first_leocp_and_give_the_solution_with_every_t
     only the rows within the pool's screen; the exact re-solves still give the full solution."""
     problem = spacecraft_problem(seed=1)[0]
     X, U = problem.default_guess()
-    full = GustoSolver(
-        problem, GustoParameters(convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None)
-    )
+    full = GustoSolver(problem, _scp_only())
     full.builder.screen_trust_region = False
-    assumed = GustoSolver(
-        problem, GustoParameters(convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None)
-    )
+    assumed = GustoSolver(problem, _scp_only())
     assumed.builder.assume_steps(np.zeros(problem.num_knots))
     lin, _, _ = full._evaluate(X, U)
     for solver in (full, assumed):
@@ -180,12 +163,7 @@ def test_screened_control_balls_give_the_solution_with_every_ball(horizon, binds
     for screen in (False, True):
         solver = GustoSolver(
             problem,
-            GustoParameters(
-                scp=ScpParameters(max_iterations=8),
-                convex=ConvexSolverParameters(loose_tolerance=None),
-                finishes=(),
-                coarse_start=None,
-            ),
+            _scp_only(max_iterations=8),
         )
         solver.builder.screen_controls = screen
         runs.append((solver.solve(), solver.builder))
