@@ -154,6 +154,14 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
     return 0 if result.converged and report.passed else 1
 
 
+def _print_replans(s: dict) -> None:
+    """The replan statistics of a closed loop (control/planner.py: replan_statistics)."""
+    p50 = "n/a" if s["p50"] is None else f"{s['p50'] * 1e3:.0f} ms"
+    p99 = "n/a" if s["p99"] is None else f"{s['p99'] * 1e3:.0f} ms"
+    print(f"replans           {s['replans']} (cold {s['cold_time'] * 1e3:.0f} ms; warm p50 {p50}, p99 {p99})")
+    print(f"fallbacks         {s['fallbacks']}")
+
+
 def _publish(args, meshcat) -> None:
     """--html: the page written (it opens offline); --meshcat: the animation served until Ctrl-C."""
     if args.html:
@@ -244,8 +252,7 @@ def _mpc(args: argparse.Namespace) -> int:
         print(f"closed loop       manipulator with a ball crossing its path, seed {args.seed}")
         print(f"goal reached      {'yes' if r.reached else 'NO'} (max joint error {r.goal_error:.4f} rad)")
         print(f"min clearance     {r.min_clearance:.4f} m from the ball, {r.min_scene_distance:.4f} m from the scene")
-        print(f"replans           {s['replans']} (warm p50 {s['p50'] * 1e3:.0f} ms, p99 {s['p99'] * 1e3:.0f} ms)")
-        print(f"fallbacks         {s['fallbacks']}")
+        _print_replans(s)
         return 0 if r.success else 1
     why = _unwritable(args.html, False) if args.html else ""
     if why:
@@ -268,8 +275,7 @@ def _mpc(args: argparse.Namespace) -> int:
             f"{np.rad2deg(r.heading_error):.2f} deg)"
         )
         print(f"min clearance     {r.min_clearance:.4f} m from the disc along the simulation")
-        print(f"replans           {s['replans']} (warm p50 {s['p50'] * 1e3:.0f} ms, p99 {s['p99'] * 1e3:.0f} ms)")
-        print(f"fallbacks         {s['fallbacks']}")
+        _print_replans(s)
         return 0 if r.success else 1
     from .control.spacecraft_loop import spacecraft_closed_loop
 
@@ -286,10 +292,7 @@ def _mpc(args: argparse.Namespace) -> int:
         f"{np.rad2deg(r.attitude_error):.2f} deg, speed {r.speed:.3f} m/s)"
     )
     print(f"min signed dist   {r.min_signed_distance:.4f} m along the simulation")
-    p50 = "n/a" if s["p50"] is None else f"{s['p50'] * 1e3:.0f} ms"
-    p99 = "n/a" if s["p99"] is None else f"{s['p99'] * 1e3:.0f} ms"
-    print(f"replans           {s['replans']} (cold {s['cold_time'] * 1e3:.0f} ms; warm p50 {p50}, p99 {p99})")
-    print(f"fallbacks         {s['fallbacks']}")
+    _print_replans(s)
     print(f"wall time         {r.wall_time:.1f} s")
     _publish(args, meshcat)
     return 0 if r.success else 1

@@ -22,8 +22,7 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..model.penalty import PenaltyBase
-from .embedded_loop import ConstantVelocityPrediction, embedded_loop
+from .embedded_loop import ConstantVelocityPrediction, PredictedObstaclePenalty, embedded_loop
 
 
 class ArmSpheres:
@@ -63,7 +62,7 @@ class ArmSpheres:
 
 
 @dataclass
-class MovingSpherePenalty(PenaltyBase):
+class MovingSpherePenalty(PredictedObstaclePenalty):
     arm_spheres: ArmSpheres
     positions: object  # X -> q
     positions_jacobian: object  # X -> dq/dx
@@ -73,14 +72,6 @@ class MovingSpherePenalty(PenaltyBase):
     num_rows: int = 3
     name: str = "moving ball"
     prediction: ConstantVelocityPrediction = field(default_factory=lambda: ConstantVelocityPrediction(3))
-
-    @property
-    def violation_slack(self) -> float:
-        return float(self.margin)
-
-    def see(self, now: float, horizon: float, measurement: np.ndarray) -> None:
-        """The ball's (centre, velocity), measured at ``now``."""
-        self.prediction.see(now, horizon, measurement)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         K, N = X.shape

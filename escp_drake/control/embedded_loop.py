@@ -15,6 +15,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..model.penalty import PenaltyBase
+
 
 @dataclass
 class ConstantVelocityPrediction:
@@ -42,6 +44,22 @@ class ConstantVelocityPrediction:
     def centres_at(self, t: np.ndarray) -> np.ndarray:
         """Predicted centres (len(t), n, dim)."""
         return self.centres[None] + (np.asarray(t)[:, None, None] - self.seen) * self.velocities[None]
+
+
+class PredictedObstaclePenalty(PenaltyBase):
+    """What the moving-obstacle penalties share: a ``prediction`` (ConstantVelocityPrediction) that
+    ``see`` updates before each replan, and a ``margin`` built into their rows."""
+
+    prediction: ConstantVelocityPrediction
+    margin: float
+
+    @property
+    def violation_slack(self) -> float:
+        return float(self.margin)
+
+    def see(self, now: float, horizon: float, measurement: np.ndarray) -> None:
+        """The obstacles' (centre, velocity), flattened, measured at ``now`` (EscpPlanner's on_replan)."""
+        self.prediction.see(now, horizon, measurement)
 
 
 @dataclass

@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from ..model.penalty import PenaltyBase
-from .embedded_loop import ConstantVelocityPrediction, embedded_loop
+from .embedded_loop import ConstantVelocityPrediction, PredictedObstaclePenalty, embedded_loop
 
 
 @dataclass
-class MovingDiscsPenalty(PenaltyBase):
+class MovingDiscsPenalty(PredictedObstaclePenalty):
     """Discs (``radii``) predicted at constant velocity from their last measurement (``see``, before
     each replan)."""
 
@@ -40,14 +39,6 @@ class MovingDiscsPenalty(PenaltyBase):
     @property
     def num_rows(self) -> int:
         return int(self.radii.size)
-
-    @property
-    def violation_slack(self) -> float:
-        return float(self.margin)
-
-    def see(self, now: float, horizon: float, measurement: np.ndarray) -> None:
-        """The discs' (centre, velocity) per disc, flattened (4 n), measured at ``now``."""
-        self.prediction.see(now, horizon, measurement)
 
     def evaluate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         K, N = X.shape
