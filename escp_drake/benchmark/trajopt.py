@@ -60,7 +60,7 @@ class TrajOpt:
         self.U = prog.NewContinuousVariables(K - 1, m, "u")
         self.z = np.concatenate([self.X.reshape(-1), self.U.reshape(-1)])
         self.Td = prog.NewContinuousVariables((K - 1) * N, "td")
-        self.G_rows = [c.num_rows(N) for c in problem.constraints]
+        self.G_rows = [c.num_rows(problem.x0) for c in problem.constraints]
         self.Tg = prog.NewContinuousVariables(int(sum(self.G_rows)), "tg")
         self.P = int(sum(int(q.num_rows) for q in problem.penalties))
         # the penalised rows screened exactly, as for E-SCP (penalty_rows.py; TrajOpt itself only

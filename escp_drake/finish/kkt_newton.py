@@ -301,7 +301,7 @@ class KktNewton:
         # variable index of x_k (k = 0 is fixed: -1) and of u_k
         self.xi = np.vstack([np.full((1, N), -1), np.arange(self.nx).reshape(K - 1, N)])
         self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
-        self.n_con = sum(c.num_rows(N) for c in problem.constraints)
+        self.n_con = sum(c.num_rows(problem.x0) for c in problem.constraints)
         self.intervals = IntervalRows(problem.penalties, N)
         self._start_rows: dict = {}
 
@@ -537,7 +537,7 @@ class KktNewton:
         row = K1 * N
         y_con = []
         for c in self.p.constraints:
-            n = c.num_rows(N)
+            n = c.num_rows(self.p.x0)
             y_con.append(y[row : row + n])
             row += n
         nb = len(active.box)

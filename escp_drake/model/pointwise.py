@@ -69,8 +69,10 @@ class PointwiseConstraint:
             return self.evaluate(x)[0]
         return np.asarray(self.residual(np.asarray(x, dtype=float)), dtype=float).reshape(-1)
 
-    def num_rows(self, state_dim: int) -> int:
-        return self.evaluate(np.zeros(state_dim))[0].size if self.matrix is None else self.matrix.shape[0]
+    def num_rows(self, x: np.ndarray) -> int:
+        """Its number of rows, evaluated at the state ``x`` (a point on the manifold, e.g. the problem's
+        x0: a residual built on the embedding, such as an angle, may be undefined at the origin)."""
+        return self.matrix.shape[0] if self.matrix is not None else self.evaluate(np.asarray(x, dtype=float))[0].size
 
 
 # -- rows of linear goal constraints --------------------------------------------------------

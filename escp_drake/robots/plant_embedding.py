@@ -51,8 +51,7 @@ class JointBlock:
 def circle_angle(c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """atan2(s, c) and its gradient (d/dc, d/ds) = (-s, c) / (c^2 + s^2)."""
     r2 = c * c + s * s
-    with np.errstate(divide="ignore", invalid="ignore"):  # at the origin (a row count's probe) there is no angle
-        return np.arctan2(s, c), -s / r2, c / r2
+    return np.arctan2(s, c), -s / r2, c / r2
 
 
 class PlantEmbedding:

@@ -102,8 +102,7 @@ def joint_goal(
         out = np.array(list(g), dtype=object if g.dtype == object else float)
         for r, s, qg in circles:
             cg, sg = np.cos(qg), np.sin(qg)
-            with np.errstate(invalid="ignore"):  # at x = 0 (a row count's probe) the angle's gradient is undefined
-                out[r] = np.arctan2(-sg * x[s] + cg * x[s + 1], cg * x[s] + sg * x[s + 1])
+            out[r] = np.arctan2(-sg * x[s] + cg * x[s + 1], cg * x[s] + sg * x[s + 1])
         return out
 
     return PointwiseConstraint(time, residual=residual, name="goal")
