@@ -8,6 +8,8 @@ import time
 
 import numpy as np
 
+from .model.instance import ROBOT_KINDS
+
 SCENE_DEMOS = ("manipulator", "spacecraft", "unicycle")
 PLANT_DEMOS = ("acrobot", "cart-pole", "pendulum")  # Drake's shipped models (robots/drake_models.py)
 SCHEME_NAMES = {"midpoint": "midpoint rule", "trapezoidal": "trapezoidal rule", "gauss2": "two-stage Gauss step"}
@@ -451,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     mpc.add_argument("--meshcat", action="store_true")
     mpc.add_argument("--html", metavar="PATH")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
-    bench.add_argument("robot", choices=["manipulator", "spacecraft", "unicycle"])
+    bench.add_argument("robot", choices=list(ROBOT_KINDS))
     bench.add_argument("--trials", type=int, default=50)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--methods", default="all", help="comma-separated, or 'all'")

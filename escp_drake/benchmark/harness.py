@@ -3,9 +3,14 @@
 Metric definitions (the same for every method):
 - dynamics_error: max over knots of the residual of the method's own discrete dynamics;
 - manifold_error: max over knots of |E(x)| of the returned (embedded) trajectory;
-- cost: the discrete cost sum_k h_k u_k' R u_k of the returned controls;
+- cost: escp's cost functional, the integral of u' R u, on the returned input as the method holds
+  it: sum_k h_k u_k' R u_k for held controls (escp's own discrete cost), the exact integral of a
+  first-order hold for a collocation method (model/cost.py);
 - sim_cost, sim_manifold_error, knot_deviation, min_signed_distance, goal_error: from the Drake
-  Simulator validation (escp_drake/sim/validation.py) of the returned controls from x0;
+  Simulator validation of the returned input from x0, held as the method holds it: on the
+  embedded equations' diagram with the robot's SceneGraph (escp_drake/sim/validation.py), or for
+  the torque-driven robots on the MultibodyPlant itself (escp_drake/sim/plant_validation.py),
+  that replay ending at its first collision;
 - success: the method reports convergence, the validation passes (which includes a minimum
   signed distance >= 0 along the simulated trajectory and the goal within tolerance).
 A method that raises or exceeds the per-trial time limit is a failure with its status recorded
@@ -35,6 +40,7 @@ from ..model.instance import (  # noqa: F401 (Instance, make_instance and the na
     check_robot_and_guess,
     make_instance,
 )
+from ..model.cost import control_energy
 from ..scp.parameters import GustoParameters, ScpParameters
 
 RECORD_FIELDS = (
@@ -141,7 +147,6 @@ def _run_trial(
     max_iterations: int,
     init: Optional[str] = None,
 ) -> dict:
-    from ..sim.validation import validate
     from .methods import METHODS
 
     record = {k: None for k in RECORD_FIELDS}
@@ -157,7 +162,7 @@ def _run_trial(
             solve_time_s=out.solve_time,
             dynamics_error=out.dynamics_error,
             manifold_error=p.system.manifold_error(out.states),
-            cost=float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls)),
+            cost=control_energy(p.steps, out.controls, p.cost_R, out.hold),
             message=out.message,
             finished_by=out.finished_by or None,
             dual_agreement=out.dual_agreement,
@@ -177,13 +182,14 @@ def _run_trial(
             record["manifold_error"],
             [],
         )
-        report = validate(p, as_result, instance.robot)
+        report = validate_instance(instance, as_result, out.hold)
         record.update(
-            sim_cost=report.sim_cost,
+            # a replay stopped at its collision has no cost and never reached the goal: None (strict JSON)
+            sim_cost=_finite_or_none(report.sim_cost),
             sim_manifold_error=report.sim_manifold_error,
             knot_deviation=report.knot_deviation,
             min_signed_distance=report.min_signed_distance,
-            goal_error=report.goal_error,
+            goal_error=_finite_or_none(report.goal_error),
             success=bool(out.converged and report.passed),
         )
         if report.failures:
@@ -191,6 +197,27 @@ def _run_trial(
     except Exception as exc:  # a failing method is a recorded failure, never the end of the benchmark
         record.update(status="error", message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
     return record
+
+
+def _finite_or_none(x: Optional[float]) -> Optional[float]:
+    return None if x is None or not np.isfinite(x) else float(x)
+
+
+def validate_instance(instance: Instance, result, hold: str = "zoh"):
+    """The Simulator's validation of ``result`` (times, states, controls, cost) on ``instance``: on the
+    plant itself for a robot that is a MultibodyPlant in torque mode (the swing-ups, the torque-driven
+    arm), on the embedded equations' diagram otherwise; ``hold`` as the method holds its input."""
+    from ..robots.plant_system import PlantModel
+
+    if isinstance(instance.robot, PlantModel):
+        from ..sim.plant_validation import validate_on_plant
+
+        return validate_on_plant(instance.problem, result, instance.robot, "torque", hold=hold)
+    if hold != "zoh":
+        raise ValueError(f"hold {hold!r}: the embedded equations' diagram replays held controls only")
+    from ..sim.validation import validate
+
+    return validate(instance.problem, result, instance.robot)
 
 
 class Interrupted(Exception):

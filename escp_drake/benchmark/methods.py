@@ -14,7 +14,9 @@
   the authors' code has its SE(3) free flyer. Its answers are mapped back to the embedding
   (cos/sin, quaternions) for the same metrics and the same Simulator validation.
 
-TrajOpt and TrajOpt-P (trajopt.py) and Drake's NLP route (drake_nlp.py) are registered below.
+TrajOpt and TrajOpt-P (trajopt.py), Drake's NLP route (drake_nlp.py), Drake's
+KinematicTrajectoryOptimization (drake_kto.py) for the arm and DirectCollocation (drake_dircol.py)
+for the swing-ups are registered below.
 """
 
 from __future__ import annotations
@@ -277,3 +279,13 @@ def _run_kto(instance, params: GustoParameters, solver: str) -> MethodOutput:
 
 METHODS["drake-kto-snopt"] = lambda instance, params: _run_kto(instance, params, "snopt")
 METHODS["drake-kto-ipopt"] = lambda instance, params: _run_kto(instance, params, "ipopt")
+
+
+def _run_dircol(instance, params: GustoParameters, solver: str) -> MethodOutput:
+    from .drake_dircol import solve_dircol
+
+    return solve_dircol(instance, solver, time_limit=params.time_limit or 60.0)
+
+
+METHODS["drake-dircol-snopt"] = lambda instance, params: _run_dircol(instance, params, "snopt")
+METHODS["drake-dircol-ipopt"] = lambda instance, params: _run_dircol(instance, params, "ipopt")

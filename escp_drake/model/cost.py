@@ -67,3 +67,35 @@ class Cost:
         for k in range(K):
             vals[k], jac[k] = jacobian_x(self.control_linear, X[k], "cost.control_linear")
         return vals, jac
+
+
+HOLDS = ("zoh", "foh")
+
+
+def control_energy(steps: np.ndarray, controls: np.ndarray, R: np.ndarray, hold: str = "zoh") -> float:
+    """The integral of u(t)' R u(t) over the horizon for an input held the way ``hold`` says.
+
+    "zoh": u_k (K-1 rows) held over [t_k, t_{k+1}], the integral sum_k h_k u_k' R u_k, escp's own
+    control term; "foh": u linear between knot values u_k (K rows), whose exact integral is
+    sum_k h_k (a' R a + a' R b + b' R b) / 3 with a = u_k, b = u_{k+1}. The one cost functional for
+    every method's input, so that a collocation method's cost compares with escp's.
+    """
+    U, h = np.asarray(controls, dtype=float), np.asarray(steps, dtype=float)
+    if hold == "zoh":
+        return float(np.einsum("k,ki,ij,kj->", h, U, R, U))
+    if hold == "foh":
+        a, b = U[:-1], U[1:]
+        quad = np.einsum("ki,ij,kj->k", a, R, a) + np.einsum("ki,ij,kj->k", a, R, b) + np.einsum("ki,ij,kj->k", b, R, b)
+        return float(np.dot(h, quad) / 3.0)
+    raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
+
+
+def interval_means(controls: np.ndarray, hold: str = "zoh") -> np.ndarray:
+    """The mean input over each interval, (K-1, m): the held values themselves, or the knot values'
+    midpoints of a first-order hold."""
+    U = np.asarray(controls, dtype=float)
+    if hold == "zoh":
+        return U
+    if hold == "foh":
+        return 0.5 * (U[:-1] + U[1:])
+    raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")

@@ -19,12 +19,16 @@ class InstanceDescription:
     """One drawn instance.
 
     Args:
-        robot: "manipulator", "spacecraft" or "unicycle".
+        robot: "manipulator", "spacecraft", "unicycle", "manipulator-torque" (the arm's instance
+            driven by its joint torques, robots/arm.py), or a swing-up of a model shipped with Drake
+            ("acrobot", "cart-pole", "pendulum", robots/drake_models.py).
         seed: the seed it was drawn from.
         scene: the scene's name.
         start, goal: in the robot's own coordinates: joint angles for the arm, the embedded
-            state for the flyer (r, v, q, w) and for the unicycle (x, y, cos th, sin th).
-        initialization: the initial guess it was given ("roadmap", "keepin" or "straight").
+            state for the flyer (r, v, q, w) and for the unicycle (x, y, cos th, sin th), the
+            plant's (q, v) for the swing-ups and the torque-driven arm.
+        initialization: the initial guess it was given ("roadmap", "keepin", "straight", or the
+            swing-ups' "zero-control", the state held at the start).
     """
 
     robot: str
@@ -48,7 +52,8 @@ class Instance:
 _ROBOTS: dict = {}  # robot models are built once per process and scene
 
 
-ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle")
+SWING_UPS = ("acrobot", "cart-pole", "pendulum")  # torque-driven plants of Drake's wheel, robots/drake_models.py
+ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle", "manipulator-torque") + SWING_UPS
 INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
 
 
@@ -60,6 +65,10 @@ def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
         raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
     if robot_kind == "unicycle" and init == "roadmap":
         raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+    if robot_kind == "manipulator-torque" and init is not None:
+        raise ValueError(f"--init {init}: the torque-driven arm starts from its roadmap route, gravity held, only")
+    if robot_kind in SWING_UPS and init is not None:
+        raise ValueError(f"--init {init}: the {robot_kind} swing-up starts from its zero-control guess only")
 
 
 def _cached(robot_kind: str, scene: str, build):
@@ -72,9 +81,15 @@ def _cached(robot_kind: str, scene: str, build):
 
 def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
     """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
-    default, or "straight"; the unicycle has only "straight")."""
+    default, or "straight"; the unicycle has only "straight", the swing-ups only their zero-control
+    guess, ``init`` None)."""
     check_robot_and_guess(robot_kind, init)
     guess = {} if init is None else {"initialization": init}
+    if robot_kind in SWING_UPS:
+        from ..robots.drake_models import example_problem
+
+        problem, model = example_problem(robot_kind, seed=seed)
+        return Instance(robot_kind, seed, problem, model)
     if robot_kind == "unicycle":
         from ..robots.scene import load_scene
         from ..systems.unicycle import unicycle_scene_problem
@@ -82,6 +97,12 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init:
         # each instance adds its own discs to the scene
         problem, model = unicycle_scene_problem(_cached(robot_kind, scene or "unicycle_field", load_scene), seed=seed)
         return Instance(robot_kind, seed, problem, model)
+    if robot_kind == "manipulator-torque":
+        from ..robots.arm import build_arm, torque_arm_problem
+
+        arm = _cached("manipulator", scene or "table_shelves", build_arm)
+        problem, arm = torque_arm_problem(seed=seed, arm=arm)
+        return Instance(robot_kind, seed, problem, arm.plant_model)
     if robot_kind == "manipulator":
         from ..robots.arm import arm_problem, build_arm
 

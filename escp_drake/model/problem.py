@@ -58,6 +58,11 @@ class Problem:
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
         instance: what a robot's problem builder drew (start, goal, seed, scene); never read by
             the solver.
+        goal_tolerance: the task's own tolerance on the goal rows in the Simulator's validation:
+            the replay passes only if it ends with max |G| at most this (and at most the
+            discretisation's bound, sim/validation.py). None: the discretisation's bound alone. Never
+            read by the solver; a task states it where that bound says nothing about reaching
+            the goal (an unstable swing-up replayed open loop).
     """
 
     system: EmbeddedSystem
@@ -71,6 +76,7 @@ class Problem:
     initial_guess: Optional[tuple[np.ndarray, np.ndarray]] = None
     manifold_tolerance: float = 1e-9
     instance: Optional[InstanceDescription] = None
+    goal_tolerance: Optional[float] = None
     # the interpolated guess, made at the first default_guess() (not an argument)
     _interpolated: Optional[tuple[np.ndarray, np.ndarray]] = field(default=None, init=False, repr=False, compare=False)
 
@@ -117,6 +123,15 @@ class Problem:
             raise ValueError(
                 f"problem.instance must be an InstanceDescription or None, got {type(self.instance).__name__}"
             )
+        if self.goal_tolerance is not None:
+            try:
+                g = float(self.goal_tolerance)
+            except (TypeError, ValueError):
+                why = f"problem.goal_tolerance must be a number or None, got {self.goal_tolerance!r}"
+                raise ValueError(why) from None
+            if not np.isfinite(g) or g <= 0.0:
+                raise ValueError(f"problem.goal_tolerance must be finite and > 0, got {self.goal_tolerance!r}")
+            self.goal_tolerance = g
 
     def _check_dynamics(self) -> None:
         """F and its Jacobians at x0 (with the control in U nearest 0) have the system's shapes: a

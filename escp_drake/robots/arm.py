@@ -11,6 +11,7 @@ what is the paper's instance: sampled start and goal, the roadmap guess, the ben
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Optional, Sequence, Union
 
@@ -246,3 +247,55 @@ def arm_problem(
         **problem_kwargs,
     )
     return problem, arm
+
+
+TORQUE_GOAL_TOLERANCE = 0.01
+
+
+def torque_arm_problem(
+    scene: Union[str, Scene] = "table_shelves",
+    seed: int = 0,
+    num_knots: int = 60,
+    horizon: float = 10.0,
+    margin: float = 0.02,
+    arm: Optional[ArmModel] = None,
+    discretization: str = "gauss2",
+) -> tuple[Problem, ArmModel]:
+    """The arm's instance ``seed`` driven by the Panda's joint torques, rest to rest.
+
+    The start, the goal and the roadmap route are :func:`arm_problem`'s for the same seed; the state
+    is (cos q, sin q, v) and the control the actuation within the model's effort limits
+    (robots/plant_system.py, torque mode), with its velocity limits as rows. The guess: the route at
+    the knots, its speeds averaged to the knots (zero at both ends), and at each interval the torques
+    that hold the arm against gravity at the interval's midpoint. The goal tolerance of the
+    validation is ``TORQUE_GOAL_TOLERANCE`` (rad and rad/s): the discretisation's bound for a
+    torque-driven plant is loose (sim/validation.py), so the task states the one it needs.
+    """
+    from ..model.manifolds import torus_angles
+    from .plant_problem import plant_problem
+
+    arm = arm if arm is not None else build_arm(scene)
+    kinematic, _ = arm_problem(
+        seed=seed, arm=arm, num_knots=num_knots, horizon=horizon, margin=margin, discretization=discretization
+    )
+    a, b = kinematic.instance.start, kinematic.instance.goal
+    Q = torus_angles(kinematic.initial_guess[0])
+    speeds = kinematic.initial_guess[1]
+    V = np.zeros_like(Q)
+    V[1:-1] = 0.5 * (speeds[:-1] + speeds[1:])
+    model = arm.plant_model
+    plant = model.plant
+    context = plant.CreateDefaultContext()
+    U = np.zeros((num_knots - 1, plant.num_actuators()))
+    for k in range(num_knots - 1):
+        plant.SetPositions(context, 0.5 * (Q[k] + Q[k + 1]))
+        U[k] = -plant.CalcGravityGeneralizedForces(context)
+    X = np.concatenate([model.embedding.embed(Q), V], axis=1)
+    problem = plant_problem(
+        model, "torque", a, b, horizon, num_knots, initial_guess=(X, U), margin=margin, discretization=discretization
+    )
+    rest = np.zeros(NUM_JOINTS)
+    drawn = InstanceDescription(
+        "manipulator-torque", seed, arm.scene.name, np.concatenate([a, rest]), np.concatenate([b, rest]), "roadmap"
+    )
+    return dataclasses.replace(problem, instance=drawn, goal_tolerance=TORQUE_GOAL_TOLERANCE), arm

@@ -9,21 +9,28 @@ its own torque bound:
 example     model (FindResourceOrThrow)         goal q                 T (s)  K     bound
 ==========  =================================  =====================  =====  ====  ============
 acrobot     drake/examples/acrobot/Acrobot     (pi, 0) shoulder up    5      60    |tau| <= 15 N m (elbow)
-cart-pole   drake/examples/multibody/cart_pole (0, pi) pole up        3      60    |f| <= 30 N (cart)
+cart-pole   drake/examples/multibody/cart_pole (0, pi) pole up        6      60    |f| <= 30 N (cart)
 pendulum    drake/examples/pendulum/Pendulum   pi                     4      60    |tau| <= 3 N m
 ==========  =================================  =====================  =====  ====  ============
 
 The two-stage Gauss step by default: a torque-driven plant replayed open loop drifts from a
 second-order scheme's knots by far more than from a fourth-order one's.
+
+Each problem states its goal tolerance, ``GOAL_TOLERANCE`` (0.05 rad, rad/s, m/s in the goal rows):
+the upright is unstable, so an open-loop replay leaves it at a rate the discretisation's error
+bound (sim/validation.py) does not capture; the validation then asks that the replay end within
+the region a stabilising controller at the top takes over from, not merely near its own knots.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
+from ..model.instance import InstanceDescription
 from ..model.problem import Problem
 from .plant_problem import plant_problem
 from .plant_system import PlantModel, drake_model, load_plant
@@ -40,9 +47,11 @@ class DrakeExample:
 
 DRAKE_EXAMPLES = {
     "acrobot": DrakeExample("drake/examples/acrobot/Acrobot.urdf", (np.pi, 0.0), 5.0, 60, 15.0),
-    "cart-pole": DrakeExample("drake/examples/multibody/cart_pole/cart_pole.sdf", (0.0, np.pi), 3.0, 60, 30.0),
+    "cart-pole": DrakeExample("drake/examples/multibody/cart_pole/cart_pole.sdf", (0.0, np.pi), 6.0, 60, 30.0),
     "pendulum": DrakeExample("drake/examples/pendulum/Pendulum.urdf", (np.pi,), 4.0, 60, 3.0),
 }
+
+GOAL_TOLERANCE = 0.05
 
 _MODELS: dict = {}
 
@@ -65,7 +74,8 @@ def example_problem(
     bound: Optional[float] = None,
     discretization: str = "gauss2",
 ) -> tuple[Problem, PlantModel]:
-    """The swing-up of ``name`` (the module's table), seeded; any of its settings may be changed."""
+    """The swing-up of ``name`` (the module's table), seeded; any of its settings may be changed.
+    ``problem.instance`` holds the start and the goal as (q, v) in the plant's coordinates."""
     ex = DRAKE_EXAMPLES.get(name)
     model = example_model(name)
     emb = model.embedding
@@ -73,13 +83,14 @@ def example_problem(
     q0 = rng.uniform(-0.1, 0.1, emb.num_positions)
     v0 = rng.uniform(-0.1, 0.1, emb.num_velocities)
     K = num_knots or ex.knots
+    q_goal = np.asarray(goal_q if goal_q is not None else ex.goal, dtype=float)
     x0 = np.concatenate([emb.embed(q0[None])[0], v0])
     guess = (np.repeat(x0[None], K, axis=0), np.zeros((K - 1, model.plant.num_actuators())))
     problem = plant_problem(
         model,
         "torque",
         q0,
-        np.asarray(goal_q if goal_q is not None else ex.goal, dtype=float),
+        q_goal,
         horizon or ex.horizon,
         K,
         start_v=v0,
@@ -87,4 +98,7 @@ def example_problem(
         initial_guess=guess,
         discretization=discretization,
     )
-    return problem, model
+    drawn = InstanceDescription(
+        name, seed, "", np.concatenate([q0, v0]), np.concatenate([q_goal, np.zeros(emb.num_velocities)]), "zero-control"
+    )
+    return dataclasses.replace(problem, instance=drawn, goal_tolerance=GOAL_TOLERANCE), model

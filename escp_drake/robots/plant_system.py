@@ -140,7 +140,8 @@ def load_plant(
             if not plant.HasBodyNamed(weld_base):
                 raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")
             plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld_base).body_frame())
-        if scene is not None:
+        if scene is not None and plant.geometry_source_is_registered():
+            # as Drake's parser does: a plant without a SceneGraph (a dynamics-only copy) gets no geometry
             from .scene import add_scene_geometry
 
             add_scene_geometry(plant, scene)

@@ -6,6 +6,9 @@ extension did is taken on trust:
 
 - torque mode: the plant's diagram (with its SceneGraph) with the actuation input held at u_k over
   each interval; the plant's state (q, v) is the simulation's;
+- torque mode with a first-order hold (a collocation method's input, linear between knot values
+  u_k): the plant's own time derivatives (``EvalTimeDerivatives`` in the same diagram's context, so
+  with the same geometry) at u(t), in a LeafSystem whose state is (q, v);
 - kinematic mode: the positions integrated through the plant's own q' = N(q) v
   (``MapVelocityToQDot``) with v = u_k held, in a LeafSystem.
 
@@ -47,6 +50,29 @@ class _KinematicPositions(LeafSystem):
         derivatives.get_mutable_vector().SetFromVector(self._plant.MapVelocityToQDot(self._context, v))
 
 
+class _PlantUnderFirstOrderHold(LeafSystem):
+    """(q, v)' = the plant's time derivatives at the actuation u(t) of a first-order hold."""
+
+    def __init__(self, model: PlantModel, times: np.ndarray, knot_controls: np.ndarray):
+        super().__init__()
+        from pydrake.trajectories import PiecewisePolynomial
+
+        self._plant = model.plant
+        self._context = model.diagram.CreateDefaultContext()
+        self._plant_context = model.plant.GetMyMutableContextFromRoot(self._context)
+        self._port = model.plant.get_actuation_input_port()
+        self._u = PiecewisePolynomial.FirstOrderHold(np.asarray(times, dtype=float), np.asarray(knot_controls).T)
+        self.DeclareContinuousState(model.plant.num_positions() + model.plant.num_velocities())
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        x = context.get_continuous_state_vector().CopyToVector()
+        self._plant.SetPositionsAndVelocities(self._plant_context, x)
+        self._port.FixValue(self._plant_context, self._u.value(context.get_time()).reshape(-1))
+        derivatives.get_mutable_vector().SetFromVector(
+            self._plant.EvalTimeDerivatives(self._plant_context).CopyToVector()
+        )
+
+
 def simulate_plant(
     model: PlantModel,
     mode: str,
@@ -56,14 +82,43 @@ def simulate_plant(
     substeps: int = 4,
     accuracy: float = 1e-11,
     distance_cutoff: float = 1.0,
+    hold: str = "zoh",
+    stop_on_collision: bool = False,
 ) -> SimulatedTrajectory:
-    """The plant's trajectory under the held controls, sampled ``substeps`` times per interval, in
-    the embedded coordinates (x_q, and v in torque mode)."""
+    """The plant's trajectory under the controls, sampled ``substeps`` times per interval, in the
+    embedded coordinates (x_q, and v in torque mode). ``hold``: "zoh", u_k (K-1 rows) held over
+    each interval, or "foh" (torque mode only), u linear between K knot values.
+    ``stop_on_collision``: end the replay at the first sample in collision (``stopped_at``): the
+    verdict is then settled, and a torque-driven plant pressed into an obstacle makes the
+    integrator crawl through the stiff contact."""
     start = time.perf_counter()
     emb, plant = model.embedding, model.plant
     Nq = emb.position_dim
     q0 = emb.positions(np.asarray(x0, dtype=float)[None, :Nq])[0]
-    if mode == "torque":
+    if hold not in ("zoh", "foh"):
+        raise ValueError(f"hold must be 'zoh' or 'foh', got {hold!r}")
+    if hold == "foh" and mode != "torque":
+        raise ValueError(f"hold 'foh' replays torques; mode {mode!r} holds velocities piecewise constant")
+    expected = len(times) - (hold == "zoh")
+    if len(controls) != expected:
+        raise ValueError(f"controls: {hold} needs {expected} rows on {len(times)} knots, got {len(controls)}")
+    if hold == "foh":
+        system = _PlantUnderFirstOrderHold(model, times, controls)
+        diagram = system  # a LeafSystem simulates alone
+        context = system.CreateDefaultContext()
+        context.SetContinuousState(np.concatenate([q0, np.asarray(x0, dtype=float)[Nq:]]))
+        controls = controls[:-1]  # one per interval for advance_held, which holds nothing here
+
+        def set_input(u):
+            pass
+
+        def positions():
+            return context.get_continuous_state_vector().CopyToVector()[: plant.num_positions()]
+
+        def state():
+            x = context.get_continuous_state_vector().CopyToVector()
+            return np.concatenate([emb.embed(x[None, : plant.num_positions()])[0], x[plant.num_positions() :]])
+    elif mode == "torque":
         diagram = model.diagram
         context = diagram.CreateDefaultContext()
         plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -71,7 +126,7 @@ def simulate_plant(
         plant.SetVelocities(plant_context, np.asarray(x0, dtype=float)[Nq:])
         port = plant.get_actuation_input_port()
 
-        def hold(u):
+        def set_input(u):
             port.FixValue(plant_context, u)
 
         def state():
@@ -91,7 +146,7 @@ def simulate_plant(
         sys_context.SetContinuousState(q0)
         port = diagram.get_input_port(0)
 
-        def hold(u):
+        def set_input(u):
             port.FixValue(context, u)
 
         def positions():
@@ -101,7 +156,7 @@ def simulate_plant(
             return emb.embed(positions()[None])[0]
 
     context.SetTime(float(times[0]))
-    hold(controls[0])
+    set_input(controls[0])
     simulator = Simulator(diagram, context)
     configure_integrator(simulator, times, accuracy)
     simulator.Initialize()
@@ -109,26 +164,32 @@ def simulate_plant(
     def sample():
         return state(), model.collision.min_distance(positions(), distance_cutoff)
 
-    fine_t, samples, knot_samples = advance_held(simulator, times, controls, hold, sample, substeps)
+    has_geometry = len(model.collision.query().inspector().GetCollisionCandidates()) > 0
+    stop = (lambda s: s[1] < 0.0) if stop_on_collision and has_geometry else None
+    fine_t, samples, knot_samples = advance_held(simulator, times, controls, set_input, sample, substeps, stop)
     fine_x, dists = [x for x, _ in samples], [d for _, d in samples]
     knots = [x for x, _ in knot_samples]
-    has_geometry = len(model.collision.query().inspector().GetCollisionCandidates()) > 0
     return SimulatedTrajectory(
         np.array(fine_t),
         np.array(fine_x),
         np.array(knots),
         float(min(dists)) if has_geometry else None,
         time.perf_counter() - start,
+        stopped_at=fine_t[-1] if len(knots) < len(times) else None,
     )
 
 
 def validate_on_plant(
-    problem: Problem, result: ScpResult, model: PlantModel, mode: str, substeps: int = 4
+    problem: Problem, result: ScpResult, model: PlantModel, mode: str, substeps: int = 4, hold: str = "zoh"
 ) -> ValidationReport:
-    """Replay ``result.controls`` on the plant itself (the module's docstring) and check the figures
-    and tolerances of sim/validation.py."""
+    """Replay ``result.controls`` on the plant itself (the module's docstring), held as ``hold``
+    says, and check the figures and tolerances of sim/validation.py; the replay stops at its first
+    collision, a failure whatever follows."""
     start = time.perf_counter()
-    traj = simulate_plant(model, mode, result.times, result.controls, problem.x0, substeps)
-    report = check(problem, result, traj, knot_tolerance(problem, result.states, result.controls))
+    traj = simulate_plant(
+        model, mode, result.times, result.controls, problem.x0, substeps, hold=hold, stop_on_collision=True
+    )
+    tol = knot_tolerance(problem, result.states, result.controls, hold)
+    report = check(problem, result, traj, tol, hold)
     report.wall_time = time.perf_counter() - start
     return report

@@ -104,6 +104,7 @@ class SimulatedTrajectory:
     knot_states: np.ndarray  # (K, N)
     min_signed_distance: Optional[float]  # along the fine grid, from the diagram's SceneGraph
     wall_time: float
+    stopped_at: Optional[float] = None  # the time the replay was stopped (in collision), if it was
 
 
 def configure_integrator(simulator, times: np.ndarray, accuracy: float) -> None:
@@ -114,10 +115,11 @@ def configure_integrator(simulator, times: np.ndarray, accuracy: float) -> None:
     integrator.set_maximum_step_size(h)
 
 
-def advance_held(simulator, times: np.ndarray, controls: np.ndarray, hold, sample, substeps: int):
+def advance_held(simulator, times: np.ndarray, controls: np.ndarray, hold, sample, substeps: int, stop=None):
     """From an initialised simulator at times[0]: u_k held (``hold(u_k)``) over each interval, the
-    simulator advanced to ``substeps`` points of it, ``sample()`` taken at t_0 and at each point.
-    Returns (the sample times, the samples, the samples at the knots)."""
+    simulator advanced to ``substeps`` points of it, ``sample()`` taken at t_0 and at each point,
+    and the replay ended at the first sample for which ``stop(sample)`` is true, if given.
+    Returns (the sample times, the samples, the samples at the knots reached)."""
     fine_t, samples = [float(times[0])], [sample()]
     knots = [samples[0]]
     for k in range(len(times) - 1):
@@ -127,6 +129,8 @@ def advance_held(simulator, times: np.ndarray, controls: np.ndarray, hold, sampl
             simulator.AdvanceTo(float(t))
             fine_t.append(float(t))
             samples.append(sample())
+            if stop is not None and stop(samples[-1]):
+                return fine_t, samples, knots
         knots.append(samples[-1])
     return fine_t, samples, knots
 

@@ -7,13 +7,15 @@ Figures (all from the Drake Simulator run of simulation.py, the optimised contro
 - simulated manifold error: max |E(x_sim(t))| on the fine grid;
 - minimum signed distance along the fine grid (robot models only), from the diagram's SceneGraph;
 - simulated cost: the cost recomputed on the simulated trajectory (G_a by the trapezoidal rule
-  on the fine grid; the control terms use the same held controls).
+  on the fine grid; the control terms use the same input, held as the method holds it: escp's
+  zero-order hold, or a collocation method's first-order hold, model/cost.py).
 
 Tolerances. Both schemes are second order, so the gap between the discrete solution and the
 flow is O(h^2) globally: with local errors about h^3 |x_ddd| / 12 per step, it is at most
 about T h^2 max|x_ddd| / 12, with the third derivative x_ddd ~ A^2 F for the held control
 (A = dF/dx); the knot tolerance is ten times that bound (plus 1e-9).
-The goal tolerance is the knot tolerance times the rows' largest gain |dG/dx|; the manifold
+The goal tolerance is the knot tolerance times the rows' largest gain |dG/dx|, and at most the
+task's own ``problem.goal_tolerance`` where it states one; the manifold
 tolerance is 1e-8 (the integrator runs at 1e-11); the signed distance must be >= 0 (the
 optimisation's margin is the safety buffer); the simulated cost must agree to 1e-3 relative.
 """
@@ -26,6 +28,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..model.cost import control_energy, interval_means
 from ..model.problem import Problem
 from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
@@ -67,25 +70,26 @@ class ValidationReport:
         return "\n".join(lines)
 
 
-def knot_tolerance(problem: Problem, states: np.ndarray, controls: np.ndarray) -> float:
+def knot_tolerance(problem: Problem, states: np.ndarray, controls: np.ndarray, hold: str = "zoh") -> float:
     """Ten times the estimated global error T h^2 max|x_ddd| / 12 of a second-order scheme.
 
-    With u_k held, the third derivative x_ddd = d/dt (A F) ~ A^2 F (A = dF/dx; exact when F
-    is linear in x for fixed u, as on the torus), evaluated at the interval midpoints.
+    With u_k held (a first-order hold's interval means), the third derivative x_ddd = d/dt (A F)
+    ~ A^2 F (A = dF/dx; exact when F is linear in x for fixed u, as on the torus), evaluated at the
+    interval midpoints.
     """
     h = float(np.max(problem.steps))
     mid = 0.5 * (states[:-1] + states[1:])
-    F, A, _ = problem.system.f_and_jacobians(mid, controls)
+    F, A, _ = problem.system.f_and_jacobians(mid, interval_means(controls, hold))
     third = np.einsum("kij,kjl,kl->ki", A, A, F)
     return 10.0 * problem.horizon * h**2 * float(np.max(np.abs(third))) / 12.0 + 1e-9
 
 
-def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.ndarray) -> float:
+def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.ndarray, hold: str = "zoh") -> float:
     h = problem.steps
-    cost = float(np.einsum("k,ki,ij,kj->", h, controls, problem.cost_R, controls))
+    cost = control_energy(h, controls, problem.cost_R, hold)
     if problem.cost.control_linear is not None:
         f0u, _ = problem.cost.control_linear_terms(traj.knot_states[:-1], problem.system.control_dim)
-        cost += float(np.einsum("k,km,km->", h, controls, f0u))
+        cost += float(np.einsum("k,km,km->", h, interval_means(controls, hold), f0u))
     if problem.cost.state_cost is not None:
         ga, _ = problem.cost.state_terms(traj.states)
         cost += float(np.trapezoid(ga, traj.times))
@@ -104,16 +108,27 @@ def validate(
     return report
 
 
-def check(problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: float) -> ValidationReport:
+def check(
+    problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: float, hold: str = "zoh"
+) -> ValidationReport:
     """The figures of a simulated trajectory against the solution, with the knot tolerance ``tol``
-    (the module's docstring), and the failures among them."""
-    dev = np.max(np.abs(traj.knot_states - result.states), axis=1)
+    (the module's docstring), and the failures among them; ``hold``: how ``result.controls`` were
+    held in the replay (model/cost.py)."""
+    reached = len(traj.knot_states)  # fewer than K when the replay was stopped
+    dev = np.max(np.abs(traj.knot_states - result.states[:reached]), axis=1)
     goal_err, goal_gain = 0.0, 1.0
     for c, k in zip(problem.constraints, problem.constraint_knots):
+        if k >= reached:
+            goal_err = np.inf  # never reached
+            continue
         g, J = c.evaluate(traj.knot_states[k])
         goal_err = max(goal_err, float(np.max(np.abs(g))))
         goal_gain = max(goal_gain, float(np.max(np.sum(np.abs(J), axis=1))))
-    sim_cost = simulated_cost(problem, traj, result.controls)
+    # a stopped replay has no cost of its own (its collision is the verdict)
+    sim_cost = simulated_cost(problem, traj, result.controls, hold) if traj.stopped_at is None else float("nan")
+    goal_tol = tol * goal_gain
+    if problem.goal_tolerance is not None:
+        goal_tol = min(goal_tol, problem.goal_tolerance)
     report = ValidationReport(
         knot_deviation=float(dev.max()),
         final_deviation=float(dev[-1]),
@@ -123,7 +138,7 @@ def check(problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: f
         cost=result.cost,
         sim_cost=sim_cost,
         knot_tolerance=tol,
-        goal_tolerance=tol * goal_gain,
+        goal_tolerance=goal_tol,
         manifold_tolerance=1e-8,
         cost_tolerance=1e-3,
         wall_time=0.0,
@@ -138,7 +153,8 @@ def check(problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: f
             f"simulated manifold error {report.sim_manifold_error:.2e} > {report.manifold_tolerance:.0e}"
         )
     if report.min_signed_distance is not None and report.min_signed_distance < 0.0:
-        report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0")
+        where = "" if traj.stopped_at is None else f" (the replay stopped there, at t = {traj.stopped_at:.3f} s)"
+        report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0{where}")
     if abs(sim_cost - result.cost) > report.cost_tolerance * max(1.0, abs(result.cost)):
         report.failures.append(f"simulated cost {sim_cost:.6g} differs from {result.cost:.6g}")
     return report

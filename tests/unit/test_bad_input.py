@@ -74,6 +74,8 @@ def make(**over):
             r"constraints\[0\]\.matrix has 4 columns",
         ),
         (dict(discretization="euler"), r"problem\.discretization must be one of .* got 'euler'"),
+        (dict(goal_tolerance=0.0), r"problem\.goal_tolerance must be finite and > 0, got 0\.0"),
+        (dict(goal_tolerance="tight"), r"problem\.goal_tolerance must be a number or None, got 'tight'"),
         (dict(cost=Cost(R=-np.eye(N_J))), r"cost\.R must be symmetric positive definite"),
         (dict(cost=Cost(R=np.eye(2))), r"cost\.R must have shape \(3, 3\)"),
         (
