@@ -101,7 +101,8 @@ def easy_instance():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", sorted(METHODS))
+# DirectCollocation is for torque-driven plants: its easy instance is in test_dircol.py
+@pytest.mark.parametrize("method", sorted(m for m in METHODS if not m.startswith("drake-dircol")))
 def test_each_method_solves_an_easy_instance(method, easy_instance):
     from escp_drake import GustoParameters
     from escp_drake.robots.arm import NUM_JOINTS
