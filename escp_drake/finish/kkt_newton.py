@@ -683,7 +683,10 @@ class KktNewton:
             norm0 = float(F @ F)
             for alpha in (1.0, 0.5, 0.25, 0.125):
                 Xn, Un = self._unpack(z + alpha * dz)
-                evn = self._evaluate(Xn, Un, active)
+                try:
+                    evn = self._evaluate(Xn, Un, active)
+                except discretization.StageEquationsDiverged:  # a step too long for the Gauss stages
+                    continue
                 Fn, dnun, dgn = self._F(evn, y + alpha * dy, lam + alpha * dl, sigma)
                 if np.isfinite(Fn).all() and float(Fn @ Fn) <= (1.0 - 1e-4 * alpha) * norm0:
                     break
@@ -723,7 +726,10 @@ class KktNewton:
             return None
         zn, yn, ln = z + d[:n], y + d[n : n + ne], lam + d[n + ne :]
         Xn, Un = self._unpack(zn)
-        evn = self._evaluate(Xn, Un, active)
+        try:
+            evn = self._evaluate(Xn, Un, active)
+        except discretization.StageEquationsDiverged:
+            return None
         Fn, dnun, dgn = self._F(evn, yn, ln, sigma)
         resn = float(np.max(np.abs(Fn)))
         if not np.isfinite(resn) or resn > 0.1 * res:

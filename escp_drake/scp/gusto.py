@@ -333,7 +333,13 @@ class GustoSolver:
             # queried only that deep. A row deeper that
             # the first step reaches shows at the candidate, which is evaluated to the step's reach.
             lin_within = np.full(p.num_knots, builder.penalty_rows.screen)
-        lin, _, _ = self._evaluate(X, U, lin_within)
+        try:
+            lin, _, _ = self._evaluate(X, U, lin_within)
+        except discretization.StageEquationsDiverged as exc:
+            raise ValueError(
+                f"problem.initial_guess: {exc} at the initial guess (h = {float(np.max(p.steps)):.3g} s is too long a "
+                f"step for these dynamics there: more knots, or problem.discretization = 'midpoint')"
+            ) from None
         if not self._finite(lin):
             raise ValueError(
                 "problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess"
@@ -433,7 +439,7 @@ class GustoSolver:
                 c.time_constraints,
                 t1 - t0,
                 t2 - t1,
-                note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""),
+                note + c.note + (f"; elastic, slack {slack:.1e}" if builder.elastic else ""),
                 slack,
             )
             history.append(rec)
@@ -545,7 +551,30 @@ class GustoSolver:
         its linearisation, acceptance ratio, step and the tests GuSTO's decision needs."""
         scp = self.params.scp
         within = self._penalty_within(sol.X, X)
-        cand, t_lin, t_con = self._evaluate(sol.X, sol.U, within)
+        try:
+            cand, t_lin, t_con = self._evaluate(sol.X, sol.U, within)
+        except discretization.StageEquationsDiverged:
+            # the discrete dynamics cannot be evaluated there: a candidate as bad as a non-finite one
+            step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
+            step_sq = float(np.max(np.sum((sol.X - X) ** 2, axis=1)))
+            return _Candidate(
+                None,
+                within,
+                False,
+                np.inf,
+                step,
+                step_sq,
+                False,
+                True,
+                False,
+                False,
+                False,
+                False,
+                np.inf,
+                0.0,
+                0.0,
+                note="; the Gauss stage equations diverged at the candidate",
+            )
         finite = self._finite(cand)
         dX = sol.X - X
         pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
@@ -632,6 +661,7 @@ class _Candidate:
     dynamics_error: float
     time_linearize: float
     time_constraints: float
+    note: str = ""  # what the assessment found that the decision's note does not say
 
 
 class _LazyDuals:

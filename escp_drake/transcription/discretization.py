@@ -175,6 +175,12 @@ def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
     return _StageInverse(blocks)
 
 
+class StageEquationsDiverged(RuntimeError):
+    """The Gauss step's stage equations have no solution that Newton's method finds from F(x, u):
+    the step h |dF/dx| is far beyond 1 at these states (a stiff system, or a candidate far from
+    the dynamics). The SCP rejects such a candidate; at the initial guess it is an error."""
+
+
 def gauss2_stages(
     system: EmbeddedSystem,
     X0: np.ndarray,
@@ -188,8 +194,8 @@ def gauss2_stages(
     Newton's method from K_i = F(x, u); with ``jacobians``, also dK/dx and dK/du.
 
     The last two calls are remembered: the SCP, the KKT Newton and its Hessian ask for the same
-    intervals in turn. Raises RuntimeError if the iteration does not converge (a step with
-    h |dF/dx| far beyond 1).
+    intervals in turn. Raises StageEquationsDiverged if the iteration does not converge (a step
+    with h |dF/dx| far beyond 1).
     """
     key = (id(system), X0.shape, X0.tobytes(), U.tobytes(), h.tobytes())
     for k, st in _STAGES:
@@ -212,7 +218,9 @@ def gauss2_stages(
         if float(np.max(np.abs(G), initial=0.0)) <= scale or step <= scale:
             break
         if it == max_iterations:
-            raise RuntimeError(f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations")
+            raise StageEquationsDiverged(
+                f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations"
+            )
         A = A.reshape(K1, 2, N, N)
         inv, A_inv = _stage_inverse(A, h), A
         d = inv.solve(G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]

@@ -167,3 +167,18 @@ def test_a_replay_on_the_plant_stops_at_its_first_collision():
     assert report.min_signed_distance < 0.0 and report.goal_error == np.inf
     assert len(report.trajectory.knot_states) < p.num_knots
     assert any("the replay stopped there" in f for f in report.failures), report.failures
+
+
+@pytest.mark.slow
+def test_a_candidate_the_gauss_step_cannot_take_is_rejected_and_the_solve_goes_on():
+    """On the torque-driven arm (light wrist links, h = 0.17 s) an early LEOCP answer lies where
+    the Gauss stage equations have no solution Newton's method finds: that candidate is rejected
+    like a non-finite one, and the solve goes on to its iteration limit with a status."""
+    from escp_drake import ScpParameters, Status, solve
+
+    inst = make_instance("manipulator-torque", 39000)
+    result = solve(inst.problem, GustoParameters(scp=ScpParameters(max_iterations=10)))
+    assert result.status is Status.ITERATION_LIMIT
+    diverged = [h for h in result.history if "stage equations diverged" in h.note]
+    assert diverged and all(not h.accepted and h.rho == np.inf for h in diverged)
+    assert any(h.accepted for h in result.history[diverged[0].iteration :])

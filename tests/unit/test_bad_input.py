@@ -231,3 +231,23 @@ def test_system_errors():
 def test_a_setting_given_where_it_no_longer_lives_names_its_group(kwargs, hint):
     with pytest.raises(ValueError, match=rf"parameters\.{next(iter(kwargs))} is set in a group now: .*{hint}"):
         GustoParameters(**kwargs)
+
+
+def test_a_guess_the_gauss_step_cannot_take_is_refused_by_name():
+    """x' = x^2 + u at x = 2, u = 5 with 5 s steps: the stage equations K_i = (x + h sum_j a_ij K_j)^2 + u
+    have no real solution there (for one stage, K = (x + c K)^2 + u needs 4 c (x + c u) <= 1)."""
+    from escp_drake import EmbeddedSystem
+
+    stiff = EmbeddedSystem(
+        "stiff",
+        1,
+        1,
+        lambda x, u: np.array([x[0] ** 2 + u[0]]),
+        lambda X: np.zeros(np.shape(X)[:-1] + (0,)),
+        ControlSet(dim=1),
+    )
+    goal = PointwiseConstraint(10.0, matrix=np.eye(1), offset=-np.ones(1))
+    guess = (np.full((3, 1), 2.0), np.full((2, 1), 5.0))
+    problem = Problem(stiff, 10.0, 3, np.array([2.0]), [goal], discretization="gauss2", initial_guess=guess)
+    with pytest.raises(ValueError, match=r"problem\.initial_guess: gauss2: the stage equations did not converge"):
+        solve(problem)
