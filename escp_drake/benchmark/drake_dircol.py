@@ -1,20 +1,21 @@
 """Drake's DirectCollocation on the benchmark's torque-driven plants (``drake-dircol-snopt``,
-``drake-dircol-ipopt``): the swing-ups of the models shipped with Drake (robots/drake_models.py).
+``drake-dircol-ipopt``): the swing-ups of the models shipped with Drake (robots/drake_models.py)
+and the arm driven by its joint torques (``torque_arm_problem``, robots/arm.py).
 
 The same instance, posed the way Drake's own examples pose it (``DirectCollocation``, not
 ``DirectTranscription``: Hermite-Simpson collocation is what the acrobot and cart-pole examples use):
 - the MultibodyPlant alone, its state (q, v) in joint angles, the Euclidean chart;
 - K knots, the instance's, with equal and fixed steps h = T / (K - 1): both step bounds are h.
-  ``AddEqualTimeIntervalsConstraints`` is left out: with the steps fixed its rows are empty once
-  IPOPT makes fixed variables parameters, and IPOPT then dies in a BLAS call ("On entry to
-  DTRSV parameter number 6 had an illegal value") on every swing-up tried;
+  ``AddEqualTimeIntervalsConstraints`` is left out, as redundant: with it IPOPT died in a BLAS
+  call ("On entry to DTRSV parameter number 6 had an illegal value") on every swing-up tried,
+  and without it IPOPT solves them;
 - cubic states and a first-order-hold input between the knot values u_k;
 - the running cost u' R u with escp's R (``AddRunningCost``, which DirectCollocation sums by the
   trapezoidal rule of the knot values);
 - the instance's control box at every knot, and the plant's finite position and velocity limits at
   every knot, where escp penalises them as rows;
 - the start (q0, v0) and the goal (q_goal, 0) as bounding boxes on the first and last states;
-- the instance's obstacles (the acrobot's lower link against its base, for one): Drake's
+- the instance's obstacles (the arm's shelves; the acrobot's lower link against its base): Drake's
   ``MinimumDistanceLowerBoundConstraint`` on the model's own plant and SceneGraph with the
   instance's margin, at every knot's positions;
 - the initial guess: the instance's guess (states in joint angles, its held controls as knot values).
