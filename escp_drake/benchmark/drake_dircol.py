@@ -41,13 +41,13 @@ import time
 
 import numpy as np
 
+from .nlp_solver import solve_program
 from .output import MethodOutput
 
 
 def solve_dircol(instance, solver_name: str, time_limit: float = 60.0) -> MethodOutput:
     from pydrake.multibody.plant import MultibodyPlant
     from pydrake.planning import DirectCollocation, DirectCollocationConstraint
-    from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
     from pydrake.trajectories import PiecewisePolynomial
 
     from ..robots.collision import SignedDistancePenalty
@@ -104,15 +104,7 @@ def solve_dircol(instance, solver_name: str, time_limit: float = 60.0) -> Method
         PiecewisePolynomial.FirstOrderHold(times, np.vstack([U, U[-1:]]).T),
         PiecewisePolynomial.FirstOrderHold(times, Xj.T),
     )
-    solver = SnoptSolver() if solver_name == "snopt" else IpoptSolver()
-    if not solver.available():
-        raise RuntimeError(f"{solver_name} is not available in this Drake build")
-    opts = SolverOptions()
-    if solver_name == "snopt":
-        opts.SetOption(solver.solver_id(), "Time limit", float(time_limit))
-    else:
-        opts.SetOption(solver.solver_id(), "max_wall_time", float(time_limit))
-    result = solver.Solve(prog, None, opts)
+    result = solve_program(prog, solver_name, time_limit)
     Xs = dc.GetStateSamples(result).T  # (K, nq + nv)
     Us = dc.GetInputSamples(result).T  # (K, m), the first-order hold's knot values
     states = np.concatenate([emb.embed(Xs[:, : plant.num_positions()]), Xs[:, plant.num_positions() :]], axis=1)

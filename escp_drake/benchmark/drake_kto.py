@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from .nlp_solver import solve_program
 from .output import MethodOutput
 
 CONTROL_POINTS = 20
@@ -44,7 +45,6 @@ def resample(problem, trajectory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def solve_kto(instance, solver_name: str, time_limit: float = 60.0) -> MethodOutput:
     from pydrake.multibody.inverse_kinematics import MinimumDistanceLowerBoundConstraint
     from pydrake.planning import KinematicTrajectoryOptimization
-    from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
     from ..model.manifolds import torus_angles
     from ..robots.collision import SignedDistancePenalty
@@ -77,15 +77,7 @@ def solve_kto(instance, solver_name: str, time_limit: float = 60.0) -> MethodOut
     guess_cp = np.array([[np.interp(s, np.linspace(0, 1, Qg.shape[0]), Qg[:, j]) for s in s_cp] for j in range(n)])
     prog.SetInitialGuess(kto.control_points(), guess_cp)
     prog.SetInitialGuess(kto.duration(), T)
-    solver = SnoptSolver() if solver_name == "snopt" else IpoptSolver()
-    if not solver.available():
-        raise RuntimeError(f"{solver_name} is not available in this Drake build")
-    opts = SolverOptions()
-    if solver_name == "snopt":
-        opts.SetOption(solver.solver_id(), "Time limit", float(time_limit))
-    else:
-        opts.SetOption(solver.solver_id(), "max_wall_time", float(time_limit))
-    result = solver.Solve(prog, None, opts)
+    result = solve_program(prog, solver_name, time_limit)
     traj = kto.ReconstructTrajectory(result)
     _, X, U = resample(p, traj)
     ok = bool(result.is_success())

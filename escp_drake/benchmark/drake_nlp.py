@@ -13,11 +13,12 @@ from __future__ import annotations
 import time
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.solvers import IpoptSolver, MathematicalProgram, SnoptSolver, SolverOptions
+from pydrake.solvers import MathematicalProgram
 
 from ..model.control_set import add_control_set
 from ..model.problem import Problem
 from ..transcription.solvers import failure_message
+from .nlp_solver import solve_program
 from .output import MethodOutput
 
 OMEGA = 1e3  # the obstacle penalty's weight (E-SCP ends at omega 10..250 on these instances)
@@ -105,19 +106,8 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     Xg, Ug = problem.default_guess()
     prog.SetInitialGuess(X, Xg)
     prog.SetInitialGuess(U, Ug)
-    opts = SolverOptions()
-    if solver_name == "snopt":
-        solver = SnoptSolver()
-        opts.SetOption(solver.solver_id(), "Time limit", float(time_limit))
-        opts.SetOption(solver.solver_id(), "Major iterations limit", 3000)
-    else:
-        solver = IpoptSolver()
-        opts.SetOption(solver.solver_id(), "max_wall_time", float(time_limit))
-        opts.SetOption(solver.solver_id(), "max_iter", 3000)
-    if not solver.available() or not solver.enabled():
-        raise RuntimeError(f"{solver_name} is not available in this Drake build")
     start = time.perf_counter()
-    res = solver.Solve(prog, None, opts)
+    res = solve_program(prog, solver_name, time_limit, iteration_limit=3000)
     wall = time.perf_counter() - start
     Xs, Us_ = res.GetSolution(X), res.GetSolution(U)
     from ..transcription import discretization
