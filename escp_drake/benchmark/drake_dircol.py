@@ -41,7 +41,7 @@ import time
 
 import numpy as np
 
-from .nlp_solver import solve_program
+from .nlp_solver import output_of, solve_program
 from .output import MethodOutput
 
 
@@ -113,17 +113,4 @@ def solve_dircol(instance, solver_name: str, time_limit: float = 60.0) -> Method
         if isinstance(binding.evaluator(), DirectCollocationConstraint):
             val = binding.evaluator().Eval(result.GetSolution(binding.variables()))
             defect = max(defect, float(np.max(np.abs(val))))
-    ok = bool(result.is_success())
-    status = "converged" if ok else str(result.get_solution_result()).split(".")[-1]
-    return MethodOutput(
-        status,
-        ok,
-        -1,
-        times,
-        states,
-        Us,
-        time.perf_counter() - start,
-        defect,
-        f"{solver_name}: {result.get_solution_result()}",
-        hold="foh",
-    )
+    return output_of(result, solver_name, times, states, Us, time.perf_counter() - start, defect, hold="foh")

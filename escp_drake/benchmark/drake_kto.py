@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from .nlp_solver import solve_program
+from .nlp_solver import output_of, solve_program
 from .output import MethodOutput
 
 CONTROL_POINTS = 20
@@ -80,16 +80,5 @@ def solve_kto(instance, solver_name: str, time_limit: float = 60.0) -> MethodOut
     result = solve_program(prog, solver_name, time_limit)
     traj = kto.ReconstructTrajectory(result)
     _, X, U = resample(p, traj)
-    ok = bool(result.is_success())
-    status = "converged" if ok else str(result.get_solution_result()).split(".")[-1]
-    return MethodOutput(
-        status,
-        ok,
-        -1,
-        p.times,
-        X,
-        U,
-        time.perf_counter() - start,
-        0.0,  # a spline: no discrete dynamics of its own
-        f"{solver_name}: {result.get_solution_result()}",
-    )
+    # a spline: no discrete dynamics of its own, a dynamics error of 0
+    return output_of(result, solver_name, p.times, X, U, time.perf_counter() - start, 0.0)

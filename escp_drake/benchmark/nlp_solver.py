@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Optional
 
+from .output import MethodOutput
+
 
 def solve_program(prog, solver_name: str, time_limit: float, iteration_limit: Optional[int] = None):
     """``prog`` solved by ``solver_name`` ("snopt" or "ipopt") from its initial guess; the result.
@@ -26,3 +28,14 @@ def solve_program(prog, solver_name: str, time_limit: float, iteration_limit: Op
     if iteration_limit is not None:
         opts.SetOption(solver.solver_id(), "Major iterations limit" if snopt else "max_iter", int(iteration_limit))
     return solver.Solve(prog, None, opts)
+
+
+def output_of(
+    result, solver_name: str, times, states, controls, wall_time: float, dynamics_error: float, hold: str = "zoh"
+) -> MethodOutput:
+    """The MethodOutput of a solved program: converged when the solver reports success, else the
+    solution result's name as the status."""
+    ok = bool(result.is_success())
+    status = "converged" if ok else str(result.get_solution_result()).split(".")[-1]
+    message = f"{solver_name}: {result.get_solution_result()}"
+    return MethodOutput(status, ok, -1, times, states, controls, wall_time, dynamics_error, message, hold=hold)
