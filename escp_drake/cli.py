@@ -243,10 +243,10 @@ def _plan(args: argparse.Namespace) -> int:
 def _mpc(args: argparse.Namespace) -> int:
     """``escp-drake mpc spacecraft|unicycle``: the planner in closed loop (the flyer around Drake's own
     floating body, pushed; the unicycle past a moving disc)."""
+    if args.robot in ("manipulator", "unicycle") and (args.meshcat or args.html):
+        print(f"error: --meshcat and --html: the {args.robot}'s loop has no display yet", file=sys.stderr)
+        return 2
     if args.robot == "manipulator":
-        if args.meshcat or args.html:
-            print("error: --meshcat and --html: the arm's loop has no display yet", file=sys.stderr)
-            return 2
         from .control.arm_loop import arm_closed_loop
 
         r = arm_closed_loop(seed=args.seed)
@@ -264,9 +264,6 @@ def _mpc(args: argparse.Namespace) -> int:
         print(f"error: --disturbance must be >= 0, got {args.disturbance!r}", file=sys.stderr)
         return 2
     if args.robot == "unicycle":
-        if args.meshcat or args.html:
-            print("error: --meshcat and --html: the unicycle's loop has no display yet", file=sys.stderr)
-            return 2
         from .control.moving_discs import unicycle_closed_loop
 
         r = unicycle_closed_loop(seed=args.seed)

@@ -96,7 +96,7 @@ def solve_dircol(instance, solver_name: str, time_limit: float = 60.0) -> Method
             prog.AddConstraint(distance, dc.state(k)[: plant.num_positions()])
     R = p.cost_R
     dc.AddRunningCost(sum(R[i, j] * u[i] * u[j] for i in range(len(u)) for j in range(len(u))))
-    X, U = p.initial_guess if p.initial_guess is not None else p.default_guess()
+    X, U = p.default_guess()
     Nq = emb.position_dim
     Xj = np.concatenate([emb.positions(X[:, :Nq]), X[:, Nq:]], axis=1)
     times = p.times

@@ -551,32 +551,32 @@ class GustoSolver:
         its linearisation, acceptance ratio, step and the tests GuSTO's decision needs."""
         scp = self.params.scp
         within = self._penalty_within(sol.X, X)
+        dX = sol.X - X
+        step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
+        step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
         try:
             cand, t_lin, t_con = self._evaluate(sol.X, sol.U, within)
         except discretization.StageEquationsDiverged:
             # the discrete dynamics cannot be evaluated there: a candidate as bad as a non-finite one
-            step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
-            step_sq = float(np.max(np.sum((sol.X - X) ** 2, axis=1)))
             return _Candidate(
-                None,
-                within,
-                False,
-                np.inf,
-                step,
-                step_sq,
-                False,
-                True,
-                False,
-                False,
-                False,
-                False,
-                np.inf,
-                0.0,
-                0.0,
+                lin=None,
+                within=within,
+                finite=False,
+                rho=np.inf,
+                step=step,
+                step_sq=step_sq,
+                tr_violated=False,
+                tr_binding=True,
+                linear_rows_violated=False,
+                rows_violated=False,
+                stationary=False,
+                cycling=False,
+                dynamics_error=np.inf,
+                time_linearize=0.0,
+                time_constraints=0.0,
                 note="; the Gauss stage equations diverged at the candidate",
             )
         finite = self._finite(cand)
-        dX = sol.X - X
         pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
         if lin.interval_values is not None:
             int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
@@ -587,8 +587,6 @@ class GustoSolver:
             cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
         )
         rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
-        step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
-        step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
         tr_excess = step_sq - state.delta
         tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(state.delta, 1.0)
         # omega rises only when the subproblem itself chose to violate the linearised rows
