@@ -22,6 +22,7 @@ from pydrake.solvers import MathematicalProgram
 
 from ..transcription import discretization
 from ..model.control_set import add_control_set
+from ..model.cost import control_energy
 from ..transcription.leocp import DynamicsRows
 from ..transcription.penalty_rows import PenaltyRowPool
 from ..model.problem import Problem
@@ -90,7 +91,7 @@ class TrajOpt:
         return float(np.abs(r).sum()), g, h, e
 
     def cost(self, U):
-        return float(np.einsum("k,ki,ij,kj->", self.p.steps, U, self.p.cost_R, U))
+        return control_energy(self.p.steps, U, self.p.cost_R)
 
     def merit(self, X, U, mu):
         return self.cost(U) + mu * sum(self.violations(X, U))

@@ -79,6 +79,7 @@ from typing import NamedTuple
 from ..transcription import discretization
 from ..transcription.between_knots import IntervalRows
 from ..model.checks import finite_positive, integer_at_least
+from ..model.cost import control_energy
 from ..model.penalty import LinearPenalty, as_penalty, rows_by_label
 from ..model.problem import Problem
 from ..scp.result import Duals
@@ -845,7 +846,7 @@ class KktNewton:
             float(np.max(np.abs(X - X0))) / max(1.0, float(np.max(np.abs(X0)))),
             float(np.max(np.abs(U - U0))) / max(1.0, float(np.max(np.abs(U0)))),
         )
-        report.cost = float(np.einsum("k,ki,ij,kj->", self.h, U, self.R, U))
+        report.cost = control_energy(self.h, U, self.R)
         if distance > self.params.max_distance * max(last_step, 1e-12):
             report.success = False
             report.message = (

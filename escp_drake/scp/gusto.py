@@ -24,6 +24,7 @@ from .coarse_start import coarse_grid, coarse_problem, refine
 from ..finish.base import Iterate
 from ..transcription.leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
+from ..model.cost import control_energy
 from ..model.penalty import as_penalty, hinge_total
 from ..transcription.penalty_rows import row_states
 from ..model.problem import Problem
@@ -169,7 +170,7 @@ class GustoSolver:
         """sum_k h_k (u_k' R u_k + u_k . F0u(x_k)) + sum_k w_k G_a(x_k): the cost without G_b."""
         p = self.problem
         h = p.steps
-        cost = float(np.einsum("k,ki,ij,kj->", h, U, p.cost_R, U))
+        cost = control_energy(h, U, p.cost_R)
         if p.cost.control_linear is not None:
             f0u, _ = p.cost.control_linear_terms(X[:-1], p.system.control_dim)
             cost += float(np.einsum("k,km,km->", h, U, f0u))
