@@ -25,6 +25,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
+from ..model.cost import HOLDS
 from ..model.problem import Problem
 from ..robots.plant_system import PlantModel
 from ..scp.result import ScpResult
@@ -95,8 +96,8 @@ def simulate_plant(
     emb, plant = model.embedding, model.plant
     Nq = emb.position_dim
     q0 = emb.positions(np.asarray(x0, dtype=float)[None, :Nq])[0]
-    if hold not in ("zoh", "foh"):
-        raise ValueError(f"hold must be 'zoh' or 'foh', got {hold!r}")
+    if hold not in HOLDS:
+        raise ValueError(f"hold must be one of {HOLDS}, got {hold!r}")
     if hold == "foh" and mode != "torque":
         raise ValueError(f"hold 'foh' replays torques; mode {mode!r} holds velocities piecewise constant")
     expected = len(times) - (hold == "zoh")
