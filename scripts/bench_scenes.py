@@ -5,14 +5,13 @@
 1. Signed distances and their gradients (SceneGraph + chain rule) for all 120 knots of the
    default arm instance, at the straight-line guess and at the solution: median of repeats.
 2. Full E-SCP solves of the default arm instance and of the default spacecraft instances
-   (the project's ISS module and the authors' ISS corner from ../shared/scenes): median wall
+   (the project's ISS module and the authors' ISS corner, both packaged): median wall
    time over repeats and the per-phase breakdown of one solve.
 """
 
 from __future__ import annotations
 
 import argparse
-import pathlib
 import time
 
 import numpy as np
@@ -20,8 +19,6 @@ import numpy as np
 from escp_drake import solve
 from escp_drake.robots.arm import arm_problem
 from escp_drake.robots.spacecraft import spacecraft_problem
-
-SHARED_ISS = pathlib.Path(__file__).resolve().parents[2] / "shared" / "scenes" / "iss_corner.json"
 
 
 def median_time(fn, repeats: int) -> float:
@@ -69,12 +66,11 @@ def main() -> None:
         print(f"arm signed distances + gradients, 120 knots, at the {label}: median {t * 1e3:.2f} ms")
     bench_solve("arm, table_shelves, seed 1", lambda: arm_problem(seed=1, arm=arm)[0], args.repeats)
     bench_solve("spacecraft, iss_module, seed 1", lambda: spacecraft_problem(seed=1)[0], args.repeats)
-    if SHARED_ISS.exists():
-        bench_solve(
-            "spacecraft, shared iss_corner, seed 2",
-            lambda: spacecraft_problem(scene=str(SHARED_ISS), seed=2)[0],
-            max(3, args.repeats // 2),
-        )
+    bench_solve(
+        "spacecraft, iss_corner, seed 2",
+        lambda: spacecraft_problem(scene="iss_corner", seed=2)[0],
+        max(3, args.repeats // 2),
+    )
 
 
 if __name__ == "__main__":

@@ -5,7 +5,7 @@ dynamics too (|r_lin| through slacks), with merit coefficient mu; a box trust re
 |z - z_k| <= delta on every state and control; a step is accepted when the true merit
 improvement is at least ``improve_ratio_threshold`` of the model's; the penalty rises by
 ``merit_coeff_increase_ratio`` in an outer loop until the constraints hold to
-``cnt_tolerance``. Defaults are TrajOpt's (../shared/reference/FACTS.md).
+``cnt_tolerance``. Defaults are TrajOpt's (its sco solver's defaults).
 
 ``manifold_penalty=True`` is the paper's TrajOpt-P: the manifold rows E(x) = 0 penalised too.
 The dynamics use the same discretisation (the problem's) as E-SCP, so errors compare.

@@ -6,7 +6,7 @@ A scene is read from a JSON file with the keys (all optional)
     "obstacle_spheres":                [{"center": [x, y, z], "radius": r}, ...]
     "keepin_zones":                    [{"corner1": ..., "corner2": ...}, ...]
 
-which is the format of the E-SCP authors' ISS corner as converted in ../shared/scenes/.
+which is the format of the E-SCP authors' ISS corner (the packaged scene ``iss_corner``).
 Keep-out boxes and spheres become anchored SceneGraph collision geometry (and signed-distance
 penalties); keep-in boxes only say where starts and goals may be sampled.
 """

@@ -1,7 +1,5 @@
 """The paper's two systems in their scenes: signed-distance gradients, generators, converged collision-free solves."""
 
-import pathlib
-
 import numpy as np
 import pytest
 
@@ -18,7 +16,6 @@ from escp_drake.robots.arm import (
 )
 from escp_drake.robots.spacecraft import build_flyer, flyer_positions, sample_position, spacecraft_problem
 
-SHARED_ISS = pathlib.Path(__file__).resolve().parents[3] / "shared" / "scenes" / "iss_corner.json"
 ARM_SEED = 1  # a default-scene instance whose straight line collides
 
 
@@ -163,10 +160,8 @@ def test_arm_instance_converges_collision_free(arm):
     assert np.all(Q >= arm.lower - 1e-6) and np.all(Q <= arm.upper + 1e-6)
 
 
-@pytest.mark.parametrize("scene, seed", [("iss_module", 1), (str(SHARED_ISS), 11)], ids=["iss_module", "iss_corner"])
+@pytest.mark.parametrize("scene, seed", [("iss_module", 1), ("iss_corner", 11)], ids=["iss_module", "iss_corner"])
 def test_spacecraft_instance_converges_collision_free(scene, seed):
-    if scene.endswith(".json") and not SHARED_ISS.exists():
-        pytest.fail(f"the shared ISS corner scene is missing at {SHARED_ISS}")
     problem, flyer = spacecraft_problem(scene=scene, seed=seed, initialization="straight")
     pen = problem.penalties[0]
     assert pen.min_distance(problem.initial_guess[0]) < 0
