@@ -42,7 +42,7 @@ def _trapezoidal_residual(system, h):
     return residual
 
 
-def _gauss2_residual(system, h):
+def _gauss2_residual(system, h, substeps=1):
     """The condensed Gauss step's residual x_{k+1} - Phi(x_k, u_k), its gradient from
     discretization.linearize (the stage equations are solved inside, as E-SCP does)."""
     from ..transcription import discretization
@@ -52,8 +52,8 @@ def _gauss2_residual(system, h):
         v = ExtractValue(z).reshape(-1) if ad else np.asarray(z, dtype=float)
         X, U = np.vstack([v[:N], v[N : 2 * N]]), v[None, 2 * N :]
         if not ad:
-            return discretization.residual(system, "gauss2", X, U, np.array([h]))[0]
-        lin = discretization.linearize(system, "gauss2", X, U, np.array([h]))
+            return discretization.residual(system, "gauss2", X, U, np.array([h]), substeps)[0]
+        lin = discretization.linearize(system, "gauss2", X, U, np.array([h]), substeps)
         J = np.hstack([lin.jac_x0[0], lin.jac_x1[0], lin.jac_u[0]])
         return InitializeAutoDiff(lin.residual[0], J @ ExtractGradient(z))[:, 0]
 
@@ -71,7 +71,10 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     ]
     for k in range(K - 1):
         prog.AddConstraint(
-            make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N), np.concatenate([X[k], X[k + 1], U[k]])
+            make(sys, float(problem.steps[k]), *([problem.substeps] if problem.substeps > 1 else [])),
+            np.zeros(N),
+            np.zeros(N),
+            np.concatenate([X[k], X[k + 1], U[k]]),
         )
     prog.AddBoundingBoxConstraint(problem.x0, problem.x0, X[0])
     for c, k in zip(problem.constraints, problem.constraint_knots):
@@ -112,7 +115,7 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     Xs, Us_ = res.GetSolution(X), res.GetSolution(U)
     from ..transcription import discretization
 
-    r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps)
+    r = discretization.residual(sys, problem.discretization, Xs, Us_, problem.steps, problem.substeps)
     status = "converged" if res.is_success() else str(res.get_solution_result()).split(".")[-1]
     message = str(res.get_solution_result()) if res.is_success() else failure_message(res)
     return MethodOutput(

@@ -84,7 +84,7 @@ class TrajOpt:
     def violations(self, X, U):
         """(dynamics |r|_1, goal |G|_1, hinge sum, manifold |E|_1) at (X, U)."""
         p = self.p
-        r = discretization.residual(p.system, p.discretization, X, U, p.steps)
+        r = discretization.residual(p.system, p.discretization, X, U, p.steps, p.substeps)
         g = sum(float(np.abs(c.value(X[k])).sum()) for c, k in zip(p.constraints, p.constraint_knots))
         h = sum(float(np.maximum(q.evaluate(X)[0], 0.0).sum()) for q in p.penalties)
         e = sum(float(np.abs(np.sum(X[:, gi] ** 2, axis=1) - 1.0).sum()) for gi in self.groups)
@@ -102,7 +102,7 @@ class TrajOpt:
         for b in self.bindings:
             self.prog.RemoveConstraint(b)
         self.bindings = []
-        lin = discretization.linearize(p.system, p.discretization, X, U, p.steps)
+        lin = discretization.linearize(p.system, p.discretization, X, U, p.steps, p.substeps)
         A, b = self.dyn_rows.rows(lin, X, U)
         nd = A.shape[0]
         I = sp.identity(nd, format="csc")
@@ -205,7 +205,7 @@ class TrajOpt:
         return self._out(status, status == "converged", it, X, U, start, message)
 
     def _out(self, status, ok, it, X, U, start, message):
-        r = discretization.residual(self.p.system, self.p.discretization, X, U, self.p.steps)
+        r = discretization.residual(self.p.system, self.p.discretization, X, U, self.p.steps, self.p.substeps)
         return MethodOutput(
             status, ok, it, self.p.times, X, U, time.perf_counter() - start, float(np.max(np.abs(r))), message
         )

@@ -403,7 +403,7 @@ class KktNewton:
     def _evaluate(self, X, U, active: _ActiveSet):
         """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz (and its dense rows), grad J."""
         p, N = self.p, self.N
-        lin = discretization.linearize(p.system, p.discretization, X, U, self.h)
+        lin = discretization.linearize(p.system, p.discretization, X, U, self.h, p.substeps)
         K1 = self.K - 1
         drow = np.arange(K1 * N).reshape(K1, N)
         blocks = [
@@ -448,7 +448,7 @@ class KktNewton:
         """sum_k y_k' d^2 r_k over (x_k, x_{k+1}, u_k), as COO triplets (discretization.dynamics_hessian)."""
         var = np.concatenate([self.xi[:-1], self.xi[1:], self.ui], axis=1)  # (K-1, 2N+m)
         blocks = discretization.dynamics_hessian(
-            self.p.system, self.p.discretization, X, U, self.h, y_dyn, self.params.fd_step
+            self.p.system, self.p.discretization, X, U, self.h, y_dyn, self.params.fd_step, self.p.substeps
         )
         return [_scatter(var, var, blocks)]
 
@@ -866,7 +866,7 @@ class KktNewton:
     def _duals(self, X, U, y, lam, active, labels, ilabels) -> Duals:
         """The KKT multipliers in the LEOCP's convention (Drake's dual of an equality row is -y)."""
         y_dyn, y_con, _, _ = self._split(y, active)
-        lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h)
+        lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h, self.p.substeps)
         initial = lin.jac_x0[0].T @ y_dyn[0]  # dJ*/dx0 = -(multiplier of x_0 - x0), from stationarity in x_0
         pen = np.zeros((self.K, int(sum(int(p.num_rows) for p in self.p.penalties))))
         ints = np.zeros((self.K - 1, self.intervals.num_rows))

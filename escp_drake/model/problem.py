@@ -14,7 +14,7 @@ import numpy as np
 
 from .cost import Cost
 from .instance import InstanceDescription
-from ..transcription.discretization import SCHEMES as DISCRETIZATIONS
+from ..transcription.discretization import SCHEMES as DISCRETIZATIONS, check_substeps
 from .penalty import StateConstraintPenalty
 from .pointwise import PointwiseConstraint
 from .system import EmbeddedSystem
@@ -53,6 +53,9 @@ class Problem:
             whose quaternion norm drifts by about h^2 |w|^2 / 16 between knots), or "gauss2"
             (two-stage Gauss-Legendre collocation, condensed: fourth order, and it keeps the
             quadratic invariants exactly like the midpoint rule; see discretization.py).
+        substeps: "gauss2" only: s Gauss steps of h / s carry the state across each interval with
+            its control held (transcription/discretization.py), for a plan that must replay on an
+            unstable plant; the knots, controls and program size stay. 1 (default): one step.
         initial_guess: (X (K, N), U (K-1, m)); by default the interpolated guess on the manifold
             (:func:`escp_drake.model.guesses.interpolated_guess`).
         manifold_tolerance: how far from the manifold x0 and the initial guess's states may be.
@@ -77,6 +80,7 @@ class Problem:
     manifold_tolerance: float = 1e-9
     instance: Optional[InstanceDescription] = None
     goal_tolerance: Optional[float] = None
+    substeps: int = 1
     # the interpolated guess, made at the first default_guess() (not an argument)
     _interpolated: Optional[tuple[np.ndarray, np.ndarray]] = field(default=None, init=False, repr=False, compare=False)
 
@@ -99,6 +103,7 @@ class Problem:
         self.num_knots = int(self.num_knots)
         if self.discretization not in DISCRETIZATIONS:
             raise ValueError(f"problem.discretization must be one of {DISCRETIZATIONS}, got {self.discretization!r}")
+        self.substeps = check_substeps(self.discretization, self.substeps)
         tol = float(self.manifold_tolerance)
         if not np.isfinite(tol) or tol < 0:
             raise ValueError(f"problem.manifold_tolerance must be finite and >= 0, got {self.manifold_tolerance!r}")

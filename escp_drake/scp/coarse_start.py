@@ -128,5 +128,9 @@ def coarse_problem(problem: Problem, knots: int, params: CoarseStartParameters) 
     Xc, Uc = restrict(problem.times, X, U, coarse_times)
     # the fine guess interpolated between its knots leaves the manifold by O(h^2): back onto it
     return dataclasses.replace(
-        problem, num_knots=knots, discretization=scheme, initial_guess=(project_to_manifold(problem.system, Xc), Uc)
+        problem,
+        num_knots=knots,
+        discretization=scheme,
+        substeps=problem.substeps if scheme == "gauss2" else 1,
+        initial_guess=(project_to_manifold(problem.system, Xc), Uc),
     )

@@ -28,6 +28,7 @@ from ..model.cost import control_energy
 from ..model.penalty import as_penalty, hinge_total
 from ..transcription.penalty_rows import row_states
 from ..model.problem import Problem
+from .stationarity import FEASIBILITY, guess_is_stationary
 from .result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
 from ..transcription.solvers import make_solver
 from .trust_region import TrustRegionState, acceptance_ratio
@@ -113,7 +114,7 @@ class GustoSolver:
         deeper than that below their kink (see _penalty_within and StateConstraintPenalty)."""
         p = self.problem
         t0 = time.perf_counter()
-        dyn = discretization.linearize(p.system, p.discretization, X, U, p.steps)
+        dyn = discretization.linearize(p.system, p.discretization, X, U, p.steps, p.substeps)
         t1 = time.perf_counter()
         gvals, gjacs = [], []
         for c, k in zip(p.constraints, p.constraint_knots):
@@ -230,6 +231,25 @@ class GustoSolver:
         X, U = refine(coarse.times, coarse.states, coarse.controls, p.times)
         return X, U, coarse
 
+    def _stationary_guess(self) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
+        """The problem's guess with a message, when it is already a KKT point (scp/stationarity.py):
+        the solve then takes no iteration. None otherwise, or for a replan's warm start."""
+        p = self.problem
+        if self._warm_start:
+            return None
+        X, U = p.default_guess()
+        try:
+            r = discretization.residual(p.system, p.discretization, X, U, p.steps, p.substeps)
+        except discretization.StageEquationsDiverged:
+            return None
+        if not np.all(np.isfinite(r)) or float(np.max(np.abs(r), initial=0.0)) > FEASIBILITY:
+            return None
+        lin, _, _ = self._evaluate(X, U)
+        if not self._finite(lin):
+            return None
+        stationary, message = guess_is_stationary(p, lin, p.constraint_knots, lin.interval_values)
+        return (X, U, message) if stationary else None
+
     # -- the loop ---------------------------------------------------------------------------
     def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         """Iterate to one of the outcomes of Corollary 1. An answer that fails the finer check
@@ -321,7 +341,11 @@ class GustoSolver:
         p, params, builder = self.problem, self.params, self.builder
         start = time.perf_counter()
         self._gradient_bound = 0.0
-        X, U, coarse = self._first_iterate(start)
+        early = self._stationary_guess()
+        if early is not None:
+            X, U, coarse = (*early[:2], None)
+        else:
+            X, U, coarse = self._first_iterate(start)
         # the first iterate is near the solution: the coarse start's, or a replan's warm start
         coarse_started = (coarse is not None and coarse.converged) or self._warm_start
         if coarse_started:
@@ -353,12 +377,14 @@ class GustoSolver:
         attempts: list = []  # every finish's reports, in order
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {scp.max_iterations} iterations"
+        if early is not None:
+            status, message = Status.CONVERGED, early[2]
         last_accepted = 0  # the last iteration whose candidate was accepted
         forced = 0  # consecutive rejections whose step the hard rows pushed out of the trust region
         last_step = np.inf  # the last accepted iteration's relative step
         finished_by = "scp"
 
-        for it in range(1, scp.max_iterations + 1):
+        for it in range(1, (0 if early is not None else scp.max_iterations) + 1):
             if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
                 status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
                 break

@@ -77,7 +77,7 @@ def knot_tolerance(problem: Problem, states: np.ndarray, controls: np.ndarray, h
     ~ A^2 F (A = dF/dx; exact when F is linear in x for fixed u, as on the torus), evaluated at the
     interval midpoints.
     """
-    h = float(np.max(problem.steps))
+    h = float(np.max(problem.steps)) / problem.substeps  # the step the transition map takes
     mid = 0.5 * (states[:-1] + states[1:])
     F, A, _ = problem.system.f_and_jacobians(mid, interval_means(controls, hold))
     third = np.einsum("kij,kjl,kl->ki", A, A, F)

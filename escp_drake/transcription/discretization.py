@@ -14,6 +14,13 @@ Residual of interval k (h_k = t_{k+1} - t_k), for the three schemes:
   on the torus, x' = u S x per joint makes the step a rotation by 2 atan2(h u / 2, 1 - (h u)^2 / 12),
   as cheap to linearise as the midpoint rule.
 
+Substeps (``Problem.substeps`` = s > 1, "gauss2" only): the control held over the interval, the
+state carried by s Gauss steps of h_k / s, r_k = x_{k+1} - Phi^s(x_k, u_k) with Phi the one-step map
+x -> x + (h/2s) (K_1 + K_2). The knots, the controls and the LEOCP's size stay; only the transition
+map is finer, so that a plan replays on an unstable plant without more knots. Its Jacobians chain
+the steps' (dPhi/dx = I + (h/2s) sum_i dK_i/dx); its second derivatives (the Newton finish's) are
+central differences of those Jacobians. Each step keeps the quadratic invariants, so the chain does.
+
 The LEOCP enforces the first-order expansion of r_k around the previous iterate, jointly in
 (x_k, x_{k+1}, u_k): the discrete counterpart of (ref:AffineDynamics_k). For a control-affine
 F the expansion in u is exact, so this is the paper's linearisation.
@@ -48,8 +55,48 @@ class Linearization:
     jac_u: np.ndarray  # (K-1, N, m)
 
 
-def residual(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray) -> np.ndarray:
+def check_substeps(scheme: str, substeps) -> int:
+    """``substeps`` as an int >= 1, or a ValueError naming the field; more than one needs "gauss2"."""
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise ValueError(f"problem.substeps must be an integer >= 1, got {substeps!r}")
+    if substeps > MAX_SUBSTEPS:
+        raise ValueError(f"problem.substeps must be at most {MAX_SUBSTEPS}, got {substeps!r} (more knots instead)")
+    if substeps > 1 and scheme != "gauss2":
+        raise ValueError(f"problem.substeps = {substeps} needs discretization 'gauss2', got {scheme!r}")
+    return int(substeps)
+
+
+MAX_SUBSTEPS = 64
+
+
+def gauss2_flow(
+    system: EmbeddedSystem, X0: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int, jacobians: bool = False
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Phi^s(x_k, u_k): ``substeps`` Gauss steps of h_k / s from each X0[k] with U[k] held, (K', N);
+    with ``jacobians`` also dPhi^s/dx (K', N, N) and dPhi^s/du (K', N, m), by the chain rule."""
+    hs = h / substeps
+    hh = 0.5 * hs[:, None, None]
+    Y = X0
+    Dx = Du = None
+    if jacobians:
+        Dx = np.broadcast_to(np.eye(X0.shape[1]), (X0.shape[0],) + (X0.shape[1],) * 2).copy()
+        Du = np.zeros((X0.shape[0], X0.shape[1], U.shape[1]))
+    for _ in range(substeps):
+        st = gauss2_stages(system, Y, U, hs, jacobians=jacobians)
+        if jacobians:
+            D = np.eye(X0.shape[1])[None] + hh * st.dK_dx.sum(axis=1)
+            Du = D @ Du + hh * st.dK_du.sum(axis=1)
+            Dx = D @ Dx
+        Y = Y + 0.5 * hs[:, None] * st.slopes.sum(axis=1)
+    return Y, Dx, Du
+
+
+def residual(
+    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
+) -> np.ndarray:
     """The nonlinear discrete dynamics residual r_k for every interval, (K-1, N)."""
+    if substeps > 1:
+        return X[1:] - gauss2_flow(system, X[:-1], U, h, substeps)[0]
     dX = X[1:] - X[:-1]
     if scheme == "midpoint":
         return dX - h[:, None] * system.f(0.5 * (X[:-1] + X[1:]), U)
@@ -60,10 +107,15 @@ def residual(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, 
     return dX - 0.5 * h[:, None] * (system.f(X[:-1], U) + system.f(X[1:], U))
 
 
-def linearize(system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray) -> Linearization:
+def linearize(
+    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
+) -> Linearization:
     """Residuals and their Jacobians at (X, U)."""
     N = system.state_dim
     eye = np.eye(N)[None, :, :]
+    if substeps > 1:
+        Y, Dx, Du = gauss2_flow(system, X[:-1], U, h, substeps, jacobians=True)
+        return Linearization(X[1:] - Y, -Dx, np.broadcast_to(eye, Dx.shape).copy(), -Du)
     hh = h[:, None, None]
     dX = X[1:] - X[:-1]
     if scheme == "midpoint":
@@ -243,8 +295,41 @@ def gauss2_stages(
 _STAGES: list = []  # the last two (key, Gauss2Stages) of gauss2_stages
 
 
+def _substep_hessian(
+    system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray, substeps: int, eps: float
+) -> np.ndarray:
+    """d^2 (y_k' r_k) for r_k = x_{k+1} - Phi^s(x_k, u_k): central differences of the chained
+    Jacobians in (x_k, u_k), all intervals and directions in one batch; x_{k+1} enters linearly."""
+    K1, N = X.shape[0] - 1, X.shape[1]
+    m = U.shape[1]
+    n = N + m
+    Z = np.concatenate([X[:-1], U], axis=1)  # (K', n)
+    steps = eps * np.maximum(1.0, np.abs(Z))  # (K', n)
+    pert = np.zeros((2, n, K1, n))
+    idx = np.arange(n)
+    pert[0, idx, :, idx] = steps.T
+    pert[1, idx, :, idx] = -steps.T
+    Zp = (Z[None, None] + pert).reshape(-1, n)  # (2 n K', n): direction-major, then interval
+    _, Dx, Du = gauss2_flow(system, Zp[:, :N], Zp[:, N:], np.tile(h, 2 * n), substeps, jacobians=True)
+    G = -np.einsum("kn,knj->kj", np.tile(y, (2 * n, 1)), np.concatenate([Dx, Du], axis=2))  # y' dr/dz
+    G = G.reshape(2, n, K1, n)
+    Hz = np.transpose((G[0] - G[1]) / (2.0 * steps.T[:, :, None]), (1, 0, 2))  # (K', direction, n)
+    Hz = 0.5 * (Hz + np.transpose(Hz, (0, 2, 1)))
+    out = np.zeros((K1, 2 * N + m, 2 * N + m))
+    where = np.concatenate([np.arange(N), 2 * N + np.arange(m)])
+    out[:, where[:, None], where[None, :]] = Hz
+    return out
+
+
 def dynamics_hessian(
-    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray, eps: float = 1e-6
+    system: EmbeddedSystem,
+    scheme: str,
+    X: np.ndarray,
+    U: np.ndarray,
+    h: np.ndarray,
+    y: np.ndarray,
+    eps: float = 1e-6,
+    substeps: int = 1,
 ) -> np.ndarray:
     """d^2 (y_k' r_k) / d(x_k, x_{k+1}, u_k)^2 for every interval, (K-1, 2N + m, 2N + m).
 
@@ -255,6 +340,8 @@ def dynamics_hessian(
     exact Hessian (the spacecraft's dynamics are linear in r, v and u): they are set to zero,
     which keeps the KKT Newton matrix sparse.
     """
+    if substeps > 1:
+        return _substep_hessian(system, X, U, h, y, substeps, eps)
     if scheme == "gauss2" and system.gauss2_residual_hessian is not None:
         return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
     K1, N = X.shape[0] - 1, X.shape[1]

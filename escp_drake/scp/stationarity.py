@@ -1,0 +1,117 @@
+"""Is a trajectory already a solution? The first-order test the SCP applies to its initial guess.
+
+A trajectory z = (X, U) that meets the discrete dynamics r_k = 0, the pointwise rows G^i = 0 and U,
+with every penalised row strictly below its kink, is a KKT point of the discrete problem when
+
+    grad J(z) + C(z)' y + E' mu = 0   for some y, and mu >= 0,
+
+with J the cost sum_k h_k (u_k' R u_k + u_k . F0u(x_k)) + sum_k w_k G_a(x_k), C the Jacobian of the
+equality rows (x_0 = x0, the dynamics of every interval, the pointwise rows) and E the active box
+bounds of U, each written g(u) <= 0. The multipliers come from a sparse least-squares solve; the
+test passes when the scaled residual |grad J + C' y + E' mu|_inf / max(1, |grad J|_inf) is at most
+``tolerance`` and every bound multiplier is non-negative.
+
+Why: a guess that is already a solution (a plant held at rest where it hangs, a warm start on the
+answer) must cost no iteration; the LEOCP about it would return it, but only after a convex solve
+per iteration, and the coarse start would first move it to a coarser grid and back.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..model.problem import Problem
+from ..transcription.leocp import Linearized
+
+FEASIBILITY = 1e-10  # the rows a stationary guess must meet, absolute (they are hard at convergence)
+TOLERANCE = 1e-9  # the scaled stationarity residual
+
+
+def _equality_jacobian(problem: Problem, lin: Linearized, constraint_knots: list[int]) -> sp.csr_matrix:
+    """C over z = (vec X, vec U): x_0 = x0, the dynamics' Jacobians, the pointwise rows'."""
+    K, N = lin.X.shape
+    m = lin.U.shape[1]
+    d = lin.dynamics
+    blocks_r, blocks_c, vals = [], [], []
+
+    def put(row0: int, col0: int, block: np.ndarray) -> None:
+        r, c = np.nonzero(block)
+        blocks_r.append(row0 + r)
+        blocks_c.append(col0 + c)
+        vals.append(block[r, c])
+
+    put(0, 0, np.eye(N))
+    row = N
+    for k in range(K - 1):
+        put(row, k * N, d.jac_x0[k])
+        put(row, (k + 1) * N, d.jac_x1[k])
+        put(row, K * N + k * m, d.jac_u[k])
+        row += N
+    for J, k in zip(lin.constraint_jacobians, constraint_knots):
+        J = np.atleast_2d(J)
+        put(row, k * N, J)
+        row += J.shape[0]
+    return sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(blocks_r), np.concatenate(blocks_c))), shape=(row, K * N + (K - 1) * m)
+    )
+
+
+def guess_is_stationary(
+    problem: Problem, lin: Linearized, constraint_knots: list[int], interval_values: Optional[np.ndarray] = None
+) -> tuple[bool, str]:
+    """Whether the trajectory linearised in ``lin`` is a KKT point of ``problem`` (the module's
+    docstring), and why not, or its residual."""
+    X, U = lin.X, lin.U
+    K, N = X.shape
+    m = U.shape[1]
+    if float(np.max(np.abs(lin.dynamics.residual), initial=0.0)) > FEASIBILITY:
+        return False, "its dynamics do not hold"
+    if float(np.max(np.abs(X[0] - problem.x0))) > FEASIBILITY:
+        return False, "it does not start at x0"
+    if any(float(np.max(np.abs(g), initial=0.0)) > FEASIBILITY for g in lin.constraint_values):
+        return False, "a pointwise row does not hold"
+    if lin.penalty_values.size and float(np.max(lin.penalty_values)) >= 0.0:
+        return False, "a penalised row is at or above its kink"
+    if interval_values is not None and interval_values.size and float(np.max(interval_values)) >= 0.0:
+        return False, "a penalised row between the knots is at or above its kink"
+    cs = problem.system.control_set
+    if cs.violation(U) > FEASIBILITY:
+        return False, "its controls leave U"
+    for ball in cs.balls:
+        if np.any(np.linalg.norm(U[:, list(ball.indices)], axis=1) >= ball.radius * (1.0 - 1e-12)):
+            return False, "a ball of U is active"
+    h, w = problem.steps, problem.knot_weights
+    grad = np.zeros(K * N + (K - 1) * m)
+    gx = grad[: K * N].reshape(K, N)
+    gu = grad[K * N :].reshape(K - 1, m)
+    gu += 2.0 * h[:, None] * (U @ problem.cost_R.T)
+    gu += h[:, None] * lin.f0u[:-1]
+    gx[:-1] += np.einsum("k,km,kmn->kn", h, U, lin.f0u_jac[:-1])
+    gx += w[:, None] * lin.state_cost_grad
+    C = _equality_jacobian(problem, lin, constraint_knots)
+    # active box bounds, each a row of E with its sign: g(u) = u - upper <= 0 or lower - u <= 0
+    lower, upper = np.broadcast_to(cs.lower, U.shape), np.broadcast_to(cs.upper, U.shape)
+    at_upper = np.isfinite(upper) & (U >= upper - 1e-12 * np.maximum(1.0, np.abs(upper)))
+    at_lower = np.isfinite(lower) & (U <= lower + 1e-12 * np.maximum(1.0, np.abs(lower)))
+    idx_up, idx_lo = np.flatnonzero(at_upper), np.flatnonzero(at_lower)
+    nb = idx_up.size + idx_lo.size
+    if nb:
+        E = sp.csr_matrix(
+            (
+                np.concatenate([np.ones(idx_up.size), -np.ones(idx_lo.size)]),
+                (np.arange(nb), K * N + np.concatenate([idx_up, idx_lo])),
+            ),
+            shape=(nb, grad.size),
+        )
+        C = sp.vstack([C, E]).tocsr()
+    sol = spla.lsqr(C.T, -grad, atol=1e-15, btol=1e-15, iter_lim=20 * C.shape[0])[0]
+    residual = float(np.max(np.abs(grad + C.T @ sol), initial=0.0)) / max(1.0, float(np.max(np.abs(grad))))
+    if residual > TOLERANCE:
+        return False, f"its stationarity residual is {residual:.1e}"
+    if nb and float(np.min(sol[-nb:])) < -TOLERANCE * max(1.0, float(np.max(np.abs(sol)))):
+        return False, "an active bound of U has a multiplier of the wrong sign"
+    return True, f"the initial guess is already a KKT point (stationarity residual {residual:.1e})"
