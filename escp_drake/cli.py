@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -40,7 +41,6 @@ def _build(example: str, seed: int, scene: str | None):
 
 def _unwritable(path: str, is_dir: bool) -> str:
     """Why ``path`` cannot be written as a file (or made as a folder), '' when it can."""
-    import os
     from pathlib import Path
 
     p = Path(path)
@@ -71,6 +71,9 @@ def _demo(args: argparse.Namespace) -> int:
     names = list(SCENE_DEMOS) + list(PLANT_DEMOS) + sorted(EXAMPLES)
     if args.example not in names:
         print(f"unknown example {args.example!r}; choose one of {names}", file=sys.stderr)
+        return 2
+    if args.seed < 0:
+        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
         return 2
     if args.scene is not None and args.example not in SCENE_DEMOS:
         print(f"--scene applies to {SCENE_DEMOS} only", file=sys.stderr)
@@ -135,17 +138,22 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
         from .sim.visualization import animate_in_meshcat
 
         meshcat, display_report = animate_in_meshcat(problem, result, robot)
-    if plant_mode is not None:
-        from .sim.plant_validation import validate_on_plant
+    try:
+        if plant_mode is not None:
+            from .sim.plant_validation import validate_on_plant
 
-        report = validate_on_plant(problem, result, robot, plant_mode)
-        print("on the plant itself (its own dynamics, not the embedded equations):")
-    elif meshcat is not None:
-        report = display_report
-    else:
-        from .sim.validation import validate
+            report = validate_on_plant(problem, result, robot, plant_mode)
+            print("on the plant itself (its own dynamics, not the embedded equations):")
+        elif meshcat is not None:
+            report = display_report
+        else:
+            from .sim.validation import validate
 
-        report = validate(problem, result, robot)
+            report = validate(problem, result, robot)
+    except (ValueError, RuntimeError) as exc:
+        # a replay that leaves the finite numbers (a diverged answer's controls) is a failed validation
+        print(f"validation        FAILED: the replay could not run ({str(exc).strip().splitlines()[0]})")
+        return 1
     print(report.summary())
     if args.plots:
         from .sim.visualization import write_plots
@@ -235,7 +243,11 @@ def _plan(args: argparse.Namespace) -> int:
         return 2
     from . import GustoParameters
 
-    result = solve(problem, GustoParameters(verbose=args.verbose))
+    try:
+        result = solve(problem, GustoParameters(verbose=args.verbose))
+    except (ValueError, RuntimeError) as exc:  # the guess cannot start a solve (e.g. a Gauss step too long there)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     args.seed = 0
     return _report(args, args.model, problem, result, model, t_build, args.mode)
 
@@ -243,6 +255,9 @@ def _plan(args: argparse.Namespace) -> int:
 def _mpc(args: argparse.Namespace) -> int:
     """``escp-drake mpc spacecraft|unicycle``: the planner in closed loop (the flyer around Drake's own
     floating body, pushed; the unicycle past a moving disc)."""
+    if args.seed < 0:
+        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+        return 2
     if args.robot in ("manipulator", "unicycle") and (args.meshcat or args.html):
         print(f"error: --meshcat and --html: the {args.robot}'s loop has no display yet", file=sys.stderr)
         return 2
@@ -320,6 +335,12 @@ def _bench(args: argparse.Namespace) -> int:
         return 2
     from .benchmark.harness import Interrupted, prepare_output
 
+    cores = os.cpu_count() or 1
+    if args.jobs > cores:
+        # more trial processes than cores only share them: every trial's wall time would grow
+        print(f"note: --jobs {args.jobs} is more than the {cores} cores here: running {cores} at a time")
+        args.jobs = cores
+
     settings = {
         "robot": args.robot,
         "seed": args.seed,
@@ -370,18 +391,24 @@ def _bench(args: argparse.Namespace) -> int:
     return 130 if interrupted else 0
 
 
+MAX_TRIAL_TIME = 86400.0  # s: the harness's deadlines are times on the clock, past this they overflow
+
+
 def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
     """What is wrong with the bench's arguments, '' when nothing: all checked before the first trial."""
     if not methods:
         return f"--methods {args.methods!r} names no method"
+    twice = sorted({m for m in methods if methods.count(m) > 1})
+    if twice:
+        return f"--methods names {', '.join(twice)} more than once"
     if args.trials < 1:
         return f"--trials must be >= 1, got {args.trials}"
     if args.seed < 0:
         return f"--seed must be >= 0 (instance seeds are 1000 S + i), got {args.seed}"
     if args.jobs < 1:
         return f"--jobs must be >= 1, got {args.jobs}"
-    if not (np.isfinite(args.time_limit) and args.time_limit > 0):
-        return f"--time-limit must be > 0 seconds, got {args.time_limit}"
+    if not (np.isfinite(args.time_limit) and 0 < args.time_limit <= MAX_TRIAL_TIME):
+        return f"--time-limit must be > 0 and at most {MAX_TRIAL_TIME:g} seconds (a day), got {args.time_limit}"
     if args.max_iterations < 1:
         return f"--max-iterations must be >= 1, got {args.max_iterations}"
     if args.scene is not None:

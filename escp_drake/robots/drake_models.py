@@ -32,7 +32,7 @@ import numpy as np
 
 from ..model.instance import InstanceDescription
 from ..model.problem import Problem
-from .plant_problem import plant_problem
+from .plant_problem import TORQUE_GOAL_TOLERANCE, plant_problem
 from .plant_system import PlantModel, drake_model, load_plant
 
 
@@ -51,7 +51,7 @@ DRAKE_EXAMPLES = {
     "pendulum": DrakeExample("drake/examples/pendulum/Pendulum.urdf", (np.pi,), 4.0, 60, 3.0),
 }
 
-GOAL_TOLERANCE = 0.05
+GOAL_TOLERANCE = TORQUE_GOAL_TOLERANCE
 
 _MODELS: dict = {}
 

@@ -30,6 +30,10 @@ from .collision import SignedDistancePenalty
 from .plant_system import MODES, PlantModel, kinematic_system, resolve_bounds, torque_system
 
 
+# rad, rad/s or m/s in the goal rows: the region a stabilising controller at the goal takes over from
+TORQUE_GOAL_TOLERANCE = 0.05
+
+
 def joint_goal_rows(model: PlantModel, q_goal: np.ndarray, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
     """(C, d) with C x = d exactly at the positions q_goal, one row per degree of freedom."""
     emb = model.embedding
@@ -207,6 +211,7 @@ def plant_problem(
     goal_rows: str = "angle",
     velocity_bounds=None,
     constraints: Optional[list] = None,
+    goal_tolerance: Optional[float] = None,
 ) -> Problem:
     """A rest-to-rest (or given-velocity) problem between two configurations of ``model``.
 
@@ -222,6 +227,10 @@ def plant_problem(
         goal_rows: "angle" or "tangent" for the circles' goal rows (the module's docstring).
         velocity_bounds: torque mode: penalised velocity rows (``velocity_limit_penalty``); by
             default the plant's finite velocity limits.
+        goal_tolerance: the task's tolerance on the goal rows in the validation (``Problem.goal_tolerance``);
+            by default ``TORQUE_GOAL_TOLERANCE`` in torque mode, where an open-loop replay drifts from
+            the plan at a rate the discretisation's error bound does not capture, and None (that
+            bound) in kinematic mode.
         constraints: pointwise constraints in place of the joint-space goal (``goal_q`` None), e.g.
             task-space goals and waypoints (robots/task_space.py), at increasing knot times; in
             torque mode the velocities at T are still ``goal_v`` (zero by default).
@@ -272,4 +281,5 @@ def plant_problem(
         penalties=penalties,
         initial_guess=initial_guess,
         discretization=discretization,
+        goal_tolerance=TORQUE_GOAL_TOLERANCE if goal_tolerance is None and mode == "torque" else goal_tolerance,
     )

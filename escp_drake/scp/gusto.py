@@ -581,6 +581,8 @@ class GustoSolver:
         dX = sol.X - X
         step = max(_relative_change(sol.X, X), _relative_change(sol.U, U))
         step_sq = float(np.max(np.sum(dX**2, axis=1)))  # max_k ||x_k - x_k^-||^2, the trust region's measure
+        tr_excess = step_sq - state.delta
+        tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(state.delta, 1.0)
         try:
             cand, t_lin, t_con = self._evaluate(sol.X, sol.U, within)
         except discretization.StageEquationsDiverged:
@@ -592,7 +594,9 @@ class GustoSolver:
                 rho=np.inf,
                 step=step,
                 step_sq=step_sq,
-                tr_violated=False,
+                # a step out of the penalty trust region raises its weight here too: otherwise Delta
+                # shrinks below a step the soft region never holds back, and the same candidate returns
+                tr_violated=tr_violated,
                 tr_binding=True,
                 linear_rows_violated=False,
                 rows_violated=False,
@@ -614,8 +618,6 @@ class GustoSolver:
             cand.dynamics.residual if sol.dynamics_slack is None else cand.dynamics.residual + sol.dynamics_slack
         )
         rho = acceptance_ratio(dyn_model_error, sol.X, pen_new, pen_lin) if finite else np.inf
-        tr_excess = step_sq - state.delta
-        tr_violated = scp.trust_region == "penalty" and tr_excess > scp.trust_region_tolerance * max(state.delta, 1.0)
         # omega rises only when the subproblem itself chose to violate the linearised rows
         # (its slacks are non-zero): omega was too weak. A violation of the nonlinear rows
         # with zero slacks is linearisation error, which the next iterations remove.

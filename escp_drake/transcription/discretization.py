@@ -227,6 +227,9 @@ def _stage_inverse(A: np.ndarray, h: np.ndarray) -> _StageInverse:
     return _StageInverse(blocks)
 
 
+ROUNDING_STALL = 1e-10  # relative Newton step below which stalled stage iterations count as converged
+
+
 class StageEquationsDiverged(RuntimeError):
     """The Gauss step's stage equations have no solution that Newton's method finds from F(x, u):
     the step h |dF/dx| is far beyond 1 at these states (a stiff system, or a candidate far from
@@ -270,6 +273,8 @@ def gauss2_stages(
         if float(np.max(np.abs(G), initial=0.0)) <= scale or step <= scale:
             break
         if it == max_iterations:
+            if step <= ROUNDING_STALL * max(1.0, float(np.max(np.abs(Ks), initial=0.0))):
+                break  # Newton's steps stalled at the rounding of F (a plant's accelerations carry cond(M) eps)
             raise StageEquationsDiverged(
                 f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations"
             )

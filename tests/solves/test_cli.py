@@ -64,3 +64,27 @@ def test_mpc_unicycle_prints_its_figures(capsys):
     assert main(["mpc", "unicycle", "--seed", "0"]) == 0
     out = capsys.readouterr().out
     assert "goal reached      yes" in out and "replans           32" in out
+
+
+def test_plan_failing_inside_the_solve_is_a_message(capsys):
+    from escp_drake.robots.plant_system import drake_model
+
+    acrobot = drake_model("drake/examples/acrobot/Acrobot.urdf")
+    # 3 knots over 60 s: the Gauss step cannot be solved at the guess, which is the user's input
+    args = ["plan", acrobot, "--mode", "torque", "--goal-q", "3.14,0", "--horizon", "60", "--knots", "3"]
+    assert main(args + ["--bounds", "20", "--discretization", "gauss2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: problem.initial_guess") and "more knots" in err
+
+
+def test_torque_plant_problems_state_a_goal_tolerance():
+    from escp_drake.robots.drake_models import example_model
+    from escp_drake.robots.plant_problem import TORQUE_GOAL_TOLERANCE, plant_problem
+
+    model = example_model("pendulum")
+    torque = plant_problem(model, "torque", [0.0], [1.0], 3.0, 20, bounds=5.0)
+    assert torque.goal_tolerance == TORQUE_GOAL_TOLERANCE == 0.05
+    assert plant_problem(model, "torque", [0.0], [1.0], 3.0, 20, bounds=5.0, goal_tolerance=0.2).goal_tolerance == 0.2
+    assert plant_problem(model, "kinematic", [0.0], [1.0], 3.0, 20, bounds=5.0).goal_tolerance is None
+    with pytest.raises(ValueError, match="goal_tolerance"):
+        plant_problem(model, "torque", [0.0], [1.0], 3.0, 20, bounds=5.0, goal_tolerance=-1.0)

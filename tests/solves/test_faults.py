@@ -111,6 +111,8 @@ def test_no_method_is_exit_2(tmp_path, capsys, methods):
         ["--scene", "nowhere"],
         ["--trials", "0"],
         ["--jobs", "0"],
+        ["--time-limit", "1e300"],
+        ["--methods", "escp,escp-plain,escp"],
     ],
 )
 def test_bench_arguments_are_checked_before_the_first_trial(tmp_path, capsys, args):
@@ -228,3 +230,16 @@ def test_the_models_ship_inside_the_package():
     assert Path(MODELS_DIR).resolve().is_relative_to(Path(ed.__file__).resolve().parent)
     assert {"table_shelves", "iss_module", "unicycle_field"} <= set(scene_names())
     assert (Path(MODELS_DIR) / "panda_spheres.sdf").exists()
+
+
+@pytest.mark.parametrize("command", [["mpc", "unicycle"], ["demo", "torus"]])
+def test_a_negative_seed_is_named(capsys, command):
+    assert main(command + ["--seed", "-1"]) == 2
+    assert "--seed must be >= 0, got -1" in capsys.readouterr().err
+
+
+def test_more_jobs_than_cores_run_as_many_as_cores(tmp_path, capsys):
+    out = tmp_path / "j"
+    assert main(["bench", "spacecraft", "--trials", "1", "--methods", "escp", "--jobs", "1000", "--out", str(out)]) == 0
+    assert f"--jobs 1000 is more than the {os.cpu_count()} cores here" in capsys.readouterr().out
+    assert len((out / "results.jsonl").read_text().splitlines()) == 1
