@@ -170,15 +170,27 @@ def test_a_replay_on_the_plant_stops_at_its_first_collision():
 
 
 @pytest.mark.slow
-def test_a_candidate_the_gauss_step_cannot_take_is_rejected_and_the_solve_goes_on():
-    """On the torque-driven arm (light wrist links, h = 0.17 s) an early LEOCP answer lies where
-    the Gauss stage equations have no solution Newton's method finds: that candidate is rejected
-    like a non-finite one, and the solve goes on to its iteration limit with a status."""
+def test_stage_iterations_stalled_at_rounding_are_not_divergences():
+    """On the torque-driven arm (light wrist links, h = 0.17 s) the Gauss stage iteration stalls a
+    little above its 1e-14 tolerance at the rounding of the plant's accelerations: such a candidate
+    is evaluated, not rejected as diverged, and the solve ends with a status."""
     from escp_drake import ScpParameters, Status, solve
 
     inst = make_instance("manipulator-torque", 39000)
     result = solve(inst.problem, GustoParameters(scp=ScpParameters(max_iterations=10)))
     assert result.status is Status.ITERATION_LIMIT
-    diverged = [h for h in result.history if "stage equations diverged" in h.note]
-    assert diverged and all(not h.accepted and h.rho == np.inf for h in diverged)
-    assert any(h.accepted for h in result.history[diverged[0].iteration :])
+    assert not [h for h in result.history if "stage equations diverged" in h.note]
+    assert all(np.isfinite(h.rho) for h in result.history if h.accepted)
+
+
+def test_a_stage_solve_that_does_not_converge_raises():
+    """A step far beyond 1 / |dF/dx| (the pendulum swinging at 10 rad/s over 10 s): Newton's method
+    on the stage equations does not converge, and the divergence is named, not returned."""
+    from escp_drake.robots.drake_models import example_model
+    from escp_drake.robots.plant_system import torque_system
+    from escp_drake.transcription import discretization
+
+    system = torque_system(example_model("pendulum"), 3.0)
+    X0 = np.array([[np.cos(2.0), np.sin(2.0), 10.0]])
+    with pytest.raises(discretization.StageEquationsDiverged, match="did not converge"):
+        discretization.gauss2_stages(system, X0, np.array([[0.0]]), np.array([10.0]))
