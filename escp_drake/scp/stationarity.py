@@ -95,8 +95,11 @@ def guess_is_stationary(
     C = _equality_jacobian(problem, lin, constraint_knots)
     # active box bounds, each a row of E with its sign: g(u) = u - upper <= 0 or lower - u <= 0
     lower, upper = np.broadcast_to(cs.lower, U.shape), np.broadcast_to(cs.upper, U.shape)
-    at_upper = np.isfinite(upper) & (U >= upper - 1e-12 * np.maximum(1.0, np.abs(upper)))
-    at_lower = np.isfinite(lower) & (U <= lower + 1e-12 * np.maximum(1.0, np.abs(lower)))
+    up_f, lo_f = np.isfinite(upper), np.isfinite(lower)
+    at_upper = up_f & (U >= np.where(up_f, upper - 1e-12 * np.maximum(1.0, np.abs(np.where(up_f, upper, 0.0))), np.inf))
+    at_lower = lo_f & (
+        U <= np.where(lo_f, lower + 1e-12 * np.maximum(1.0, np.abs(np.where(lo_f, lower, 0.0))), -np.inf)
+    )
     idx_up, idx_lo = np.flatnonzero(at_upper), np.flatnonzero(at_lower)
     nb = idx_up.size + idx_lo.size
     if nb:
