@@ -261,20 +261,24 @@ def gauss2_stages(
     Ks = np.stack([system.f(X0, U)] * 2, axis=1)
     Uu = np.repeat(U, 2, axis=0)
     hh = h[:, None, None]
-    step = np.inf
+    step = previous = np.inf
     inv, A_inv = None, None  # the last stage inverse and the dF/dx it was made from
     for it in range(max_iterations + 1):
         Z = X0[:, None, :] + hh * np.einsum("ij,kjn->kin", GAUSS2_A, Ks)
         F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
         G = Ks - F.reshape(K1, 2, N)
-        scale = tolerance * max(1.0, float(np.max(np.abs(Ks), initial=0.0)))
-        # converged: the equations hold to rounding (for F linear in x, after one step), or
-        # the last step was at rounding level; A and B are then those of the final points
-        if float(np.max(np.abs(G), initial=0.0)) <= scale or step <= scale:
+        size = max(1.0, float(np.max(np.abs(Ks), initial=0.0)))
+        # converged: the equations hold to rounding (for F linear in x, after one step), or the
+        # last step was at rounding level, or Newton's steps stalled at the rounding of F (no
+        # longer halving below ROUNDING_STALL: a plant's accelerations carry cond(M) eps); A and B
+        # are then those of the final points
+        if (
+            float(np.max(np.abs(G), initial=0.0)) <= tolerance * size
+            or step <= tolerance * size
+            or (step <= ROUNDING_STALL * size and step > 0.5 * previous)
+        ):
             break
         if it == max_iterations:
-            if step <= ROUNDING_STALL * max(1.0, float(np.max(np.abs(Ks), initial=0.0))):
-                break  # Newton's steps stalled at the rounding of F (a plant's accelerations carry cond(M) eps)
             raise StageEquationsDiverged(
                 f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations"
             )
@@ -282,7 +286,7 @@ def gauss2_stages(
         inv, A_inv = _stage_inverse(A, h), A
         d = inv.solve(G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
         Ks = Ks - d.reshape(K1, 2, N)
-        step = float(np.max(np.abs(d), initial=0.0))
+        previous, step = step, float(np.max(np.abs(d), initial=0.0))
     st = Gauss2Stages(Ks, Z)
     if jacobians:
         A, B = A.reshape(K1, 2, N, N), B.reshape(K1, 2, N, m)
