@@ -231,9 +231,10 @@ class GustoSolver:
         X, U = refine(coarse.times, coarse.states, coarse.controls, p.times)
         return X, U, coarse
 
-    def _stationary_guess(self) -> Optional[tuple[np.ndarray, np.ndarray, str]]:
-        """The problem's guess with a message, when it is already a KKT point (scp/stationarity.py):
-        the solve then takes no iteration. None otherwise, or for a replan's warm start."""
+    def _stationary_guess(self) -> Optional[tuple[np.ndarray, np.ndarray, Linearized, str]]:
+        """The problem's guess, its linearisation and a message, when it is already a KKT point
+        (scp/stationarity.py): the solve then takes no iteration. None otherwise, or for a replan's
+        warm start."""
         p = self.problem
         if self._warm_start:
             return None
@@ -247,8 +248,8 @@ class GustoSolver:
         lin, _, _ = self._evaluate(X, U)
         if not self._finite(lin):
             return None
-        stationary, message = guess_is_stationary(p, lin, p.constraint_knots, lin.interval_values)
-        return (X, U, message) if stationary else None
+        stationary, message = guess_is_stationary(p, lin)
+        return (X, U, lin, message) if stationary else None
 
     # -- the loop ---------------------------------------------------------------------------
     def solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
@@ -337,22 +338,14 @@ class GustoSolver:
         finally:
             self.params, self._warm_start = saved, False
 
-    def _solve_once(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
-        p, params, builder = self.problem, self.params, self.builder
-        start = time.perf_counter()
-        self._gradient_bound = 0.0
-        early = self._stationary_guess()
-        if early is not None:
-            X, U, coarse = (*early[:2], None)
-        else:
-            X, U, coarse = self._first_iterate(start)
-        # the first iterate is near the solution: the coarse start's, or a replan's warm start
-        coarse_started = (coarse is not None and coarse.converged) or self._warm_start
+    def _first_linearization(self, X: np.ndarray, U: np.ndarray, coarse_started: bool) -> Linearized:
+        """The linearisation at the first iterate; ValueError where the guess cannot be linearised."""
+        p, builder = self.problem, self.builder
         if coarse_started:
             # the first fine step is small: screened as a late iteration's, the first LEOCP has no
             # trust-region cones and only the rows within the pool's screen
             builder.assume_steps(np.zeros(p.num_knots))
-        lin_within: Optional[np.ndarray] = None  # the depth lin's penalties were evaluated to (None: every row)
+        lin_within: Optional[np.ndarray] = None  # the depth the penalties are evaluated to (None: every row)
         if coarse_started and builder.penalty_rows is not None:
             # that first LEOCP reads only the rows within the pool's screen: the signed distances are
             # queried only that deep. A row deeper that
@@ -369,6 +362,21 @@ class GustoSolver:
             raise ValueError(
                 "problem.initial_guess: the dynamics, constraints or cost are not finite at the initial guess"
             )
+        return lin
+
+    def _solve_once(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
+        p, params, builder = self.problem, self.params, self.builder
+        start = time.perf_counter()
+        self._gradient_bound = 0.0
+        early = self._stationary_guess()
+        if early is not None:
+            X, U, lin, _ = early
+            coarse, coarse_started = None, False
+        else:
+            X, U, coarse = self._first_iterate(start)
+            # the first iterate is near the solution: the coarse start's, or a replan's warm start
+            coarse_started = (coarse is not None and coarse.converged) or self._warm_start
+            lin = self._first_linearization(X, U, coarse_started)
         scp = params.scp
         state = TrustRegionState(scp.delta0, scp.omega0, scp.omega0)
         history: list[IterationRecord] = []
@@ -378,13 +386,14 @@ class GustoSolver:
         X_prev: Optional[np.ndarray] = None
         status, message = Status.ITERATION_LIMIT, f"still moving after {scp.max_iterations} iterations"
         if early is not None:
-            status, message = Status.CONVERGED, early[2]
+            status, message = Status.CONVERGED, early[3]
         last_accepted = 0  # the last iteration whose candidate was accepted
         forced = 0  # consecutive rejections whose step the hard rows pushed out of the trust region
         last_step = np.inf  # the last accepted iteration's relative step
         finished_by = "scp"
 
-        for it in range(1, (0 if early is not None else scp.max_iterations) + 1):
+        iterations = 0 if early is not None else scp.max_iterations  # a stationary guess is the answer
+        for it in range(1, iterations + 1):
             if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
                 status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
                 break
@@ -431,7 +440,7 @@ class GustoSolver:
             # the duals' bindings are this solve's: read before any change of mode rebinds the rows
             sol_duals = builder.deferred_duals(sol.result)
             c = self._assess(sol, X, U, X_prev, lin, state)
-            cand, cand_within, finite, rho, step = c.lin, c.within, c.finite, c.rho, c.step
+            cand, finite, rho, step = c.lin, c.finite, c.rho, c.step
             pen_violated = c.rows_violated
             stationary, tr_violated, slack = c.stationary, c.tr_violated, sol.slack
             slack_left = slack > scp.slack_tolerance
@@ -494,7 +503,7 @@ class GustoSolver:
                 last_accepted = it
                 last_step = step
                 X_prev = X
-                X, U, lin, lin_within = sol.X, sol.U, cand, cand_within
+                X, U, lin = sol.X, sol.U, cand
                 duals.pending(sol_duals)
                 iterate = Iterate(
                     p,
@@ -589,7 +598,6 @@ class GustoSolver:
             # the discrete dynamics cannot be evaluated there: a candidate as bad as a non-finite one
             return _Candidate(
                 lin=None,
-                within=within,
                 finite=False,
                 rho=np.inf,
                 step=step,
@@ -633,7 +641,6 @@ class GustoSolver:
         )
         return _Candidate(
             lin=cand,
-            within=within,
             finite=finite,
             rho=rho,
             step=step,
@@ -674,7 +681,6 @@ class _Candidate:
     """One LEOCP answer assessed against the iterate (GustoSolver._assess)."""
 
     lin: Linearized
-    within: Optional[np.ndarray]
     finite: bool
     rho: float
     step: float  # relative, in x and u

@@ -18,51 +18,40 @@ per iteration, and the coarse start would first move it to a coarser grid and ba
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..model.problem import Problem
-from ..transcription.leocp import Linearized
+from ..transcription.leocp import DynamicsRows, Linearized
 
 FEASIBILITY = 1e-10  # the rows a stationary guess must meet, absolute (they are hard at convergence)
 TOLERANCE = 1e-9  # the scaled stationarity residual
 
 
-def _equality_jacobian(problem: Problem, lin: Linearized, constraint_knots: list[int]) -> sp.csr_matrix:
-    """C over z = (vec X, vec U): x_0 = x0, the dynamics' Jacobians, the pointwise rows'."""
+def _equality_jacobian(lin: Linearized, constraint_knots: list[int]) -> sp.csr_matrix:
+    """C over z = (vec X, vec U): x_0 = x0, the dynamics' rows (the LEOCP's own, DynamicsRows), the
+    pointwise rows'."""
     K, N = lin.X.shape
     m = lin.U.shape[1]
-    d = lin.dynamics
-    blocks_r, blocks_c, vals = [], [], []
-
-    def put(row0: int, col0: int, block: np.ndarray) -> None:
-        r, c = np.nonzero(block)
-        blocks_r.append(row0 + r)
-        blocks_c.append(col0 + c)
-        vals.append(block[r, c])
-
-    put(0, 0, np.eye(N))
-    row = N
-    for k in range(K - 1):
-        put(row, k * N, d.jac_x0[k])
-        put(row, (k + 1) * N, d.jac_x1[k])
-        put(row, K * N + k * m, d.jac_u[k])
-        row += N
+    n = K * N + (K - 1) * m
+    dynamics, _ = DynamicsRows(K, N, m).rows(lin.dynamics, lin.X, lin.U)
+    rows = [sp.eye(N, n), dynamics]
     for J, k in zip(lin.constraint_jacobians, constraint_knots):
         J = np.atleast_2d(J)
-        put(row, k * N, J)
-        row += J.shape[0]
-    return sp.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(blocks_r), np.concatenate(blocks_c))), shape=(row, K * N + (K - 1) * m)
-    )
+        rows.append(sp.csr_matrix(J) @ sp.eye(N, n, k=k * N))
+    return sp.vstack(rows).tocsr()
 
 
-def guess_is_stationary(
-    problem: Problem, lin: Linearized, constraint_knots: list[int], interval_values: Optional[np.ndarray] = None
-) -> tuple[bool, str]:
+def _at_bound(U: np.ndarray, bound: np.ndarray, sign: float) -> np.ndarray:
+    """Where u is at a finite bound (sign +1: the upper, -1: the lower), to 1e-12 relative."""
+    bound = np.broadcast_to(bound, U.shape)
+    finite = np.isfinite(bound)
+    b = np.where(finite, bound, 0.0)
+    return finite & (sign * (U - b) >= -1e-12 * np.maximum(1.0, np.abs(b)))
+
+
+def guess_is_stationary(problem: Problem, lin: Linearized) -> tuple[bool, str]:
     """Whether the trajectory linearised in ``lin`` is a KKT point of ``problem`` (the module's
     docstring), and why not, or its residual."""
     X, U = lin.X, lin.U
@@ -76,7 +65,8 @@ def guess_is_stationary(
         return False, "a pointwise row does not hold"
     if lin.penalty_values.size and float(np.max(lin.penalty_values)) >= 0.0:
         return False, "a penalised row is at or above its kink"
-    if interval_values is not None and interval_values.size and float(np.max(interval_values)) >= 0.0:
+    between = lin.interval_values
+    if between is not None and between.size and float(np.max(between)) >= 0.0:
         return False, "a penalised row between the knots is at or above its kink"
     cs = problem.system.control_set
     if cs.violation(U) > FEASIBILITY:
@@ -92,15 +82,9 @@ def guess_is_stationary(
     gu += h[:, None] * lin.f0u[:-1]
     gx[:-1] += np.einsum("k,km,kmn->kn", h, U, lin.f0u_jac[:-1])
     gx += w[:, None] * lin.state_cost_grad
-    C = _equality_jacobian(problem, lin, constraint_knots)
+    C = _equality_jacobian(lin, problem.constraint_knots)
     # active box bounds, each a row of E with its sign: g(u) = u - upper <= 0 or lower - u <= 0
-    lower, upper = np.broadcast_to(cs.lower, U.shape), np.broadcast_to(cs.upper, U.shape)
-    up_f, lo_f = np.isfinite(upper), np.isfinite(lower)
-    at_upper = up_f & (U >= np.where(up_f, upper - 1e-12 * np.maximum(1.0, np.abs(np.where(up_f, upper, 0.0))), np.inf))
-    at_lower = lo_f & (
-        U <= np.where(lo_f, lower + 1e-12 * np.maximum(1.0, np.abs(np.where(lo_f, lower, 0.0))), -np.inf)
-    )
-    idx_up, idx_lo = np.flatnonzero(at_upper), np.flatnonzero(at_lower)
+    idx_up, idx_lo = np.flatnonzero(_at_bound(U, cs.upper, 1.0)), np.flatnonzero(_at_bound(U, cs.lower, -1.0))
     nb = idx_up.size + idx_lo.size
     if nb:
         E = sp.csr_matrix(
