@@ -66,15 +66,14 @@ def solve_nlp(problem: Problem, solver_name: str, manifold_groups, time_limit: f
     prog = MathematicalProgram()
     X = prog.NewContinuousVariables(K, N, "x")
     U = prog.NewContinuousVariables(K - 1, m, "u")
-    make = {"midpoint": _midpoint_residual, "trapezoidal": _trapezoidal_residual, "gauss2": _gauss2_residual}[
-        problem.discretization
-    ]
+    make = {
+        "midpoint": _midpoint_residual,
+        "trapezoidal": _trapezoidal_residual,
+        "gauss2": lambda system, h: _gauss2_residual(system, h, problem.substeps),
+    }[problem.discretization]
     for k in range(K - 1):
         prog.AddConstraint(
-            make(sys, float(problem.steps[k]), *([problem.substeps] if problem.substeps > 1 else [])),
-            np.zeros(N),
-            np.zeros(N),
-            np.concatenate([X[k], X[k + 1], U[k]]),
+            make(sys, float(problem.steps[k])), np.zeros(N), np.zeros(N), np.concatenate([X[k], X[k + 1], U[k]])
         )
     prog.AddBoundingBoxConstraint(problem.x0, problem.x0, X[0])
     for c, k in zip(problem.constraints, problem.constraint_knots):
