@@ -26,7 +26,7 @@ LINK = """
 
 def three_joint_arm(tmp_path, axis: str):
     """A 3-joint serial arm hanging down from a fixed base (links along -z), every joint about ``axis``."""
-    body = ['<?xml version="1.0"?>\n<robot name="arm3">\n  <link name="base"/>']
+    body = ['<?xml version="1.0"?>\n<robot name="arm3">\n  <link name="world"/>\n  <link name="base"/>']
     for i in range(3):
         body.append(
             LINK.format(
@@ -40,7 +40,7 @@ def three_joint_arm(tmp_path, axis: str):
         )
     body.append('  <joint name="weld" type="fixed"><parent link="world"/><child link="base"/></joint>\n</robot>\n')
     path = tmp_path / f"arm3_{axis.replace(' ', '')}.urdf"
-    path.write_text("\n".join(body).replace('<link name="base"/>', '<link name="world"/>\n  <link name="base"/>', 1))
+    path.write_text("\n".join(body))
     return load_plant(str(path))
 
 

@@ -60,26 +60,19 @@ def test_substep_jacobian_matches_central_differences(name):
     h, s, eps = np.full(3, 0.25), 3, 1e-6
     lin = discretization.linearize(system, "gauss2", X, U, h, s)
     assert np.allclose(lin.residual, discretization.residual(system, "gauss2", X, U, h, s), atol=1e-14)
-    N, m = system.state_dim, system.control_dim
+    N = system.state_dim
+
+    def column(k, i, of_u):  # d r_k / d (x_k or u_k)_i by central differences
+        plus, minus = [X.copy(), U.copy()], [X.copy(), U.copy()]
+        plus[of_u][k, i] += eps
+        minus[of_u][k, i] -= eps
+        r = [discretization.residual(system, "gauss2", *z, h, s)[k] for z in (plus, minus)]
+        return (r[0] - r[1]) / (2 * eps)
+
     for k in range(3):
-        for i in range(N):
-            Xp, Xm = X.copy(), X.copy()
-            Xp[k, i] += eps
-            Xm[k, i] -= eps
-            col = (
-                discretization.residual(system, "gauss2", Xp, U, h, s)[k]
-                - discretization.residual(system, "gauss2", Xm, U, h, s)[k]
-            ) / (2 * eps)
-            assert np.allclose(col, lin.jac_x0[k][:, i], atol=1e-7)
-        for i in range(m):
-            Up, Um = U.copy(), U.copy()
-            Up[k, i] += eps
-            Um[k, i] -= eps
-            col = (
-                discretization.residual(system, "gauss2", X, Up, h, s)[k]
-                - discretization.residual(system, "gauss2", X, Um, h, s)[k]
-            ) / (2 * eps)
-            assert np.allclose(col, lin.jac_u[k][:, i], atol=1e-7)
+        for of_u, jac in ((0, lin.jac_x0), (1, lin.jac_u)):
+            for i in range(jac.shape[2]):
+                assert np.allclose(column(k, i, of_u), jac[k][:, i], atol=1e-7)
     assert np.allclose(lin.jac_x1, np.eye(N)[None])
 
 
