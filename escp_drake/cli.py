@@ -320,10 +320,7 @@ def _position_names(model) -> list[str]:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    import resource
-
-    from .benchmark import METHODS, run_benchmark, summarize
-    from .benchmark.harness import summary_markdown, write_outputs
+    from .benchmark import METHODS
 
     methods = (
         list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -333,7 +330,7 @@ def _bench(args: argparse.Namespace) -> int:
     if why:
         print(f"error: {why}", file=sys.stderr)
         return 2
-    from .benchmark.harness import Interrupted, prepare_output
+    from .benchmark.run_folder import prepare_output
 
     cores = os.cpu_count() or 1
     if args.jobs > cores:
@@ -350,11 +347,36 @@ def _bench(args: argparse.Namespace) -> int:
         "init": args.init,
     }
     try:
-        stream, done = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
+        stream, done, lock = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
     except (ValueError, OSError) as exc:
         print(f"error: --out {args.out!r}: {exc}", file=sys.stderr)
         return 2
-    interrupted = False
+    try:
+        return _bench_run(args, methods, command, stream, done)
+    finally:
+        lock.release()
+
+
+def _terminate(signum, frame):
+    # SIGTERM (a batch scheduler, ``timeout``) stops the run as SIGINT does: the finished trials kept
+    raise _Terminated()
+
+
+class _Terminated(KeyboardInterrupt):
+    pass
+
+
+def _bench_run(args: argparse.Namespace, methods: list, command: str, stream, done: list) -> int:
+    import resource
+    import signal
+
+    from .benchmark import run_benchmark, summarize
+    from .benchmark.harness import Interrupted, WriteFailed, summary_markdown, write_outputs
+
+    interrupted, exit_code = False, 0
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    # past a file-size limit (ulimit -f) a write then fails with EFBIG instead of killing the run unrecorded
+    previous_xfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         records = run_benchmark(
             args.robot,
@@ -372,23 +394,38 @@ def _bench(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except WriteFailed as exc:
+        print(
+            f"error: --out {args.out!r}: {exc}; the run stopped, {len(exc.records)} trials had finished",
+            file=sys.stderr,
+        )
+        return 2
     except Interrupted as exc:
         records, interrupted = exc.records, True
+        exit_code = 143 if isinstance(exc.__context__, _Terminated) else 130
         print(
             f"interrupted: {len(records)} finished trials kept in {stream}; the summary is of those "
             f"(continue with --resume)",
             file=sys.stderr,
         )
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGXFSZ, previous_xfsz)
     summary = summarize(records, methods)
     peak = max(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     )
     summary["peak_memory_mib"] = peak / 1024.0
-    for path in write_outputs(records, summary, args.out, args.robot, command):
+    try:
+        paths = write_outputs(records, summary, args.out, args.robot, command)
+    except OSError as exc:
+        print(f"error: --out {args.out!r}: writing the summary failed: {exc}", file=sys.stderr)
+        return 2
+    for path in paths:
         print(f"wrote {path}")
     print(summary_markdown(summary, args.robot, command))
     print(f"peak memory (largest process): {peak / 1024.0:.0f} MiB")
-    return 130 if interrupted else 0
+    return exit_code if interrupted else 0
 
 
 MAX_TRIAL_TIME = 86400.0  # s: the harness's deadlines are times on the clock, past this they overflow

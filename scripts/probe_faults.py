@@ -196,6 +196,59 @@ def main() -> int:
         r = api(f"from escp_drake import {group}\n{group}({kw})")
         probe(f"14 {group}({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr)
 
+    # a second run into a live run's folder
+    live = tmp / "live"
+    first = subprocess.Popen(
+        CLI + ["bench", "spacecraft", "--trials", "6", "--methods", "escp", "--out", str(live)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(3.0)
+    for flag in ((), ("--resume",), ("--overwrite",)):
+        r = cli("bench", "spacecraft", "--trials", "6", "--methods", "escp", "--out", str(live), *flag)
+        probe(
+            f"16 bench {' '.join(flag) or 'again'} while a run holds --out",
+            f"exit {r.returncode}: {last_line(r.stderr)}",
+            r.returncode == 2 and f"pid {first.pid}" in r.stderr,
+        )
+    first.send_signal(signal.SIGTERM)
+    first.wait(timeout=120)
+    probe("17 SIGTERM to a bench run", f"exit {first.returncode}", first.returncode == 143)
+
+    for junk in ("42", "null", "[1,2]", '{"foo":1}', '{"method": "escp", "trial": "1"}', '{"method": "es'):
+        torn = tmp / "torn"
+        torn.mkdir(exist_ok=True)
+        for name in ("results.jsonl", "results.json", "summary.json", "summary.md", "summary.png"):
+            (torn / name).unlink(missing_ok=True)
+        (torn / "settings.json").write_text(
+            json.dumps(
+                {"robot": "spacecraft", "seed": 0, "scene": None, "time_limit": 60.0, "max_iterations": 100, "init": None}
+            )
+        )
+        (torn / "results.jsonl").write_text(junk)
+        r = cli("bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", str(torn), "--resume")
+        kept = [json.loads(x) for x in (torn / "results.jsonl").read_text().splitlines()]
+        probe(
+            f"18 --resume after a results line {junk!r}",
+            f"exit {r.returncode}, {len(kept)} records: {last_line(r.stderr)}",
+            r.returncode == 0 and "warning" in r.stderr and [k["trial"] for k in kept] == [0],
+        )
+
+    import resource
+
+    r = subprocess.run(
+        CLI + ["bench", "spacecraft", "--trials", "4", "--methods", "escp", "--out", str(tmp / "full")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200)),
+    )
+    probe(
+        "19 bench with ulimit -f (a write fails)",
+        f"exit {r.returncode}: {last_line(r.stderr)}",
+        r.returncode == 2 and "Traceback" not in r.stderr and "1 trials had finished" in r.stderr,
+    )
+
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"
         subprocess.run(

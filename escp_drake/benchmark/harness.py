@@ -21,13 +21,14 @@ Trial i of a run with seed S uses instance seed S * 1000 + i, whatever --jobs is
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import sys
 import threading
 import time
 import traceback
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -221,11 +222,21 @@ def validate_instance(instance: Instance, result, hold: str = "zoh"):
 
 
 class Interrupted(Exception):
-    """The run was interrupted (SIGINT); ``records`` are the trials that finished."""
+    """The run was interrupted (SIGINT, or SIGTERM as the CLI handles it); ``records`` are the trials
+    that finished."""
 
     def __init__(self, records: list[dict]):
         super().__init__(f"interrupted after {len(records)} finished trials")
         self.records = records
+
+
+class WriteFailed(Exception):
+    """A record could not be written to the stream (``path``): the run stopped at once; ``records``
+    are the trials that finished, the last of them perhaps not in the file."""
+
+    def __init__(self, path: Path, error: OSError, records: list[dict]):
+        super().__init__(f"writing {path} failed: {error.strerror or error}")
+        self.path, self.error, self.records = path, error, records
 
 
 def run_benchmark(
@@ -248,7 +259,8 @@ def run_benchmark(
     ``stream``: a JSON-lines file each record is appended to (and flushed) as it finishes, so that
     an interrupted run keeps what it finished. ``done``: records of an earlier run with the same
     settings; their (method, trial) pairs are not run again and they are part of the result.
-    On SIGINT the running trials are killed and :class:`Interrupted` carries the finished records.
+    On SIGINT the running trials are killed and :class:`Interrupted` carries the finished records;
+    when a record cannot be written the same happens and :class:`WriteFailed` carries them.
     The trials' processes are forked from threads of this process: a trial process that dies is
     that trial's failure ("crashed"), never the run's.
     """
@@ -263,22 +275,25 @@ def run_benchmark(
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     check_robot_and_guess(robot_kind, init)
     finished = {(r["method"], r["trial"]) for r in done}
-    tasks = [
+    tasks = (  # made as they are submitted: a million trials start at once
         (robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
         for i in range(trials)
         for m in methods
         if (m, i) not in finished
-    ]
+    )
     records: list[dict] = [r for r in done if r["method"] in methods and r["trial"] < trials]
-    total = len(records) + len(tasks)
+    total = trials * len(methods)
     start = time.perf_counter()
     sink = open(stream, "a") if stream is not None else None
 
     def keep(record: dict) -> None:
         records.append(record)
         if sink is not None:
-            sink.write(json.dumps(record, default=float) + "\n")
-            sink.flush()
+            try:
+                sink.write(json.dumps(record, default=float) + "\n")
+                sink.flush()
+            except OSError as exc:  # a full disk, a file-size limit: stop, not run on unrecorded
+                raise WriteFailed(Path(stream), exc, records) from None
         if progress:
             n = len(records)
             bar = "#" * int(30 * n / max(total, 1))
@@ -290,23 +305,44 @@ def run_benchmark(
             )
 
     pool = ThreadPoolExecutor(max_workers=jobs)
-    futures = [pool.submit(run_trial, *t) for t in tasks]
-    try:
-        for fut in as_completed(futures):
-            keep(fut.result())
-    except KeyboardInterrupt:
-        for f in futures:
+    pending = iter(tasks)
+    running: set = set()
+
+    def submit(n: int) -> None:
+        # a few trials ahead of the workers, not every trial up front: a long run starts at once and stops at once
+        for t in itertools.islice(pending, n):
+            running.add(pool.submit(run_trial, *t))
+
+    def stop() -> None:
+        for f in running:
             f.cancel()
         with _LIVE_LOCK:
             for proc in list(_LIVE):
                 proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
         if sink is not None:
-            sink.close()
+            try:
+                sink.close()
+            except OSError:  # closing flushes what may have failed to write: that failure is reported
+                pass
         if progress:
             print(file=sys.stderr)
         records.sort(key=lambda r: (r["trial"], list(methods).index(r["method"])))
+
+    try:
+        submit(2 * jobs)
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                running.discard(fut)
+                keep(fut.result())
+            submit(len(finished))
+    except KeyboardInterrupt:
+        stop()
         raise Interrupted(records) from None
+    except WriteFailed:
+        stop()
+        raise
     pool.shutdown(wait=True)
     if sink is not None:
         sink.close()
@@ -517,46 +553,6 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
                     f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}.",
                 ]
     return "\n".join(lines) + "\n"
-
-
-OUTPUT_FILES = ("results.jsonl", "results.json", "summary.json", "summary.md", "summary.png", "settings.json")
-
-
-def prepare_output(
-    out: os.PathLike, settings: dict, resume: bool = False, overwrite: bool = False
-) -> tuple[Path, list[dict]]:
-    """Make and check the output folder before any trial: (the results.jsonl to stream to, the records
-    to resume from). A folder that holds results is refused unless ``resume`` (same settings: its
-    finished trials are kept and skipped) or ``overwrite`` (they are removed)."""
-    if resume and overwrite:
-        raise ValueError("--resume and --overwrite exclude each other")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)  # raises for a path through a file
-    stream, saved = out / "results.jsonl", out / "settings.json"
-    probe = out / ".escp_write_check"
-    probe.write_text("")  # an unwritable folder fails here, before the first trial
-    probe.unlink()
-    held = [f for f in OUTPUT_FILES if (out / f).exists()]
-    done: list[dict] = []
-    if held and not (resume or overwrite):
-        raise ValueError(
-            f"holds the results of a run ({', '.join(held)}): give --resume to continue it or --overwrite to replace it"
-        )
-    if overwrite:
-        for f in held:
-            (out / f).unlink()
-    if resume and held:
-        before = json.loads(saved.read_text()) if saved.exists() else None
-        if before != settings:
-            raise ValueError(f"--resume: the run there had the settings {before}, not {settings}")
-        if stream.exists():
-            for line in stream.read_text().splitlines():
-                try:
-                    done.append(json.loads(line))
-                except json.JSONDecodeError:  # a line cut short by a kill: that trial runs again
-                    continue
-    saved.write_text(json.dumps(settings))
-    return stream, done
 
 
 def write_outputs(records: list[dict], summary: dict, out: os.PathLike, robot_kind: str, command: str) -> list[Path]:

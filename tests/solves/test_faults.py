@@ -243,3 +243,114 @@ def test_more_jobs_than_cores_run_as_many_as_cores(tmp_path, capsys):
     assert main(["bench", "spacecraft", "--trials", "1", "--methods", "escp", "--jobs", "1000", "--out", str(out)]) == 0
     assert f"--jobs 1000 is more than the {os.cpu_count()} cores here" in capsys.readouterr().out
     assert len((out / "results.jsonl").read_text().splitlines()) == 1
+
+
+def _record(method: str, trial: int) -> dict:
+    return {"method": method, "trial": trial, "status": "converged", "success": True}
+
+
+def test_a_live_run_locks_its_out_and_a_second_run_is_refused_naming_its_pid(tmp_path, capsys):
+    from escp_drake.benchmark.run_folder import prepare_output
+
+    out = tmp_path / "o"
+    settings = {"robot": "spacecraft"}
+    _, _, lock = prepare_output(out, settings)
+    try:
+        for flags in ([], ["--resume"], ["--overwrite"]):
+            args = ["bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", str(out)]
+            assert main(args + flags) == 2
+            err = capsys.readouterr().err
+            assert f"pid {os.getpid()}" in err and "another run" in err
+    finally:
+        lock.release()
+    assert prepare_output(out, settings, resume=True)[2].release() is None  # free again once released
+
+
+@pytest.mark.parametrize("junk", ["42", "null", "[1,2]", '{"foo":1}', '{"method": "escp", "trial": "1"}', '{"meth'])
+def test_resume_skips_torn_and_foreign_lines_with_a_warning_and_drops_duplicates(tmp_path, capsys, junk):
+    from escp_drake.benchmark.run_folder import prepare_output
+
+    out = tmp_path / "o"
+    out.mkdir()
+    settings = {"robot": "spacecraft"}
+    (out / "settings.json").write_text(json.dumps(settings))
+    lines = [json.dumps(_record("escp", 0)), junk, json.dumps(_record("escp", 1)), json.dumps(_record("escp", 0))]
+    (out / "results.jsonl").write_text("\n".join(lines))  # no newline at the end: the last line may be torn
+    stream, done, lock = prepare_output(out, settings, resume=True)
+    lock.release()
+    err = capsys.readouterr().err
+    assert [(r["method"], r["trial"]) for r in done] == [("escp", 0), ("escp", 1)]
+    assert "line 2" in err and "line 4 repeats trial 0" in err
+    # the file holds each kept record once, on lines of their own, ready for the next to be appended
+    text = stream.read_text()
+    assert text.endswith("\n") and [json.loads(s) for s in text.splitlines()] == done
+
+
+def test_a_torn_last_line_does_not_swallow_the_next_record(tmp_path):
+    from escp_drake.benchmark.run_folder import prepare_output
+
+    out = tmp_path / "o"
+    out.mkdir()
+    settings = {"robot": "spacecraft"}
+    (out / "settings.json").write_text(json.dumps(settings))
+    (out / "results.jsonl").write_text(json.dumps(_record("escp", 0)))  # complete but unterminated
+    stream, done, lock = prepare_output(out, settings, resume=True)
+    lock.release()
+    with open(stream, "a") as f:
+        f.write(json.dumps(_record("escp", 1)) + "\n")
+    assert [json.loads(s)["trial"] for s in stream.read_text().splitlines()] == [0, 1]
+
+
+def test_trials_are_submitted_a_few_ahead_of_the_workers_not_all_up_front(monkeypatch):
+    import escp_drake.benchmark.harness as harness
+
+    outstanding, most = [0], [0]
+
+    def fake_trial(robot, method, trial, *rest):
+        time.sleep(0.01)
+        outstanding[0] -= 1
+        return _record(method, trial)
+
+    real_submit = harness.ThreadPoolExecutor.submit
+
+    def counting_submit(self, fn, *args):
+        outstanding[0] += 1
+        most[0] = max(most[0], outstanding[0])
+        return real_submit(self, fn, *args)
+
+    monkeypatch.setattr(harness, "run_trial", fake_trial)
+    monkeypatch.setattr(harness.ThreadPoolExecutor, "submit", counting_submit)
+    records = harness.run_benchmark("spacecraft", 200, 0, ["escp"], jobs=2, progress=False)
+    assert sorted(r["trial"] for r in records) == list(range(200))
+    assert most[0] <= 4  # 2 * jobs in flight at most
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_run_like_sigint_keeps_the_finished_trials_and_exits_143(tmp_path):
+    out = tmp_path / "run"
+    cmd = CLI + ["bench", "spacecraft", "--trials", "12", "--methods", "escp", "--jobs", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: _lines(out / "results.jsonl") >= 1)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert "interrupted" in stderr and (out / "summary.md").exists()
+    kept = _lines(out / "results.jsonl")
+    assert 1 <= kept < 12 and len(json.loads((out / "results.json").read_text())) == kept
+    left = subprocess.run(["pgrep", "-f", f"--out {out}"], capture_output=True, text=True).stdout.split()
+    assert left == []  # no trial process left computing
+
+
+def test_a_failed_write_stops_the_run_at_once_naming_the_path(tmp_path):
+    import resource
+
+    out = tmp_path / "full"
+    cmd = CLI + ["bench", "spacecraft", "--trials", "6", "--methods", "escp", "--out", str(out)]
+
+    def small_files():  # ulimit -f: any file past 200 bytes fails to grow (a full disk's ENOSPC the same way)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (200, 200))
+
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, preexec_fn=small_files)
+    assert done.returncode == 2, done.stderr
+    assert "results.jsonl" in done.stderr and "the run stopped, 1 trials had finished" in done.stderr
+    assert "Traceback" not in done.stderr
