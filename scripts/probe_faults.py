@@ -220,11 +220,9 @@ def main() -> int:
         torn.mkdir(exist_ok=True)
         for name in ("results.jsonl", "results.json", "summary.json", "summary.md", "summary.png"):
             (torn / name).unlink(missing_ok=True)
-        (torn / "settings.json").write_text(
-            json.dumps(
-                {"robot": "spacecraft", "seed": 0, "scene": None, "time_limit": 60.0, "max_iterations": 100, "init": None}
-            )
-        )
+        settings = {"robot": "spacecraft", "seed": 0, "scene": None, "time_limit": 60.0}
+        settings.update(max_iterations=100, init=None)  # what bench's defaults save
+        (torn / "settings.json").write_text(json.dumps(settings))
         (torn / "results.jsonl").write_text(junk)
         r = cli("bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", str(torn), "--resume")
         kept = [json.loads(x) for x in (torn / "results.jsonl").read_text().splitlines()]
