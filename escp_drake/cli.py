@@ -39,8 +39,22 @@ def _build(example: str, seed: int, scene: str | None):
     return EXAMPLES[example](seed=seed), None
 
 
+def _try_write(folder) -> str:
+    """'' when a file can be made in ``folder``, else why not (tried, not asked of os.access, which
+    says yes to root on any file system, read-only or not)."""
+    import tempfile
+
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".escp_write_check"):
+            pass
+    except OSError as exc:
+        return f"folder {str(folder)!r} is not writable ({exc.strerror or exc})"
+    return ""
+
+
 def _unwritable(path: str, is_dir: bool) -> str:
-    """Why ``path`` cannot be written as a file (or made as a folder), '' when it can."""
+    """Why ``path`` cannot be written as a file (or made as a folder), '' when it can; nothing is left
+    behind by the check."""
     from pathlib import Path
 
     p = Path(path)
@@ -52,7 +66,7 @@ def _unwritable(path: str, is_dir: bool) -> str:
             parent = parent.parent
         if not parent.is_dir():
             return f"{str(parent)!r} is not a folder"
-        return "" if os.access(parent, os.W_OK) else f"folder {str(parent)!r} is not writable"
+        return _try_write(parent)
     if p.is_dir():
         return "is a folder"
     parent = p.parent if str(p.parent) else Path(".")
@@ -60,7 +74,14 @@ def _unwritable(path: str, is_dir: bool) -> str:
         return f"folder {str(parent)!r} does not exist"
     if not parent.is_dir():
         return f"{str(parent)!r} is not a folder"
-    return "" if os.access(parent, os.W_OK) else f"folder {str(parent)!r} is not writable"
+    if p.exists():
+        try:
+            with open(p, "a"):
+                pass
+        except OSError as exc:
+            return f"cannot be written ({exc.strerror or exc})"
+        return ""
+    return _try_write(parent)
 
 
 def _demo(args: argparse.Namespace) -> int:

@@ -247,6 +247,28 @@ def main() -> int:
         r.returncode == 2 and "Traceback" not in r.stderr and "1 trials had finished" in r.stderr,
     )
 
+    where = "drake/examples/acrobot/Acrobot.urdf"
+    acrobot = api(f"from pydrake.common import FindResourceOrThrow as F\nprint(F({where!r}))")
+    for goal in ("nan,1", "inf,1"):
+        r = cli("plan", acrobot.stdout.strip(), "--goal-q", goal, "--bounds", "2")
+        probe(
+            f"20 plan --goal-q {goal}",
+            f"exit {r.returncode}: {last_line(r.stderr)}",
+            r.returncode == 2 and "goal_q" in r.stderr and "Failure at" not in r.stderr,
+        )
+    t = time.perf_counter()
+    r = cli("mpc", "spacecraft", "--html", "/sys/escp_probe.html")
+    probe(
+        "21 mpc --html on a read-only file system (as root too)",
+        f"exit {r.returncode} in {time.perf_counter() - t:.1f} s: {last_line(r.stderr)}",
+        r.returncode == 2 and "not writable" in r.stderr,
+    )
+    r = api(
+        "from escp_drake import GustoSolver\nfrom escp_drake.examples import point_mass\n"
+        "s = GustoSolver(point_mass(0, num_knots=10))\ns.replan(s.problem.x0, None, time_limit=0)"
+    )
+    probe("22 replan(time_limit=0)", last_line(r.stderr), "ValueError" in r.stderr and "time_limit" in r.stderr)
+
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"
         subprocess.run(

@@ -186,6 +186,11 @@ class Problem:
             g, J = c.evaluate(self.x0)
             if J.shape != (g.size, self.system.state_dim) or g.size == 0:
                 raise ValueError(f"problem.constraints[{i}] returned a Jacobian of shape {J.shape} for {g.size} rows")
+            if not (np.isfinite(g).all() and np.isfinite(J).all()):
+                raise ValueError(
+                    f"problem.constraints[{i}] ({c.name!r}) is not finite at x0: G = {g.tolist()} (a NaN or inf in "
+                    f"the goal it was made from?)"
+                )
             self.constraint_knots.append(k)
             prev = t
 

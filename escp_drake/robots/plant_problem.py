@@ -34,6 +34,27 @@ from .plant_system import MODES, PlantModel, kinematic_system, resolve_bounds, t
 TORQUE_GOAL_TOLERANCE = 0.05
 
 
+def check_positions(model: PlantModel, label: str, q) -> np.ndarray:
+    """q as the plant's positions: its shape, every entry finite, each floating base's quaternion
+    of non-zero norm (Drake asserts, and stops the process, on a non-finite SetPositions)."""
+    emb = model.embedding
+    try:
+        q = np.asarray(q, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be numbers, got {q!r}") from None
+    if q.shape != (emb.num_positions,):
+        raise ValueError(f"{label} has shape {q.shape}, expected ({emb.num_positions},) (the plant's positions)")
+    bad = np.flatnonzero(~np.isfinite(q))
+    if bad.size:
+        raise ValueError(f"{label}[{int(bad[0])}] = {q[bad[0]]} is not finite ({label} = {q.tolist()})")
+    for b in emb.blocks:
+        if b.kind == "quaternion_floating" and np.linalg.norm(q[b.q_start : b.q_start + 4]) < 1e-12:
+            raise ValueError(
+                f"{label}[{b.q_start}:{b.q_start + 4}], the quaternion of {b.name}, is zero: it has no orientation"
+            )
+    return q
+
+
 def joint_goal_rows(model: PlantModel, q_goal: np.ndarray, state_dim: int) -> tuple[np.ndarray, np.ndarray]:
     """(C, d) with C x = d exactly at the positions q_goal, one row per degree of freedom."""
     emb = model.embedding
@@ -237,6 +258,12 @@ def plant_problem(
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    for label, q in (("start_q", start_q), ("goal_q", goal_q)):
+        if q is not None:
+            check_positions(model, label, q)
+    for label, v in (("start_v", start_v), ("goal_v", goal_v)):
+        if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float))):
+            raise ValueError(f"{label} = {np.asarray(v).tolist()} is not finite")
     system = kinematic_system(model, bounds) if mode == "kinematic" else torque_system(model, bounds)
     emb, N = model.embedding, system.state_dim
     x0 = emb.embed(np.asarray(start_q, dtype=float).reshape(1, -1))[0]

@@ -354,3 +354,31 @@ def test_a_failed_write_stops_the_run_at_once_naming_the_path(tmp_path):
     assert done.returncode == 2, done.stderr
     assert "results.jsonl" in done.stderr and "the run stopped, 1 trials had finished" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+@pytest.mark.skipif(not Path("/sys").is_dir(), reason="needs a read-only /sys (Linux)")
+@pytest.mark.parametrize("command", [["mpc", "spacecraft"], ["demo", "manipulator"]])
+def test_html_on_a_read_only_file_system_is_refused_before_the_run_even_for_root(monkeypatch, capsys, command):
+    import escp_drake.control.spacecraft_loop as loop
+    import escp_drake.examples as examples
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(loop, "spacecraft_closed_loop", must_not_run)
+    monkeypatch.setattr(examples, "torus_arm", must_not_run)
+    assert main(command + ["--html", "/sys/escp_probe.html"]) == 2
+    err = capsys.readouterr().err
+    assert "--html" in err and "not writable" in err
+    assert not Path("/sys/escp_probe.html").exists()
+
+
+@pytest.mark.parametrize("limit", [0, 0.0, -1.0, float("nan"), float("inf"), True, "1"])
+def test_replan_refuses_a_time_limit_that_solve_would_refuse(limit):
+    from escp_drake.examples import point_mass
+
+    solver = GustoSolver(point_mass(0, num_knots=10))
+    with pytest.raises(ValueError, match="time_limit"):
+        solver.replan(solver.problem.x0, None, time_limit=limit)
+    with pytest.raises(ValueError, match="time_limit"):
+        GustoParameters(time_limit=limit)

@@ -306,3 +306,38 @@ def test_task_space_rows_vanish_exactly_at_the_frames_pose(models):
     assert np.abs(con.value(model.embedding.embed((q + [0.05, 0.0])[None])[0])).max() > 1e-2
     with pytest.raises(ValueError, match="neither a frame nor a body"):
         frame_constraint(model, "no_such_frame", 1.0, [0, 0, 0])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("field", ["start_q", "goal_q"])
+def test_a_non_finite_start_or_goal_is_named_before_drake_sees_it(bad, field):
+    from escp_drake.robots.plant_problem import plant_problem
+
+    model = load_plant(drake_model(ACROBOT))
+    q = {"start_q": np.zeros(2), "goal_q": np.array([np.pi, 0.0])}
+    q[field] = np.array([bad, 1.0])
+    for mode in ("kinematic", "torque"):
+        with pytest.raises(ValueError, match=rf"{field}\[0\] = .* is not finite"):
+            plant_problem(model, mode, q["start_q"], q["goal_q"], 2.0, 10, bounds=2.0)
+
+
+def test_a_zero_goal_quaternion_on_a_floating_base_is_named(tmp_path):
+    from escp_drake.robots.plant_problem import plant_problem
+
+    (tmp_path / "flyer.sdf").write_text(FLYER)
+    model = load_plant(str(tmp_path / "flyer.sdf"))
+    start = np.array([1.0, 0, 0, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match=r"goal_q\[0:4\], the quaternion of .* is zero"):
+        plant_problem(model, "torque", start, np.zeros(7), 2.0, 10, bounds=2.0)
+
+
+def test_a_goal_constraint_that_is_nan_at_the_start_is_named_when_the_problem_is_made():
+    from escp_drake.model.pointwise import PointwiseConstraint
+    from escp_drake.model.problem import Problem
+    from escp_drake.systems.torus import torus_kinematics
+
+    system = torus_kinematics(2, velocity_limit=1.0)
+    x0 = np.array([1.0, 0.0, 1.0, 0.0])  # (cos, sin) of two zero angles
+    goal = PointwiseConstraint(1.0, residual=lambda x: x[:2] * np.nan, name="nan goal")
+    with pytest.raises(ValueError, match=r"constraints\[0\] \('nan goal'\) is not finite at x0"):
+        Problem(system, 1.0, 5, x0, [goal])
