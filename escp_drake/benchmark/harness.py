@@ -11,8 +11,10 @@ Metric definitions (the same for every method):
   embedded equations' diagram with the robot's SceneGraph (escp_drake/sim/validation.py), or for
   the torque-driven robots on the MultibodyPlant itself (escp_drake/sim/plant_validation.py),
   that replay ending at its first collision;
+- control_violation: how far the method's controls leave the control set U (sim/validation.py);
 - success: the method reports convergence, the validation passes (which includes a minimum
-  signed distance >= 0 along the simulated trajectory and the goal within tolerance).
+  signed distance >= 0 along the simulated trajectory, the goal within tolerance and the
+  controls in U).
 A method that raises or exceeds the per-trial time limit is a failure with its status recorded
 ("error", "timeout"); a trial whose process dies is "crashed" with the signal named and no time;
 a reported convergence that the validation rejects is a false success.
@@ -59,6 +61,7 @@ RECORD_FIELDS = (
     "knot_deviation",
     "min_signed_distance",
     "goal_error",
+    "control_violation",
     "solve_time_s",
     "finished_by",
     "dual_agreement",
@@ -191,6 +194,7 @@ def _run_trial(
             knot_deviation=report.knot_deviation,
             min_signed_distance=report.min_signed_distance,
             goal_error=_finite_or_none(report.goal_error),
+            control_violation=report.control_violation,
             success=bool(out.converged and report.passed),
         )
         if report.failures:

@@ -13,11 +13,18 @@ Figures (all from the Drake Simulator run of simulation.py, the optimised contro
 Tolerances. Both schemes are second order, so the gap between the discrete solution and the
 flow is O(h^2) globally: with local errors about h^3 |x_ddd| / 12 per step, it is at most
 about T h^2 max|x_ddd| / 12, with the third derivative x_ddd ~ A^2 F for the held control
-(A = dF/dx); the knot tolerance is ten times that bound (plus 1e-9).
+(A = dF/dx); the knot tolerance is ten times that bound (plus 1e-9), and at most the task's own
+``problem.goal_tolerance`` where it states one: on a fast or unstable plant the bound runs to
+metres or radians, and a replay that leaves its plan by more than the goal's own tolerance
+anywhere is not that plan.
 The goal tolerance is the knot tolerance times the rows' largest gain |dG/dx|, and at most the
 task's own ``problem.goal_tolerance`` where it states one; the manifold
 tolerance is 1e-8 (the integrator runs at 1e-11); the signed distance must be >= 0 (the
 optimisation's margin is the safety buffer); the simulated cost must agree to 1e-3 relative.
+The controls must lie in the control set U at every interval (every row of the method's controls;
+for a first-order hold its knots, whose segments then stay in the convex U too), to
+CONTROL_TOLERANCE relative to the set's size: a plan the actuators cannot give is no plan, however
+well it replays.
 """
 
 from __future__ import annotations
@@ -32,6 +39,15 @@ from ..model.cost import control_energy, interval_means
 from ..model.problem import Problem
 from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
+
+
+CONTROL_TOLERANCE = 1e-6  # relative to max(1, the largest finite bound or radius of U)
+
+
+def control_tolerance(problem: Problem) -> float:
+    cs = problem.system.control_set
+    sizes = [abs(b) for b in (*cs.lower, *cs.upper) if np.isfinite(b)] + [b.radius for b in cs.balls]
+    return CONTROL_TOLERANCE * max([1.0, *sizes])
 
 
 @dataclass
@@ -50,6 +66,8 @@ class ValidationReport:
     wall_time: float
     trajectory: SimulatedTrajectory = field(repr=False)
     failures: list[str] = field(default_factory=list)
+    control_violation: float = 0.0  # max over the controls of their distance outside U
+    control_tolerance: float = CONTROL_TOLERANCE
 
     @property
     def passed(self) -> bool:
@@ -62,6 +80,7 @@ class ValidationReport:
             f"  knot deviation  {self.knot_deviation:.3e} (tolerance {self.knot_tolerance:.1e}), "
             f"at the end {self.final_deviation:.3e}",
             f"  goal error      {self.goal_error:.3e} (tolerance {self.goal_tolerance:.1e})",
+            f"  controls        {self.control_violation:.3e} outside U (tolerance {self.control_tolerance:.1e})",
             f"  manifold error  {self.sim_manifold_error:.3e} (tolerance {self.manifold_tolerance:.0e}), simulated",
             f"  min signed dist {sd}, simulated, {len(self.trajectory.times)} samples",
             f"  cost            {self.sim_cost:.6g} simulated vs {self.cost:.6g} optimised",
@@ -114,6 +133,8 @@ def check(
     """The figures of a simulated trajectory against the solution, with the knot tolerance ``tol``
     (the module's docstring), and the failures among them; ``hold``: how ``result.controls`` were
     held in the replay (model/cost.py)."""
+    if problem.goal_tolerance is not None:
+        tol = min(tol, problem.goal_tolerance)
     reached = len(traj.knot_states)  # fewer than K when the replay was stopped
     dev = np.max(np.abs(traj.knot_states - result.states[:reached]), axis=1)
     goal_err, goal_gain = 0.0, 1.0
@@ -143,7 +164,13 @@ def check(
         cost_tolerance=1e-3,
         wall_time=0.0,
         trajectory=traj,
+        control_violation=problem.system.control_set.violation(result.controls),
+        control_tolerance=control_tolerance(problem),
     )
+    if not report.control_violation <= report.control_tolerance:
+        report.failures.append(
+            f"controls outside the control set by {report.control_violation:.2e} > {report.control_tolerance:.1e}"
+        )
     if report.knot_deviation > report.knot_tolerance:
         report.failures.append(f"knot deviation {report.knot_deviation:.2e} > {report.knot_tolerance:.1e}")
     if report.goal_error > report.goal_tolerance:

@@ -160,3 +160,40 @@ def test_plots_name_and_group_the_coordinates(arm_solution, tmp_path):
     plain = _png_pixels(write_plots(result, tmp_path / "p", name="arm")[1])
     assert grouped.shape == plain.shape  # one group: the same panels, now with names and the bounds drawn
     assert np.abs(grouped.astype(float) - plain.astype(float)).mean() > 0.1
+
+
+def test_controls_outside_the_control_set_fail_the_validation_by_name():
+    """The torus arm's joint rates are boxed in [-1, 1]: a plan asking 1 % more of one joint at one
+    interval fails, whatever its replay, and the report says by how much."""
+    problem = torus_arm(seed=0, num_knots=31)
+    result = solve(problem)
+    assert validate(problem, result).passed
+    upper = problem.system.control_set.upper
+    result.controls = result.controls.copy()
+    result.controls[10, 2] = 1.01 * upper[2]
+    report = validate(problem, result)
+    assert abs(report.control_violation - 0.01 * upper[2]) < 1e-12
+    assert any("outside the control set by 1.00e-02" in f for f in report.failures)
+
+
+def test_the_knot_tolerance_is_at_most_the_tasks_goal_tolerance():
+    """An estimate of the discretisation's error that runs to metres cannot pass a replay that leaves
+    its plan by more than the task's own goal tolerance; within it, it passes."""
+    import dataclasses
+
+    from escp_drake.sim.validation import check
+
+    problem = torus_arm(seed=0, num_knots=31)
+    result = solve(problem)
+    traj = validate(problem, result).trajectory
+    task = dataclasses.replace(problem, goal_tolerance=0.05)
+    off = dataclasses.replace(result, states=result.states.copy())
+    off.states[15] += (
+        0.03  # the plan's knot 15 where its replay is not (and off the manifold: the check reads only deviations)
+    )
+    assert check(task, off, traj, tol=10.0).passed
+    off.states[15] += 0.05
+    report = check(task, off, traj, tol=10.0)
+    assert report.knot_tolerance == 0.05 and report.knot_deviation > 0.08
+    assert any(f.startswith("knot deviation 8.") for f in report.failures)
+    assert check(problem, off, traj, tol=10.0).passed  # no task tolerance: the estimate alone
