@@ -43,6 +43,27 @@ def _with_intervals(knots: np.ndarray, intervals: Optional[np.ndarray]) -> np.nd
     return np.concatenate([knots, np.concatenate([intervals, pad], axis=0)], axis=1)
 
 
+def _checked_rows(j: int, pen, rows, X: np.ndarray):
+    """A penalty's (values (K, P), Jacobians (K, P, N)) at the K knots X, or a ValueError naming the
+    penalty (``pen``, as the problem has it) and what it returned: a wrong shape fails here, not in
+    an einsum deep in the LEOCP."""
+    K, N = X.shape
+    P = int(pen.num_rows)
+    try:
+        g, J = rows
+        g, J = np.asarray(g, dtype=float), np.asarray(J, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"problem.penalties[{j}] ({type(pen).__name__}).evaluate must return (values, jacobians), got {rows!r:.80}"
+        ) from None
+    if g.shape != (K, P) or J.shape != (K, P, N):
+        raise ValueError(
+            f"problem.penalties[{j}] ({type(pen).__name__}, num_rows = {P}) returned values of shape {g.shape} and "
+            f"Jacobians of shape {J.shape} at {K} knots; expected ({K}, {P}) and ({K}, {P}, {N})"
+        )
+    return g, J
+
+
 def _relative_change(new: np.ndarray, ref: np.ndarray) -> float:
     if new.size == 0:
         return 0.0
@@ -123,8 +144,8 @@ class GustoSolver:
             gjacs.append(J)
         if p.penalties:
             parts = [
-                pen.evaluate_within(X, within) if within is not None else pen.evaluate(X)
-                for pen in map(as_penalty, p.penalties)
+                _checked_rows(j, given, pen.evaluate_within(X, within) if within is not None else pen.evaluate(X), X)
+                for j, (given, pen) in enumerate(zip(p.penalties, map(as_penalty, p.penalties)))
             ]
             pv = np.concatenate([q[0] for q in parts], axis=1)
             pj = np.concatenate([q[1] for q in parts], axis=1)

@@ -382,3 +382,33 @@ def test_replan_refuses_a_time_limit_that_solve_would_refuse(limit):
         solver.replan(solver.problem.x0, None, time_limit=limit)
     with pytest.raises(ValueError, match="time_limit"):
         GustoParameters(time_limit=limit)
+
+
+class _BadPenalty:
+    """A penalty whose evaluate returns the wrong shapes, in one of three ways."""
+
+    name = "bad"
+    num_rows = 2
+
+    def __init__(self, how: str):
+        self.how = how
+
+    def evaluate(self, X):
+        K, N = X.shape
+        g, J = np.full((K, 2), -1.0), np.zeros((K, 2, N))
+        if self.how == "rows":
+            return np.full((K, 3), -1.0), np.zeros((K, 3, N))
+        if self.how == "jacobian":
+            return g, np.zeros((K, N))
+        return g[:-1], J[:-1]  # K - 1 knots
+
+
+@pytest.mark.parametrize("how", ["rows", "jacobian", "knots"])
+def test_a_penalty_of_the_wrong_shape_is_named_at_its_first_evaluation(how):
+    import dataclasses
+
+    from escp_drake.examples import point_mass
+
+    problem = dataclasses.replace(point_mass(0, num_knots=10), penalties=[_BadPenalty(how)])
+    with pytest.raises(ValueError, match=r"problem.penalties\[0\] \(_BadPenalty, num_rows = 2\) returned values"):
+        solve(problem)
