@@ -16,13 +16,20 @@ A periodic unrestricted update every ``period`` seconds (the first at t = 0) rep
   goal keeps its time; past ``end_time - min_horizon`` the horizon stays at ``min_horizon``
   (holding at the goal);
 - the warm start is the last plan from the current time on, resampled on the same knots over the
-  new horizon; the program is updated in place (``GustoSolver.replan``: nothing is rebuilt); the
-  first solve is cold, with the coarse start;
+  new horizon; the program is updated in place (``GustoSolver.replan``: nothing is rebuilt); a
+  replan in a context with no plan yet (its first, or after every one so far failed) is cold,
+  with the coarse start;
 - a replan has ``budget`` seconds (the solve's time limit). When it fails or runs out, the
   fallback is taken: ``"last_plan"`` keeps following the last valid plan (its time origin kept),
   ``"brake"`` applies ``brake(x)`` until a replan succeeds (and after a plan's end either way).
 
-The plan and the statistics live in the context's abstract state, so a Simulator can be reset.
+A non-finite measured state is a failed replan (the fallback), never an exception out of the
+Simulator.
+
+Everything a replan depends on (the plan, whether there is one, its time origin) and the
+statistics live in the context's abstract state: a second Simulator, a reset, or two contexts
+advanced in turn each behave as if alone. The solver's program is a cache that every replan
+rewrites; ``last_result``, the latest solve in any context, is only for inspection.
 Wall times are measured, as a real planner's would be; the simulated time does not wait for them.
 """
 
@@ -120,8 +127,12 @@ class EscpPlanner(LeafSystem):
         self.fallback = fallback
         m = problem.system.control_dim
         self.brake = brake if brake is not None else (lambda x: np.zeros(m))
+        # the solver's program is a cache shared by every context: each replan writes all it depends
+        # on (x0, the horizon, the guess) from the context's own PlanState, and a cold replan starts
+        # from a new program (what the cache's history screened in cannot change its answer)
+        self._params = params
         self.solver = GustoSolver(problem, params)
-        self._fresh = True  # the solver has not solved yet: the first replan is cold
+        self._solver_used = False
         self.last_result = None
         self.DeclareVectorInputPort("state", BasicVector(state_size))
         if obstacle_size and on_replan is None:
@@ -176,22 +187,26 @@ class EscpPlanner(LeafSystem):
         s: PlanState = dataclasses.replace(self._plan_state(context))
         s.records = list(s.records)
         now = context.get_time()
-        # a measured state is on the manifold only to the sensor's (or the integrator's) accuracy
         measured = np.asarray(self.state_map(self.get_input_port(0).Eval(context)), dtype=float)
-        x0 = project_to_manifold(self.problem.system, measured[None])[0]
         horizon = max(self.end_time - now, self.min_horizon)
         start = time.perf_counter()
         if self.on_replan is not None:
             seen = self._obstacles.Eval(context) if self._obstacles is not None else np.zeros(0)
             self.on_replan(now, horizon, np.asarray(seen, dtype=float))
         try:
-            if self._fresh:  # cold, with the coarse start, from the problem's own guess
+            if not np.all(np.isfinite(measured)):  # a sensor's NaN: a fallback step, like any failed replan
+                raise ValueError(f"the measured state is not finite: {measured.tolist()}")
+            # a measured state is on the manifold only to the sensor's (or the integrator's) accuracy
+            x0 = project_to_manifold(self.problem.system, measured[None])[0]
+            if s.times is None:
+                # no plan in this context (its first replan, or every one so far failed): cold, with the
+                # coarse start, from the problem's own guess
+                if self._solver_used:
+                    self.solver = GustoSolver(self.problem, self._params)
+                self._solver_used = True
                 result = self.solver.replan(
                     x0, self.problem.initial_guess, horizon=horizon, time_limit=self.first_budget, cold=True
                 )
-                self._fresh = False
-            elif s.times is None:
-                raise RuntimeError("no plan to warm-start from")
             else:
                 result = self.solver.replan(
                     x0, self._guess(s, now, horizon, x0), horizon=horizon, time_limit=self.budget
@@ -200,7 +215,7 @@ class EscpPlanner(LeafSystem):
                 self.first_budget if s.times is None else self.budget
             )
             status, iterations = result.status.value, result.iterations
-        except (ValueError, RuntimeError) as exc:  # a measured state the problem refuses, a solver error
+        except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # a state the problem refuses, a solver error
             ok, status, iterations, result = False, f"error: {exc}", 0, None
         wall = time.perf_counter() - start
         self.last_result = result  # the latest solve's ScpResult, for inspection (None after an error)

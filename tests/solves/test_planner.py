@@ -15,9 +15,9 @@ from escp_drake.systems import double_integrator
 GOAL = np.array([1.0, -0.5, 0.0, 0.0])  # position, velocity of a planar point mass
 
 
-def _loop(period, push, budget=0.5, fallback="last_plan", brake=None, end=8.0):
+def _diagram(period, push, budget=0.5, fallback="last_plan", brake=None, first_budget=30.0, state_map=None):
     """A 1 kg point mass in the plane, pushed by a constant force the planner does not know,
-    planned 0 -> GOAL in 6 s with |f| <= 2 N; returns (final state, planner, root context)."""
+    planned 0 -> GOAL in 6 s with |f| <= 2 N; returns (diagram, plant, planner)."""
     system = double_integrator(2, mass=1.0, force_limit=2.0)
     problem = Problem(system, 6.0, 31, np.zeros(4), [linear_constraint(6.0, euclidean_rows(GOAL, 4))])
     builder = DiagramBuilder()
@@ -26,9 +26,10 @@ def _loop(period, push, budget=0.5, fallback="last_plan", brake=None, end=8.0):
         EscpPlanner(
             problem,
             4,
-            lambda s: s,
+            state_map or (lambda s: s),
             period,
             budget=budget,
+            first_budget=first_budget,
             fallback=fallback,
             brake=brake,
             params=replan_parameters(),
@@ -41,12 +42,20 @@ def _loop(period, push, budget=0.5, fallback="last_plan", brake=None, end=8.0):
     builder.Connect(force.get_output_port(), adder.get_input_port(1))
     builder.Connect(adder.get_output_port(), plant.get_input_port(0))
     builder.Connect(plant.get_output_port(0), planner.GetInputPort("state"))
-    diagram = builder.Build()
+    return builder.Build(), plant, planner
+
+
+def _state(plant, root_context) -> np.ndarray:
+    return plant.GetMyContextFromRoot(root_context).get_continuous_state_vector().CopyToVector()
+
+
+def _loop(period, push, budget=0.5, fallback="last_plan", brake=None, end=8.0):
+    """The point mass of _diagram simulated to ``end``; returns (final state, planner, root context)."""
+    diagram, plant, planner = _diagram(period, push, budget, fallback, brake)
     simulator = Simulator(diagram)
     simulator.AdvanceTo(end)
     context = simulator.get_context()
-    x = plant.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
-    return x, planner, context
+    return _state(plant, context), planner, context
 
 
 def test_the_closed_loop_reaches_the_goal_where_the_first_plan_replayed_misses_it():
@@ -130,3 +139,88 @@ def test_the_arm_replans_around_a_ball_crossing_its_path():
     opened = arm_closed_loop(seed=1, closed=False)
     assert closed.success and closed.min_clearance >= 0.0 and closed.min_scene_distance >= 0.0
     assert not opened.reached and opened.goal_error > 0.1
+
+
+def test_each_context_plans_as_if_alone_a_second_simulator_a_reset_and_two_in_turn():
+    """What a replan depends on lives in the context: after one Simulator has run, a second on the
+    same diagram, the first reset to t = 0, and two contexts advanced 0.5 s in turn each end where
+    one context alone ends."""
+    from pydrake.systems.analysis import ResetIntegratorFromFlags
+
+    def fixed_step(simulator):  # an integrator without step-size history: a reset then repeats a run exactly
+        ResetIntegratorFromFlags(simulator, "runge_kutta2", 0.01)
+        return simulator
+
+    push = [0.15, 0.1]
+    diagram, plant, planner = _diagram(0.4, push)
+    first = fixed_step(Simulator(diagram))
+    first.AdvanceTo(4.0)
+    alone = _state(plant, first.get_context())
+    assert np.linalg.norm(alone[:2] - GOAL[:2]) < 0.5  # on its way (the goal is at 6 s)
+
+    second = fixed_step(Simulator(diagram))
+    second.AdvanceTo(4.0)
+    np.testing.assert_allclose(_state(plant, second.get_context()), alone, atol=1e-6)
+    assert all(r.status == "converged" for r in planner.records(second.get_context()))
+
+    context = first.get_mutable_context()  # a reset: t = 0, the default state, initialised
+    context.SetTime(0.0)
+    diagram.SetDefaultContext(context)
+    first.Initialize()
+    first.AdvanceTo(4.0)
+    np.testing.assert_allclose(_state(plant, first.get_context()), alone, atol=1e-6)
+
+    # advanced in steps of 0.5 s, the integrator's last step before each stop differs from one run to
+    # 4 s: the reference is one context alone advanced the same way
+    steps = np.arange(0.5, 4.01, 0.5)
+    one = fixed_step(Simulator(diagram))
+    for t in steps:
+        one.AdvanceTo(t)
+    alone = _state(plant, one.get_context())
+    a, b = fixed_step(Simulator(diagram)), fixed_step(Simulator(diagram))
+    for t in steps:
+        a.AdvanceTo(t)
+        b.AdvanceTo(t)
+    for sim in (a, b):
+        np.testing.assert_allclose(_state(plant, sim.get_context()), alone, atol=1e-6)
+        assert not any("warm-start" in r.status for r in planner.records(sim.get_context()))
+
+
+def test_a_failed_first_solve_is_tried_cold_again_at_the_next_replan():
+    """No plan after the first replan (its budget no solve meets): the next replans try cold again
+    (a solve each, stopped by its time limit), never "no plan to warm-start from"."""
+    diagram, plant, planner = _diagram(0.4, [0.0, 0.0], first_budget=1e-6)
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(2.0)
+    records = planner.records(simulator.get_context())
+    assert len(records) == 5 and all(r.fallback and r.status == "time_limit" for r in records)
+
+
+def test_a_non_finite_measurement_is_a_fallback_step_on_a_manifold_system():
+    """A NaN from the sensor of a two-joint arm on the torus (where the projection onto the manifold
+    would fail in an SVD) is a failed replan (the fallback), not an exception out of AdvanceTo, and
+    the next finite measurement plans again."""
+    from escp_drake.model.manifolds import torus_embed
+    from escp_drake.systems.torus import torus_kinematics
+
+    system = torus_kinematics(2, velocity_limit=1.0)
+    goal = torus_embed(np.array([1.0, -0.5]))
+    problem = Problem(system, 4.0, 21, torus_embed(np.zeros(2)), [linear_constraint(4.0, euclidean_rows(goal, 4))])
+    calls = [0]
+
+    def flaky(x):
+        calls[0] += 1
+        return np.full(4, np.nan) if calls[0] in (3, 4) else x
+
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(EmbeddedDynamics(system))
+    planner = builder.AddSystem(EscpPlanner(problem, 4, flaky, 0.4, params=replan_parameters(), min_horizon=1.0))
+    builder.Connect(planner.GetOutputPort("control"), plant.get_input_port(0))
+    builder.Connect(plant.get_output_port(0), planner.GetInputPort("state"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()).SetContinuousState(problem.x0)
+    simulator.AdvanceTo(2.0)
+    records = planner.records(simulator.get_context())
+    assert any(r.fallback and "not finite" in r.status for r in records)
+    assert records[-1].status == "converged" and not records[-1].fallback
