@@ -228,6 +228,12 @@ def _plan(args: argparse.Namespace) -> int:
         if why:
             print(f"error: {option} {path!r}: {why}", file=sys.stderr)
             return 2
+    if args.bounds is not None and not (np.isfinite(args.bounds) and args.bounds > 0):
+        print(f"error: --bounds must be finite and > 0, got {args.bounds!r}", file=sys.stderr)
+        return 2
+    if not (np.isfinite(args.margin) and args.margin >= 0):
+        print(f"error: --margin must be finite and >= 0 (metres), got {args.margin!r}", file=sys.stderr)
+        return 2
     try:
         packages = {}
         for item in args.package_path or []:
@@ -260,7 +266,7 @@ def _plan(args: argparse.Namespace) -> int:
         )
         t_build = time.perf_counter() - t0
     except (ValueError, RuntimeError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_as_flags(str(exc))}", file=sys.stderr)
         return 2
     from . import GustoParameters
 
@@ -271,6 +277,26 @@ def _plan(args: argparse.Namespace) -> int:
         return 2
     args.seed = 0
     return _report(args, args.model, problem, result, model, t_build, args.mode)
+
+
+# the push is disturbance x 5 % of the flyer's force and torque bounds: past 20 it exceeds them, no
+# controller holds the flyer and the simulation's steps shrink without end
+MAX_DISTURBANCE = 20.0
+
+
+def _progress_every(seconds: float):
+    """progress(t, t_end): a line on stderr at most every ``seconds`` of wall time, for long runs."""
+    import time
+
+    last = [time.perf_counter()]
+
+    def progress(t: float, end: float) -> None:
+        now = time.perf_counter()
+        if now - last[0] >= seconds:
+            last[0] = now
+            print(f"  simulated {t:.1f} of {end:.1f} s", file=sys.stderr, flush=True)
+
+    return progress
 
 
 def _mpc(args: argparse.Namespace) -> int:
@@ -296,8 +322,12 @@ def _mpc(args: argparse.Namespace) -> int:
     if why:
         print(f"error: --html {args.html!r}: {why}", file=sys.stderr)
         return 2
-    if not (np.isfinite(args.disturbance) and args.disturbance >= 0):
-        print(f"error: --disturbance must be >= 0, got {args.disturbance!r}", file=sys.stderr)
+    if not (np.isfinite(args.disturbance) and 0 <= args.disturbance <= MAX_DISTURBANCE):
+        print(
+            f"error: --disturbance must be in [0, {MAX_DISTURBANCE:g}] (at {MAX_DISTURBANCE:g} the push is the "
+            f"flyer's whole force and torque bound), got {args.disturbance!r}",
+            file=sys.stderr,
+        )
         return 2
     if args.robot == "unicycle":
         from .control.moving_discs import unicycle_closed_loop
@@ -319,7 +349,9 @@ def _mpc(args: argparse.Namespace) -> int:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    r = spacecraft_closed_loop(seed=args.seed, disturbance=args.disturbance, meshcat=meshcat)
+    r = spacecraft_closed_loop(
+        seed=args.seed, disturbance=args.disturbance, meshcat=meshcat, progress=_progress_every(10.0)
+    )
     s = r.statistics
     print(f"closed loop       spacecraft, seed {args.seed}, disturbance x{args.disturbance:g}")
     print(
@@ -479,6 +511,36 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
     return ""  # --out is made and checked by prepare_output, before the first trial too
 
 
+LIST_OPTIONS = ("--start-q", "--goal-q")
+
+
+def _joined_negative_lists(argv: list[str]) -> list[str]:
+    """``--goal-q -1,0`` as ``--goal-q=-1,0``: argparse takes a value starting with '-' that is not a
+    plain number for an option of its own."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in LIST_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
+# the plan command's flags for the library's argument names, so that an error names what the user typed
+FLAG_NAMES = {"start_q": "--start-q", "goal_q": "--goal-q", "velocity_bounds": "--bounds", "effort_bounds": "--bounds"}
+
+
+def _as_flags(message: str) -> str:
+    import re
+
+    message = message.replace("give velocity_bounds = (lower, upper) explicitly", "give --bounds B (|v| <= B)")
+    message = message.replace("give effort_bounds = (lower, upper) explicitly", "give --bounds B (|effort| <= B)")
+    return re.sub(r"\b(" + "|".join(FLAG_NAMES) + r")\b(?!-)", lambda m: FLAG_NAMES[m.group(1)], message)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="escp-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -531,7 +593,9 @@ def main(argv: list[str] | None = None) -> int:
     mpc = sub.add_parser("mpc", help="the planner in closed loop around a simulated plant")
     mpc.add_argument("robot", choices=["spacecraft", "manipulator", "unicycle"])
     mpc.add_argument("--seed", type=int, default=1)
-    mpc.add_argument("--disturbance", type=float, default=1.0, help="push size: 1 is 5 %% of the control bounds")
+    mpc.add_argument(
+        "--disturbance", type=float, default=1.0, help="push size: 1 is 5 %% of the control bounds (at most 20)"
+    )
     mpc.add_argument("--meshcat", action="store_true")
     mpc.add_argument("--html", metavar="PATH")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
@@ -560,7 +624,7 @@ def main(argv: list[str] | None = None) -> int:
         help="the initial guess of every method: the robot's default (roadmap for the arm and the "
         "flyer, the straight line for the unicycle) or the straight line",
     )
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_joined_negative_lists(sys.argv[1:] if argv is None else list(argv)))
     np.set_printoptions(precision=4)
     if args.command == "demo":
         return _demo(args)

@@ -254,7 +254,26 @@ def main() -> int:
         probe(
             f"20 plan --goal-q {goal}",
             f"exit {r.returncode}: {last_line(r.stderr)}",
-            r.returncode == 2 and "goal_q" in r.stderr and "Failure at" not in r.stderr,
+            r.returncode == 2 and "--goal-q[0]" in r.stderr and "Failure at" not in r.stderr,
+        )
+    for args, says in (
+        (("--goal-q", "-1,0", "--bounds", "-1"), "--bounds must be finite and > 0"),
+        (("--goal-q", "-1,0", "--bounds", "2", "--margin", "nan"), "--margin must be finite"),
+        (("--goal-q", "-1,0"), "give --bounds B"),
+    ):
+        r = cli("plan", acrobot.stdout.strip(), *args)
+        probe(
+            f"23 plan {' '.join(args)}",
+            f"exit {r.returncode}: {last_line(r.stderr)}",
+            r.returncode == 2 and says in r.stderr and "velocity_bounds" not in r.stderr,
+        )
+    for push in ("1e6", "1e300"):
+        t = time.perf_counter()
+        r = cli("mpc", "spacecraft", "--disturbance", push)
+        probe(
+            f"24 mpc --disturbance {push}",
+            f"exit {r.returncode} in {time.perf_counter() - t:.1f} s: {last_line(r.stderr)}",
+            r.returncode == 2 and "--disturbance must be in [0, 20]" in r.stderr,
         )
     t = time.perf_counter()
     r = cli("mpc", "spacecraft", "--html", "/sys/escp_probe.html")

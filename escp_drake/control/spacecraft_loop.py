@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable, Optional
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -111,11 +112,13 @@ def spacecraft_closed_loop(
     sample: float = 0.25,
     min_horizon: float = 2.0,
     meshcat=None,
+    progress: Optional[Callable[[float, float], None]] = None,
 ) -> ClosedLoopReport:
     """Fly instance ``seed`` of the benchmark's flyer (spacecraft_problem) with the planner in the
     loop (``closed``; else the first plan replayed open loop) until the mission's end plus
     ``settle`` seconds; the report says whether it ended at the goal (within 5 cm, 3 degrees and
-    2 cm/s) and how close it came to the scene.
+    2 cm/s) and how close it came to the scene. ``progress(t, t_end)``, if given, is called at every
+    sample of the simulated time.
 
     The planner replans every ``period`` = 1 s (two of the plan's knots), with ``budget`` = 0.4 s
     per replan so that a replan ends well before the next; past the mission's end it holds the goal
@@ -192,6 +195,8 @@ def spacecraft_closed_loop(
     times, states, dists = [], [], []
     for t in np.arange(0.0, end_time + settle + 1e-9, sample):
         simulator.AdvanceTo(float(t))
+        if progress is not None:
+            progress(float(t), end_time + settle)
         times.append(float(t))
         states.append(flyer_state(plant.GetPositionsAndVelocities(plant_context)))
         pairs = scene_graph.get_query_output_port().Eval(sg_context).ComputeSignedDistancePairwiseClosestPoints(1.0)

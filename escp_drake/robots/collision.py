@@ -139,12 +139,22 @@ class CollisionModel:
         return float(dist.min()) if dist.size else cutoff
 
     def require_clear(self, name: str, value: np.ndarray, q: np.ndarray, margin: float) -> None:
-        """ValueError naming ``name`` when positions q are closer than ``margin`` to collision."""
-        d = self.min_distance(q)
-        if d < margin:
-            raise ValueError(
-                f"{name} = {np.round(value, 4)} is in collision: signed distance {d:.4f} m < margin {margin} m"
-            )
+        """ValueError naming ``name`` and the closest pair of geometries when positions q are closer
+        than ``margin``: "in collision" when they touch or overlap, "within the margin" when only
+        the margin is not kept (the message then says how to ask for less)."""
+        dist, _, ids = self.signed_distances(q, max(10.0, 2.0 * margin), with_gradient=False)
+        if not dist.size or float(dist.min()) >= margin:
+            return
+        i = int(np.argmin(dist))
+        inspector = self.query().inspector()
+        pair = " and ".join(repr(inspector.GetName(g)) for g in ids[i])
+        d = float(dist[i])
+        if d < 0.0:
+            raise ValueError(f"{name} = {np.round(value, 4)} is in collision: {pair} overlap by {-d:.4f} m")
+        raise ValueError(
+            f"{name} = {np.round(value, 4)} is not in collision, but within the margin: {pair} are {d:.4f} m apart, "
+            f"less than the margin {margin} m (a smaller margin, --margin on the command line, allows it)"
+        )
 
 
 @dataclass

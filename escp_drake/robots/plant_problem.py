@@ -35,8 +35,9 @@ TORQUE_GOAL_TOLERANCE = 0.05
 
 
 def check_positions(model: PlantModel, label: str, q) -> np.ndarray:
-    """q as the plant's positions: its shape, every entry finite, each floating base's quaternion
-    of non-zero norm (Drake asserts, and stops the process, on a non-finite SetPositions)."""
+    """q as the plant's positions: its shape, every entry finite, each joint within its limits, each
+    floating base's quaternion of non-zero norm (Drake asserts, and stops the process, on a
+    non-finite SetPositions; a start or goal outside the limits would cost a whole solve to refuse)."""
     emb = model.embedding
     try:
         q = np.asarray(q, dtype=float).reshape(-1)
@@ -47,6 +48,15 @@ def check_positions(model: PlantModel, label: str, q) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(q))
     if bad.size:
         raise ValueError(f"{label}[{int(bad[0])}] = {q[bad[0]]} is not finite ({label} = {q.tolist()})")
+    lower, upper = model.plant.GetPositionLowerLimits(), model.plant.GetPositionUpperLimits()
+    for b in emb.blocks:
+        if b.kind not in ("revolute", "prismatic"):
+            continue
+        i = b.q_start
+        if not lower[i] - 1e-9 <= q[i] <= upper[i] + 1e-9:
+            raise ValueError(
+                f"{label}[{i}] = {q[i]:.4g} is outside the limits [{lower[i]:.4g}, {upper[i]:.4g}] of joint {b.name!r}"
+            )
     for b in emb.blocks:
         if b.kind == "quaternion_floating" and np.linalg.norm(q[b.q_start : b.q_start + 4]) < 1e-12:
             raise ValueError(

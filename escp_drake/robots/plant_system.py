@@ -244,7 +244,9 @@ class PlantDynamics:
 
 def _box(name: str, lower: np.ndarray, upper: np.ndarray, labels: Sequence[str]) -> ControlSet:
     for i, (lo, hi) in enumerate(zip(lower, upper)):
-        if not (np.isfinite(lo) and np.isfinite(hi)) or lo >= hi:
+        if np.isfinite(lo) and np.isfinite(hi) and lo >= hi:
+            raise ValueError(f"{name}[{i}] ({labels[i]}) = [{lo}, {hi}] is empty: a bound must be > 0")
+        if not (np.isfinite(lo) and np.isfinite(hi)):
             raise ValueError(
                 f"{name}[{i}] ({labels[i]}) = [{lo}, {hi}]: the plant declares no finite bound; give "
                 f"{name} = (lower, upper) explicitly"

@@ -412,3 +412,56 @@ def test_a_penalty_of_the_wrong_shape_is_named_at_its_first_evaluation(how):
     problem = dataclasses.replace(point_mass(0, num_knots=10), penalties=[_BadPenalty(how)])
     with pytest.raises(ValueError, match=r"problem.penalties\[0\] \(_BadPenalty, num_rows = 2\) returned values"):
         solve(problem)
+
+
+@pytest.mark.parametrize("push", ["20.5", "1e6", "1e300", "inf", "nan", "-1"])
+def test_a_disturbance_beyond_the_flyers_bounds_is_refused_naming_the_bound(monkeypatch, capsys, push):
+    import escp_drake.control.spacecraft_loop as loop
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(loop, "spacecraft_closed_loop", must_not_run)
+    assert main(["mpc", "spacecraft", "--disturbance", push]) == 2
+    assert "--disturbance must be in [0, 20]" in capsys.readouterr().err
+
+
+LIMITED = """<?xml version="1.0"?>
+<robot name="limited">
+  <link name="world"/>
+  <link name="arm">
+    <inertial>
+      <mass value="1"/><origin xyz="0 0 -0.5"/>
+      <inertia ixx="0.1" iyy="0.1" izz="0.01" ixy="0" ixz="0" iyz="0"/>
+    </inertial>
+  </link>
+  <joint name="elbow" type="revolute">
+    <parent link="world"/><child link="arm"/><axis xyz="0 1 0"/>
+    <limit lower="-2" upper="2" effort="5" velocity="3"/>
+  </joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["--goal-q", "-1", "--bounds", "-1"], "--bounds must be finite and > 0"),
+        (["--goal-q", "-1,", "--margin", "nan"], "--margin must be finite and >= 0"),
+        (["--goal-q", "2.5"], "--goal-q[0] = 2.5 is outside the limits [-2, 2] of joint 'elbow'"),
+        (["--start-q", "-2.5", "--goal-q", "1"], "--start-q[0] = -2.5 is outside the limits [-2, 2] of joint 'elbow'"),
+        (["--goal-q", "nan"], "--goal-q[0] = nan is not finite"),
+    ],
+)
+def test_plan_checks_its_flags_first_and_names_them(tmp_path, capsys, args, says):
+    (tmp_path / "limited.urdf").write_text(LIMITED)
+    assert main(["plan", str(tmp_path / "limited.urdf")] + args) == 2
+    err = capsys.readouterr().err
+    assert says in err and "start_q" not in err and "goal_q" not in err
+
+
+def test_plan_takes_a_negative_list_after_its_flag(tmp_path, capsys):
+    """``--goal-q -1,0`` (not only ``--goal-q=-1,0``) reaches the goal check: here its length."""
+    (tmp_path / "limited.urdf").write_text(LIMITED)
+    assert main(["plan", str(tmp_path / "limited.urdf"), "--goal-q", "-1,0"]) == 2
+    assert "--goal-q has 2 values; the plant has 1 positions" in capsys.readouterr().err

@@ -117,7 +117,7 @@ def test_a_third_party_arm_with_mesh_collisions_is_planned_and_validated(tmp_pat
     model = load_example_robot("robots/ur_description/urdf/ur5_joint_limited_robot.urdf", tmp_path)
     assert [b.kind for b in model.embedding.blocks] == ["revolute"] * 6
     start, goal = [0, -1.2, 1.5, -1.8, -1.57, 0], [1.2, -1.0, 1.2, -1.5, -1.57, 0.5]
-    with pytest.raises(ValueError, match="start_q .* is in collision"):
+    with pytest.raises(ValueError, match=r"start_q .* within the margin: .* are 0\.01\d+ m apart, less than"):
         plant_problem(model, "kinematic", start, goal, 5.0, 50)  # its meshes are 14 mm apart: inside 2 cm
     problem = plant_problem(model, "kinematic", start, goal, 5.0, 50, margin=0.005, discretization="gauss2")
     result = solve(problem)

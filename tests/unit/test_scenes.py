@@ -131,7 +131,7 @@ def test_generators_are_deterministic_and_collision_free(arm, flyer):
 def test_clear_errors_before_any_solve(arm, flyer):
     with pytest.raises(ValueError, match=r"scene 'no_such_room' is not a known scene name"):
         load_scene("no_such_room")
-    with pytest.raises(ValueError, match=r"q0 = .* is in collision: signed distance"):
+    with pytest.raises(ValueError, match=r"q0 = .* is (in collision: .* overlap by|not in collision, but within)"):
         arm_problem(q0=np.array([0.0, 0.0, 0.0, -1.5, 0.0, 1.5, 0.0]), arm=arm)
     with pytest.raises(ValueError, match=r"qf\[3\] = 0\.0000 rad is outside the joint limits"):
         arm_problem(qf=np.zeros(7), arm=arm)
