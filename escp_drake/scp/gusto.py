@@ -25,6 +25,7 @@ from ..finish.base import Iterate
 from ..transcription.leocp import LeocpBuilder, Linearized
 from .parameters import GustoParameters
 from ..model.cost import control_energy
+from ..model.drake_lock import DRAKE_LOCK
 from ..model.penalty import as_penalty, hinge_total
 from ..transcription.penalty_rows import row_states
 from ..model.problem import Problem
@@ -277,6 +278,10 @@ class GustoSolver:
         """Iterate to one of the outcomes of Corollary 1. An answer that fails the finer check
         between the knots (UNSAFE) is taken up again with more rows between the knots (each such
         penalty's n to 2n + 1, at most REFINEMENTS times), from itself; the history runs on."""
+        with DRAKE_LOCK:  # model/drake_lock.py: one solve at a time per process
+            return self._locked_solve(callback)
+
+    def _locked_solve(self, callback: Optional[Callable[[IterationRecord], None]] = None) -> ScpResult:
         before = self._term_count()
         try:
             return self._solve(callback)

@@ -26,6 +26,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
 from ..model.cost import HOLDS
+from ..model.drake_lock import DRAKE_LOCK
 from ..model.problem import Problem
 from ..robots.plant_system import PlantModel
 from ..scp.result import ScpResult
@@ -186,6 +187,11 @@ def validate_on_plant(
     """Replay ``result.controls`` on the plant itself (the module's docstring), held as ``hold``
     says, and check the figures and tolerances of sim/validation.py; the replay stops at its first
     collision, a failure whatever follows."""
+    with DRAKE_LOCK:  # model/drake_lock.py
+        return _validate_on_plant(problem, result, model, mode, substeps, hold)
+
+
+def _validate_on_plant(problem, result, model, mode, substeps, hold) -> ValidationReport:
     start = time.perf_counter()
     traj = simulate_plant(
         model, mode, result.times, result.controls, problem.x0, substeps, hold=hold, stop_on_collision=True

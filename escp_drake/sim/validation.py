@@ -36,6 +36,7 @@ from typing import Optional
 import numpy as np
 
 from ..model.cost import control_energy, interval_means
+from ..model.drake_lock import DRAKE_LOCK
 from ..model.problem import Problem
 from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
@@ -119,6 +120,11 @@ def validate(
     problem: Problem, result: ScpResult, robot=None, substeps: int = 4, meshcat=None, record: bool = False
 ) -> ValidationReport:
     """Replay ``result.controls`` from x0 in the Simulator diagram and check the figures above."""
+    with DRAKE_LOCK:  # model/drake_lock.py
+        return _validate(problem, result, robot, substeps, meshcat, record)
+
+
+def _validate(problem, result, robot, substeps, meshcat, record) -> ValidationReport:
     start = time.perf_counter()
     sim = build_simulation_diagram(problem.system, robot, meshcat)
     traj = simulate(sim, result.times, result.controls, problem.x0, substeps=substeps, record=record)

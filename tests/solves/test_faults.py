@@ -465,3 +465,34 @@ def test_plan_takes_a_negative_list_after_its_flag(tmp_path, capsys):
     (tmp_path / "limited.urdf").write_text(LIMITED)
     assert main(["plan", str(tmp_path / "limited.urdf"), "--goal-q", "-1,0"]) == 2
     assert "--goal-q has 2 values; the plant has 1 positions" in capsys.readouterr().err
+
+
+def test_solves_in_two_threads_on_one_cached_model_get_the_answers_they_get_alone():
+    """Problems on the per-process cached models share a plant context: solves in two threads
+    wait for each other (model/drake_lock.py) instead of reading each other's positions."""
+    import threading
+
+    from escp_drake.robots.drake_models import example_problem
+    from escp_drake.scp.parameters import ScpParameters
+
+    params = GustoParameters(scp=ScpParameters(max_iterations=8), coarse_start=None, finishes=())
+    problems = [example_problem("pendulum", seed)[0] for seed in (5, 6)]
+    alone = [solve(p, params) for p in problems]
+    together: list = [None, None]
+    errors: list = []
+
+    def run(i):
+        try:
+            together[i] = solve(problems[i], params)
+        except Exception as exc:  # noqa: BLE001 (any error in a thread is the failure asserted below)
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    for a, b in zip(alone, together):
+        assert a.iterations == b.iterations
+        np.testing.assert_allclose(b.states, a.states, atol=1e-9)
