@@ -404,6 +404,13 @@ class GustoSolver:
             coarse, coarse_started = None, False
         else:
             X, U, coarse = self._first_iterate(start)
+            if (
+                params.time_limit is not None
+                and time.perf_counter() - start + self._fine_linearization_estimate(coarse) > params.time_limit
+            ):
+                # the coarse start spent the budget: no fine linearisation (on a swing-up it costs as
+                # much as several coarse iterations) to run past it
+                return self._out_of_time(X, U, coarse, start)
             # the first iterate is near the solution: the coarse start's, or a replan's warm start
             coarse_started = (coarse is not None and coarse.converged) or self._warm_start
             lin = self._first_linearization(X, U, coarse_started)
@@ -423,8 +430,12 @@ class GustoSolver:
         finished_by = "scp"
 
         iterations = 0 if early is not None else scp.max_iterations  # a stationary guess is the answer
+        last_iteration = 0.0  # wall time of the last iteration, finishes included
         for it in range(1, iterations + 1):
-            if params.time_limit is not None and time.perf_counter() - start > params.time_limit:
+            began = time.perf_counter()
+            # an iteration that would end past the budget is not started: the limit is kept, not
+            # overshot by the length of one iteration
+            if params.time_limit is not None and began - start + last_iteration > params.time_limit:
                 status, message = Status.TIME_LIMIT, f"wall-time budget of {params.time_limit} s used"
                 break
             # far from a solution the answer only sets the next linearisation point
@@ -577,6 +588,7 @@ class GustoSolver:
                 finished_by = done.finish
                 status, message = Status.CONVERGED, f"{done.finish} finish after SCP iteration {it}: {report.message}"
                 break
+            last_iteration = time.perf_counter() - began
 
         dyn_err = float(np.max(np.abs(lin.dynamics.residual), initial=0.0))
         if status is Status.CONVERGED and builder.Q and self.check_between_knots:
@@ -609,6 +621,52 @@ class GustoSolver:
             delta=state.delta,
             finished_by=finished_by,
             finishes=attempts,
+            coarse=coarse,
+        )
+
+    def _fine_linearization_estimate(self, coarse: Optional[ScpResult]) -> float:
+        """Seconds the first linearisation on this grid will take, from the coarse solve's (each knot's
+        share alike); 0 without a coarse solve."""
+        if coarse is None or not coarse.history:
+            return 0.0
+        per_knot = max(r.time_linearize + r.time_constraints for r in coarse.history) / len(coarse.times)
+        return per_knot * self.problem.num_knots
+
+    def _out_of_time(self, X: np.ndarray, U: np.ndarray, coarse: Optional[ScpResult], start: float) -> ScpResult:
+        """The TIME_LIMIT result at the first iterate, when the coarse start used the whole budget: its
+        figures from the residual and the rows alone, without the dynamics' Jacobians."""
+        p, params = self.problem, self.params
+        try:
+            r = discretization.residual(p.system, p.discretization, X, U, p.steps, p.substeps)
+            dyn_err = float(np.max(np.abs(r), initial=0.0))
+        except discretization.StageEquationsDiverged:
+            dyn_err = np.inf
+        gvals = [c.evaluate(X[k])[0] for c, k in zip(p.constraints, p.constraint_knots)]
+        penalty = 0.0
+        if p.penalties:
+            G = np.concatenate([as_penalty(pen).evaluate(X)[0] for pen in p.penalties], axis=1)
+            penalty = hinge_total(G, p.knot_weights)
+        return ScpResult(
+            status=Status.TIME_LIMIT,
+            message=(
+                f"wall-time budget of {params.time_limit} s used by the coarse start; the returned iterate "
+                f"({'its answer' if coarse is not None and coarse.converged else 'the guess'}) has a dynamics "
+                f"residual of {dyn_err:.1e}"
+            ),
+            times=p.times,
+            states=X,
+            controls=U,
+            iterations=0,
+            cost=self.true_cost(X, U),
+            penalty=penalty,
+            dynamics_error=dyn_err,
+            manifold_error=p.system.manifold_error(X),
+            constraint_errors=[float(np.max(np.abs(g))) for g in gvals],
+            history=[],
+            duals=None,
+            wall_time=time.perf_counter() - start,
+            omega=params.scp.omega0,
+            delta=params.scp.delta0,
             coarse=coarse,
         )
 

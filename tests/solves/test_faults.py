@@ -496,3 +496,23 @@ def test_solves_in_two_threads_on_one_cached_model_get_the_answers_they_get_alon
     for a, b in zip(alone, together):
         assert a.iterations == b.iterations
         np.testing.assert_allclose(b.states, a.states, atol=1e-9)
+
+
+def test_a_budget_the_coarse_start_spends_ends_the_solve_without_the_fine_linearisation():
+    """A time limit no coarse start can keep: the solve stops where the coarse start did (its
+    iterate, 0 fine iterations), with the figures of that iterate, and says so."""
+    from escp_drake.robots.drake_models import example_problem
+
+    problem, _ = example_problem("pendulum", 3)
+    result = solve(problem, GustoParameters(time_limit=1e-3))
+    assert result.status is ed.Status.TIME_LIMIT and result.iterations == 0
+    assert result.coarse is not None and "used by the coarse start" in result.message
+    X, U = problem.default_guess()
+    np.testing.assert_array_equal(result.states, X)  # the coarse start did not converge: the guess
+    assert result.dynamics_error == pytest.approx(float(np.max(np.abs(problem_residual(problem, X, U)))))
+
+
+def problem_residual(problem, X, U):
+    from escp_drake.transcription.discretization import residual
+
+    return residual(problem.system, problem.discretization, X, U, problem.steps, problem.substeps)
