@@ -15,8 +15,9 @@
   (cos/sin, quaternions) for the same metrics and the same Simulator validation.
 
 TrajOpt and TrajOpt-P (trajopt.py), Drake's NLP route (drake_nlp.py), Drake's
-KinematicTrajectoryOptimization (drake_kto.py) for the arm and DirectCollocation (drake_dircol.py)
-for the swing-ups are registered below.
+KinematicTrajectoryOptimization (drake_kto.py) for the arm, DirectCollocation (drake_dircol.py)
+and Crocoddyl's BoxFDDP (crocoddyl_fddp.py, an optional extra) for the torque-driven plants are
+registered below.
 """
 
 from __future__ import annotations
@@ -289,3 +290,12 @@ def _run_dircol(instance, params: GustoParameters, solver: str) -> MethodOutput:
 
 METHODS["drake-dircol-snopt"] = lambda instance, params: _run_dircol(instance, params, "snopt")
 METHODS["drake-dircol-ipopt"] = lambda instance, params: _run_dircol(instance, params, "ipopt")
+
+
+def _run_crocoddyl(instance, params: GustoParameters) -> MethodOutput:
+    from .crocoddyl_fddp import solve_crocoddyl_fddp
+
+    return solve_crocoddyl_fddp(instance, time_limit=params.time_limit or 60.0)
+
+
+METHODS["crocoddyl-fddp"] = _run_crocoddyl
