@@ -288,6 +288,24 @@ def main() -> int:
     )
     probe("22 replan(time_limit=0)", last_line(r.stderr), "ValueError" in r.stderr and "time_limit" in r.stderr)
 
+    for how, ret in (
+        ("more rows", "np.full((K, 3), -1.0), np.zeros((K, 3, N))"),
+        ("a (K, N) Jacobian", "np.full((K, 2), -1.0), np.zeros((K, N))"),
+        ("K - 1 knots", "np.full((K - 1, 2), -1.0), np.zeros((K - 1, 2, N))"),
+    ):
+        r = api(
+            "import dataclasses\nimport numpy as np\nfrom escp_drake import solve\n"
+            "from escp_drake.examples import point_mass\n"
+            "class Bad:\n    name = 'bad'\n    num_rows = 2\n"
+            f"    def evaluate(self, X):\n        K, N = X.shape\n        return {ret}\n"
+            "solve(dataclasses.replace(point_mass(0, num_knots=10), penalties=[Bad()]))"
+        )
+        probe(
+            f"25 a penalty returning {how}",
+            last_line(r.stderr),
+            "ValueError: problem.penalties[0]" in r.stderr and "expected" in r.stderr,
+        )
+
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"
         subprocess.run(

@@ -50,7 +50,9 @@ def rollout(p, X_plan, U_plan, gains, lower, upper):
     return X, U
 
 
-def run(name: str, seed: int, iterations: int, lam: float, q: float, terminal: float, verbose: bool) -> None:
+def run(
+    name: str, seed: int, iterations: int, lam: float, q: float, terminal: float, verbose: bool, region: bool = True
+) -> None:
     p, _ = example_problem(name, seed)
     solver = GustoSolver(p, GustoParameters(coarse_start=None, finishes=(), scp=ScpParameters(trust_region="hard")))
     builder = solver.builder
@@ -67,7 +69,8 @@ def run(name: str, seed: int, iterations: int, lam: float, q: float, terminal: f
     X, U = p.default_guess()
     lin = solver._evaluate(X, U)[0]
     phi, goal = merit(X, U, lin)
-    delta = 0.5
+    delta = 0.5 if region else 1e8  # without a region the line search alone globalises (as DDP's)
+    alphas = (1.0, 0.5, 0.25, 0.125) if region else tuple(0.5**i for i in range(11))
     for it in range(1, iterations + 1):
         builder.update(lin, delta, 10.0, 10.0)
         builder.set_elastic(True, lam)
@@ -80,7 +83,7 @@ def run(name: str, seed: int, iterations: int, lam: float, q: float, terminal: f
         predicted = phi - model
         gains = tracking_gains(lin.dynamics, p.steps, R, lin.constraint_jacobians[-1], q, terminal)
         accepted, alpha = False, 1.0
-        for alpha in (1.0, 0.5, 0.25, 0.125):
+        for alpha in alphas:
             try:
                 Xr, Ur = rollout(p, X + alpha * (sol.X - X), U + alpha * (sol.U - U), gains, lower, upper)
                 lr = solver._evaluate(Xr, Ur)[0]
@@ -93,11 +96,13 @@ def run(name: str, seed: int, iterations: int, lam: float, q: float, terminal: f
         step_sq = float(np.max(np.sum((sol.X - X) ** 2, axis=1)))
         if accepted:
             X, U, lin, phi, goal = Xr, Ur, lr, phr, gr
-            if alpha == 1.0 and step_sq >= 0.25 * delta:
+            if not region:
+                pass
+            elif alpha == 1.0 and step_sq >= 0.25 * delta:
                 delta = min(2.0 * delta, 0.5)
             elif alpha < 1.0:
                 delta = max(0.5 * min(delta, step_sq), 1e-8)
-        else:
+        elif region:
             delta = 0.5 * min(delta, step_sq)
         if verbose:
             c = solver.true_cost(X, U)
@@ -119,9 +124,10 @@ def main() -> None:
     ap.add_argument("--q", type=float, default=1e-3)
     ap.add_argument("--terminal", type=float, default=1e3)
     ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--no-region", action="store_true", help="no trust region: the line search alone")
     a = ap.parse_args()
     for seed in (int(s) for s in a.seeds.split(",")):
-        run(a.example, seed, a.iterations, a.lam, a.q, a.terminal, a.verbose)
+        run(a.example, seed, a.iterations, a.lam, a.q, a.terminal, a.verbose, not a.no_region)
 
 
 if __name__ == "__main__":
