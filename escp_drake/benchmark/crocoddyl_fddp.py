@@ -21,8 +21,10 @@ The same instance, posed for a shooting method:
   tolerance decides whether that was close enough;
 - the zero-control guess of the instance, its states rolled out by FDDP itself (``is_feasible``
   False: the held guess states are its first, infeasible, iterate);
-- a plant with obstacles or state penalties (the arm among shelves) is refused: Crocoddyl's
-  collision residuals need Pinocchio's own geometry model, not the instance's SceneGraph.
+- the instance's penalised rows (the acrobot's lower link against its base, the arm's shelves,
+  joint limits) are not in its problem: Crocoddyl's collision residuals need Pinocchio's own
+  geometry model, not the instance's SceneGraph. Its message says so, and the replay on the plant
+  checks the collisions as it does for every method.
 
 Its times are those of the algorithm on escp's Python dynamics (the same code escp linearises),
 not of Crocoddyl's C++ models on Pinocchio, which are much faster per iteration: the comparison is
@@ -151,11 +153,9 @@ def solve_crocoddyl_fddp(instance, time_limit: float = 60.0, max_iterations: int
     its controls held over each interval like escp's."""
     crocoddyl = _crocoddyl()
     p = instance.problem
-    if p.penalties:
-        raise ValueError(
-            f"crocoddyl-fddp: the instance has penalised state constraints ({', '.join(q.name for q in p.penalties)}), "
-            "which the method does not model"
-        )
+    left_out = (
+        f"; the penalised rows ({', '.join(q.name for q in p.penalties)}) are not modelled" if p.penalties else ""
+    )
     if p.discretization != "gauss2":
         raise ValueError(f"crocoddyl-fddp runs the Gauss map; the instance's scheme is {p.discretization!r}")
     start = time.perf_counter()
@@ -192,5 +192,6 @@ def solve_crocoddyl_fddp(instance, time_limit: float = 60.0, max_iterations: int
         controls=U,
         solve_time=time.perf_counter() - start,
         dynamics_error=float(np.max(np.abs(r), initial=0.0)),
-        message=f"BoxFDDP: {status} after {solver.iter} iterations, cost {solver.cost:.6g}, goal rows {goal:.2e}",
+        message=f"BoxFDDP: {status} after {solver.iter} iterations, cost {solver.cost:.6g}, goal rows {goal:.2e}"
+        + left_out,
     )

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from escp_drake import solve
-from escp_drake.benchmark.harness import Instance, run_benchmark, validate_instance
+from escp_drake.benchmark.harness import Instance, validate_instance
 from escp_drake.model.cost import control_energy
 from escp_drake.robots.drake_models import example_problem
 from escp_drake.scp.result import ScpResult, Status
@@ -36,6 +36,16 @@ def test_crocoddyl_fddp_solves_an_easy_pendulum_swing_and_its_answer_validates()
     assert abs(cost - escp.cost) < 1e-2 * escp.cost and 0 < np.max(np.abs(goal)) < 100.0 / TERMINAL_WEIGHT
 
 
-def test_crocoddyl_fddp_refuses_obstacles_as_a_recorded_failure():
-    (rec,) = run_benchmark("manipulator-torque", trials=1, seed=0, methods=["crocoddyl-fddp"], progress=False)
-    assert rec["status"] == "error" and "penalised state constraints" in rec["message"] and not rec["success"]
+def test_crocoddyl_fddp_says_which_penalised_rows_it_leaves_out():
+    """Crocoddyl's problem has no rows of the instance's SceneGraph: the message names them (the
+    replay on the plant checks collisions for every method alike)."""
+    import dataclasses
+
+    from escp_drake.benchmark.crocoddyl_fddp import solve_crocoddyl_fddp
+    from escp_drake.model.penalty import LinearPenalty
+
+    problem, model = example_problem("pendulum", 4, goal_q=np.array([1.0]), horizon=3.0, num_knots=30)
+    speed = LinearPenalty(np.array([[0.0, 0.0, 1.0]]), np.array([10.0]), name="speed limit")
+    problem = dataclasses.replace(problem, penalties=[speed])
+    out = solve_crocoddyl_fddp(Instance("pendulum", 4, problem, model), time_limit=120.0)
+    assert out.converged and "the penalised rows (speed limit) are not modelled" in out.message
