@@ -242,7 +242,18 @@ def _plan(args: argparse.Namespace) -> int:
                 raise ValueError(f"--package-path must be NAME=DIR, got {item!r}")
             packages[name] = folder
         t0 = time.perf_counter()
-        model = load_plant(args.model, packages, scene=args.scene, weld_base=args.weld_base)
+        model = load_plant(
+            args.model,
+            packages,
+            scene=args.scene,
+            weld_base=args.weld_base,
+            srdf=args.srdf,
+            auto_filter=args.auto_filter,
+            margin=args.margin,
+        )
+        if model.filters:
+            pairs = ", ".join(f"{a}/{b}" for a, b in model.filters)
+            print(f"collision filters {len(model.filters)} link pairs never checked: {pairs}")
         nq = model.embedding.num_positions
         start = _floats(args.start_q, "--start-q")
         goal = _floats(args.goal_q, "--goal-q")
@@ -586,6 +597,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     plan.add_argument("--discretization", choices=["midpoint", "trapezoidal", "gauss2"], default="gauss2")
     plan.add_argument("--margin", type=float, default=0.02, help="clearance kept from obstacles and between links (m)")
+    plan.add_argument("--srdf", metavar="FILE", help="an SRDF whose disable_collisions pairs are never checked")
+    plan.add_argument(
+        "--auto-filter",
+        action="store_true",
+        help="never check link pairs closer than --margin in every sampled configuration (MoveIt's 'always')",
+    )
     plan.add_argument("--verbose", "-v", action="store_true")
     plan.add_argument("--meshcat", action="store_true")
     plan.add_argument("--html", metavar="PATH")

@@ -138,6 +138,14 @@ class CollisionModel:
         dist, _, _ = self.signed_distances(q, cutoff, with_gradient=False)
         return float(dist.min()) if dist.size else cutoff
 
+    def _named(self, geometry_id, inspector) -> str:
+        """ "link 'L' (geometry 'G')" for a robot's geometry, "the scene's 'G'" for an anchored one."""
+        body = self.plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
+        name = repr(inspector.GetName(geometry_id))
+        if body is None or body.index() == self.plant.world_body().index():
+            return f"the scene's {name}"
+        return f"link {body.name()!r} (geometry {name})"
+
     def require_clear(self, name: str, value: np.ndarray, q: np.ndarray, margin: float) -> None:
         """ValueError naming ``name`` and the closest pair of geometries when positions q are closer
         than ``margin``: "in collision" when they touch or overlap, "within the margin" when only
@@ -147,7 +155,7 @@ class CollisionModel:
             return
         i = int(np.argmin(dist))
         inspector = self.query().inspector()
-        pair = " and ".join(repr(inspector.GetName(g)) for g in ids[i])
+        pair = " and ".join(self._named(g, inspector) for g in ids[i])
         d = float(dist[i])
         if d < 0.0:
             raise ValueError(f"{name} = {np.round(value, 4)} is in collision: {pair} overlap by {-d:.4f} m")

@@ -53,6 +53,7 @@ class PlantModel:
     collision: CollisionModel = field(init=False)
     source: str = "plant"
     loader: Optional[Callable] = None  # adds the same model (and scene) to another plant: add_to_plant
+    filters: list = field(default_factory=list)  # (link, link) pairs excluded from collision (collision_filters.py)
     _dynamics: Optional["PlantDynamics"] = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -83,7 +84,10 @@ class PlantModel:
         self.loader(plant)
 
     def after_finalize(self, plant, scene_graph) -> None:
-        """Nothing: the plant's own collision filters apply."""
+        """The model's collision filters (``filters``) on a copy of it in another diagram."""
+        from .collision_filters import apply_filters
+
+        apply_filters(plant, scene_graph, self.filters)
 
 
 def load_plant(
@@ -91,6 +95,9 @@ def load_plant(
     package_paths: Optional[dict] = None,
     scene=None,
     weld_base: Optional[str] = None,
+    srdf: Optional[str] = None,
+    auto_filter: bool = False,
+    margin: float = 0.02,
 ) -> PlantModel:
     """A :class:`PlantModel` from a model file (URDF, SDFormat, MJCF as far as Drake reads it) or a
     model directives file (``.dmd.yaml``).
@@ -102,6 +109,10 @@ def load_plant(
             added as anchored obstacles.
         weld_base: the name of a body to weld to the world at the origin (a model whose base would
             otherwise float).
+        srdf: an SRDF file whose ``disable_collisions`` pairs become collision filters
+            (robots/collision_filters.py).
+        auto_filter: also filter the pairs of the plant's links that are closer than ``margin`` at
+            every sampled configuration; ``PlantModel.filters`` lists every filtered pair.
     """
     from pydrake.multibody.parsing import LoadModelDirectives, Parser, ProcessModelDirectives
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
@@ -146,11 +157,23 @@ def load_plant(
 
             add_scene_geometry(plant, scene)
 
+    from .collision_filters import always_close_pairs, apply_filters, srdf_pairs
+
+    pairs = srdf_pairs(srdf) if srdf is not None else []
+    if auto_filter and not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"auto_filter needs a margin > 0, got {margin!r}")
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
     loader(plant)
     plant.Finalize()
-    return PlantModel(builder.Build(), plant, scene_graph, source=model, loader=loader)
+    apply_filters(plant, scene_graph, pairs)
+    diagram = builder.Build()
+    if auto_filter:
+        found = [p for p in always_close_pairs(diagram, plant, scene_graph, margin) if p not in pairs]
+        # declared on the model's SceneGraph, like the SRDF's: the contexts made after see them
+        apply_filters(plant, scene_graph, found)
+        pairs = pairs + found
+    return PlantModel(diagram, plant, scene_graph, source=model, loader=loader, filters=pairs)
 
 
 class PlantDynamics:
