@@ -43,6 +43,7 @@ from .output import MethodOutput
 
 TERMINAL_WEIGHT = 1e5  # per unit of |G(x_K)|^2: the goal rows' cost against h u'Ru of order 1-1000
 MAX_ITERATIONS = 500
+DIVERGED_COST = 1e30  # an interval whose Gauss step diverges at a trial state: the line search backs off
 
 
 def _crocoddyl():
@@ -108,7 +109,12 @@ def _models(crocoddyl, problem, solver_ref: list):
             u = np.zeros(m) if u is None else np.asarray(u)
             x = np.asarray(x)
             h = p.steps[self.k : self.k + 1]
-            data.xnext = discretization.gauss2_flow(p.system, x[None], u[None], h, p.substeps)[0][0]
+            try:
+                data.xnext = discretization.gauss2_flow(p.system, x[None], u[None], h, p.substeps)[0][0]
+            except discretization.StageEquationsDiverged:
+                # a trial step of the line search too wild for the Gauss step: a cost no step accepts
+                data.xnext, data.cost = x, DIVERGED_COST
+                return
             data.cost = self.h * float(u @ R @ u)
             g, _ = self._goal(x)
             if g is not None:
