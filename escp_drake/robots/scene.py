@@ -1,14 +1,23 @@
-"""Obstacle scenes: axis-aligned keep-out boxes and spheres, and keep-in boxes for sampling.
+"""Obstacle scenes: keep-out boxes, spheres and posed primitives, and keep-in boxes for sampling.
 
 A scene is read from a JSON file with the keys (all optional)
 
     "obstacle_boxes", "keepout_zones": [{"corner1": [x, y, z], "corner2": [x, y, z]}, ...]
     "obstacle_spheres":                [{"center": [x, y, z], "radius": r}, ...]
     "keepin_zones":                    [{"corner1": ..., "corner2": ...}, ...]
+    "objects": [{"type": "box", "size": [sx, sy, sz], "position": [x, y, z],
+                 "orientation": [w, x, y, z]},
+                {"type": "cylinder", "radius": r, "length": l, "position": ..., "orientation": ...},
+                {"type": "sphere", "radius": r, "position": ...}, ...]
 
-which is the format of the E-SCP authors' ISS corner (the packaged scene ``iss_corner``).
-Keep-out boxes and spheres become anchored SceneGraph collision geometry (and signed-distance
-penalties); keep-in boxes only say where starts and goals may be sampled.
+The first three keys are the format of the E-SCP authors' ISS corner (the packaged scene
+``iss_corner``): axis-aligned boxes by their corners. ``objects`` are primitives at a pose, as
+MoveIt's planning scenes have them. A box is centred on its position with its edges along the
+rotated axes. A cylinder's axis is the rotated z axis. The orientation is a quaternion (w, x, y, z)
+of any non-zero norm, normalised when read, and defaults to the identity. Keep-out geometry becomes
+anchored SceneGraph collision geometry, and with it signed-distance penalties whose gradients come
+by the same chain rule for every shape (robots/collision.py). Keep-in boxes only say where starts
+and goals may be sampled.
 """
 
 from __future__ import annotations
@@ -27,12 +36,80 @@ MODELS_DIR = Path(os.environ.get("ESCP_DRAKE_MODELS", str(importlib.resources.fi
 SCENES_DIR = MODELS_DIR / "scenes"
 
 
+PRIMITIVES = ("box", "cylinder", "sphere")
+
+
+@dataclass
+class Primitive:
+    """A box (``size``: its three edge lengths), a cylinder (``size``: radius, length) or a sphere
+    (``size``: radius) at ``position`` with ``orientation`` (a unit quaternion w, x, y, z)."""
+
+    kind: str
+    size: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+
+    @classmethod
+    def from_dict(cls, data, where: str) -> "Primitive":
+        if not isinstance(data, dict) or data.get("type") not in PRIMITIVES:
+            got = data.get("type") if isinstance(data, dict) else data
+            raise ValueError(f"{where}: type must be one of {PRIMITIVES}, got {got!r}")
+        kind = data["type"]
+        keys = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",)}[kind]
+        allowed = {"type", "position", "orientation", "name", *keys}
+        unknown = set(data) - allowed
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {sorted(unknown)} for a {kind} (it takes {sorted(allowed)})")
+        try:
+            size = np.concatenate([np.atleast_1d(np.asarray(data[k], dtype=float)) for k in keys])
+            position = np.asarray(data.get("position", [0.0, 0.0, 0.0]), dtype=float)
+            q = np.asarray(data.get("orientation", [1.0, 0.0, 0.0, 0.0]), dtype=float)
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"{where}: a {kind} needs {', '.join(keys)} (numbers), got {data!r}") from None
+        if size.shape != ({"box": 3, "cylinder": 2, "sphere": 1}[kind],) or not np.all(np.isfinite(size) & (size > 0)):
+            raise ValueError(f"{where}: the {kind}'s {', '.join(keys)} must be finite and > 0, got {size.tolist()}")
+        if position.shape != (3,) or not np.isfinite(position).all():
+            raise ValueError(f"{where}: position must be 3 finite numbers, got {data.get('position')!r}")
+        if q.shape != (4,) or not np.isfinite(q).all() or np.linalg.norm(q) < 1e-12:
+            raise ValueError(f"{where}: orientation must be a non-zero quaternion (w, x, y, z), got {q.tolist()}")
+        return cls(kind, size, position, q / np.linalg.norm(q))
+
+    def to_dict(self) -> dict:
+        d = {"type": self.kind, "position": self.position.tolist(), "orientation": self.orientation.tolist()}
+        if self.kind == "box":
+            d["size"] = self.size.tolist()
+        elif self.kind == "cylinder":
+            d["radius"], d["length"] = float(self.size[0]), float(self.size[1])
+        else:
+            d["radius"] = float(self.size[0])
+        return d
+
+    def shape(self):
+        from pydrake.geometry import Box, Cylinder, Sphere
+
+        if self.kind == "box":
+            return Box(*self.size)
+        return Cylinder(*self.size) if self.kind == "cylinder" else Sphere(float(self.size[0]))
+
+    def pose(self):
+        from pydrake.common.eigen_geometry import Quaternion
+        from pydrake.math import RigidTransform
+
+        return RigidTransform(Quaternion(self.orientation), self.position)
+
+    def corners(self) -> np.ndarray:
+        """Two opposite corners of an axis-aligned box around it (for a camera to frame)."""
+        reach = float(np.linalg.norm(self.size[:3] if self.kind == "box" else [self.size[0]] * 2 + [self.size[-1]]))
+        return np.vstack([self.position - reach, self.position + reach])
+
+
 @dataclass
 class Scene:
     name: str
     boxes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (lower corner, upper corner)
     spheres: list[tuple[np.ndarray, float]] = field(default_factory=list)
     keepin: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    objects: list[Primitive] = field(default_factory=list)  # posed boxes, cylinders and spheres
 
     @classmethod
     def from_dict(cls, data: dict, name: str = "scene") -> "Scene":
@@ -62,11 +139,16 @@ class Scene:
                     f"scene {name!r}: obstacle_spheres[{i}] must have a 3-vector center and radius > 0, got {s!r}"
                 )
             spheres.append((c, r))
+        objects = data.get("objects", [])
+        if not isinstance(objects, list):
+            raise ValueError(f"scene {name!r}: objects must be a list, got {type(objects).__name__}")
+        objects = [Primitive.from_dict(o, f"scene {name!r}: objects[{i}]") for i, o in enumerate(objects)]
         unknown = set(data) - {
             "obstacle_boxes",
             "keepout_zones",
             "obstacle_spheres",
             "keepin_zones",
+            "objects",
             "name",
             "description",
         }
@@ -77,6 +159,7 @@ class Scene:
             boxes=boxes("keepout_zones") + boxes("obstacle_boxes"),
             spheres=spheres,
             keepin=boxes("keepin_zones"),
+            objects=objects,
         )
 
     def usable_keepin(self) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -131,6 +214,7 @@ class Scene:
             "obstacle_boxes": [box(b) for b in self.boxes],
             "obstacle_spheres": [{"center": c.tolist(), "radius": r} for c, r in self.spheres],
             "keepin_zones": [box(b) for b in self.keepin],
+            "objects": [o.to_dict() for o in self.objects],
         }
 
 
@@ -179,6 +263,10 @@ def add_scene_geometry(plant, scene: Scene, color=(0.55, 0.6, 0.7, 0.45)) -> Non
         X = RigidTransform(c)
         plant.RegisterCollisionGeometry(world, X, Sphere(r), f"{scene.name}_sphere{i}", friction)
         plant.RegisterVisualGeometry(world, X, Sphere(r), f"{scene.name}_sphere{i}_visual", rgba)
+    for i, o in enumerate(scene.objects):
+        X, shape = o.pose(), o.shape()
+        plant.RegisterCollisionGeometry(world, X, shape, f"{scene.name}_{o.kind}{i}", friction)
+        plant.RegisterVisualGeometry(world, X, shape, f"{scene.name}_{o.kind}{i}_visual", rgba)
 
 
 def add_random_clutter(
@@ -212,4 +300,4 @@ def add_random_clutter(
         c = rng.uniform(lo, hi)
         if clear(c, r):
             spheres.append((c, r))
-    return Scene(f"{scene.name}+clutter{seed}", boxes, spheres, list(scene.keepin))
+    return Scene(f"{scene.name}+clutter{seed}", boxes, spheres, list(scene.keepin), list(scene.objects))

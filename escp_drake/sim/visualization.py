@@ -17,6 +17,8 @@ def scene_camera(scene, robot_points: np.ndarray) -> tuple[np.ndarray, np.ndarra
         pts.append(np.vstack([lo, hi]))
     for c, r in scene.spheres if scene is not None else ():
         pts.append(np.vstack([c - r, c + r]))
+    for o in scene.objects if scene is not None else ():
+        pts.append(o.corners())
     allp = np.vstack(pts)
     # frame the robot's path with its surroundings, not the whole (possibly huge) station
     lo = np.percentile(allp, 5, axis=0)

@@ -293,7 +293,7 @@ def unicycle_scene_problem(
         extra = random_discs(a, b, rng, RADIUS + clearance)
     else:
         extra = [(np.array([c[0], c[1], 0.0]), float(r)) for c, r in (discs or [])]
-    scene_i = Scene(base.name, list(base.boxes), list(base.spheres) + extra, list(base.keepin))
+    scene_i = Scene(base.name, list(base.boxes), list(base.spheres) + extra, list(base.keepin), list(base.objects))
     model = build_unicycle(scene_i)
     for name, value in (("start", a), ("goal", b)):
         model.collision.require_clear(name, value, footprint_positions(value[None])[0], margin)
