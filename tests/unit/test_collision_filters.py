@@ -8,28 +8,7 @@ from escp_drake import solve
 from escp_drake.robots.plant_problem import plant_problem
 from escp_drake.robots.plant_system import load_plant
 from escp_drake.sim.validation import validate
-
-
-def _chain(radius: float) -> str:
-    """base (welded) with a sphere at the origin; link1 (no geometry) and link2 turn about z through
-    it, link2's sphere 0.11 m up the axis: the two spheres are 0.11 - 2 radius apart at every q."""
-    inertia = (
-        '<inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>'
-    )
-    sphere = f'<geometry><sphere radius="{radius}"/></geometry>'
-    return f"""<?xml version="1.0"?>
-<robot name="chain">
-  <link name="world"/>
-  <link name="base">{inertia}<collision>{sphere}</collision></link>
-  <link name="link1">{inertia}</link>
-  <link name="link2">{inertia}<collision><origin xyz="0 0 0.11"/>{sphere}</collision></link>
-  <joint name="fix" type="fixed"><parent link="world"/><child link="base"/></joint>
-  <joint name="j1" type="revolute"><parent link="base"/><child link="link1"/><axis xyz="0 0 1"/>
-    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
-  <joint name="j2" type="revolute"><parent link="link1"/><child link="link2"/><axis xyz="0 0 1"/>
-    <limit lower="-2" upper="2" effort="1" velocity="1"/></joint>
-</robot>
-"""
+from small_models import chain as _chain
 
 
 SRDF = """<?xml version="1.0"?>

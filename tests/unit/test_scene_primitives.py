@@ -8,21 +8,7 @@ import pytest
 
 from escp_drake.robots.plant_system import load_plant
 from escp_drake.robots.scene import Scene, load_scene
-
-POINT = """<?xml version="1.0"?>
-<robot name="point">
-  <link name="world"/>
-  <link name="a"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="b"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="ball">
-    <inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><geometry><sphere radius="0.05"/></geometry></collision>
-  </link>
-  <joint name="x" type="prismatic"><parent link="world"/><child link="a"/><axis xyz="1 0 0"/></joint>
-  <joint name="y" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/></joint>
-  <joint name="z" type="prismatic"><parent link="b"/><child link="ball"/><axis xyz="0 0 1"/></joint>
-</robot>
-"""
+from small_models import POINT
 
 # a box turned 30 degrees about (1, 1, 0) and a cylinder turned 60 degrees about x
 _half = lambda deg, axis: np.concatenate(
