@@ -100,9 +100,13 @@ def easy_instance():
     return _easy_instance("gauss2")  # the arm's default scheme
 
 
+# DirectCollocation and Crocoddyl are for torque-driven plants: their easy instances are in
+# test_dircol.py and test_crocoddyl.py
+TORQUE_ONLY = ("drake-dircol", "crocoddyl")
+
+
 @pytest.mark.slow
-# DirectCollocation is for torque-driven plants: its easy instance is in test_dircol.py
-@pytest.mark.parametrize("method", sorted(m for m in METHODS if not m.startswith("drake-dircol")))
+@pytest.mark.parametrize("method", sorted(m for m in METHODS if not m.startswith(TORQUE_ONLY)))
 def test_each_method_solves_an_easy_instance(method, easy_instance):
     from escp_drake import GustoParameters
     from escp_drake.robots.arm import NUM_JOINTS

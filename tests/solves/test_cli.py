@@ -46,7 +46,7 @@ def test_plan_takes_any_model_file_and_the_plant_validates_it(capsys, tmp_path):
     assert main(args[:-4] + ["--goal-q", "1.2,0.3", "--bounds", "5"]) == 2
     assert "--goal-q has 2 values; the plant has 1 positions" in capsys.readouterr().err
     assert main(["plan", pendulum, "--mode", "torque", "--goal-q", "1.2"]) == 2
-    assert "effort_bounds[0] (tau)" in capsys.readouterr().err  # the file's effort limit is infinite
+    assert "--bounds[0] (tau)" in capsys.readouterr().err  # the file's effort limit is infinite
     assert main(["plan", str(tmp_path / "none.urdf"), "--goal-q", "0"]) == 2
     assert "is not a file" in capsys.readouterr().err
     assert main(["plan", pendulum, "--goal-q", "0", "--package-path", "x"]) == 2
@@ -57,7 +57,7 @@ def test_mpc_bad_input_exits_2(capsys):
     assert main(["mpc", "unicycle", "--html", "x.html"]) == 2
     assert "no display yet" in capsys.readouterr().err
     assert main(["mpc", "spacecraft", "--disturbance", "-1"]) == 2
-    assert "--disturbance must be >= 0" in capsys.readouterr().err
+    assert "--disturbance must be in [0, 20]" in capsys.readouterr().err
 
 
 def test_mpc_unicycle_prints_its_figures(capsys):
