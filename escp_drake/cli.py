@@ -217,6 +217,19 @@ def _floats(text: str | None, name: str):
         raise ValueError(f"{name} must be numbers separated by commas or spaces, got {text!r}") from None
 
 
+def _floating_hint(model) -> str:
+    """For a plant whose base floats (a model file with no joint to the world): which body to weld."""
+    floating = [b for b in model.embedding.blocks if b.kind == "quaternion_floating"]
+    if not floating:
+        return ""
+    plant = model.plant
+    body = plant.get_joint(plant.GetJointByName(floating[0].name).index()).child_body().name()
+    return (
+        f", 7 of them the free base {body!r} (its joint {floating[0].name!r}: the file fixes it to nothing); "
+        f"to plan the arm on a fixed base give --weld-base {body}"
+    )
+
+
 def _plan(args: argparse.Namespace) -> int:
     """``escp-drake plan MODEL``: any model file, planned from --start-q to --goal-q."""
     from . import solve
@@ -262,7 +275,7 @@ def _plan(args: argparse.Namespace) -> int:
         start = model.plant.GetDefaultPositions() if start is None else start
         for option, q in (("--start-q", start), ("--goal-q", goal)):
             if q.shape != (nq,):
-                raise ValueError(f"{option} has {q.size} values; the plant has {nq} positions")
+                raise ValueError(f"{option} has {q.size} values; the plant has {nq} positions{_floating_hint(model)}")
         bounds = args.bounds
         problem = plant_problem(
             model,

@@ -516,3 +516,28 @@ def problem_residual(problem, X, U):
     from escp_drake.transcription.discretization import residual
 
     return residual(problem.system, problem.discretization, X, U, problem.steps, problem.substeps)
+
+
+FLOATING_ARM = """<?xml version="1.0"?>
+<robot name="floating">
+  <link name="base_link">
+    <inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <link name="arm">
+    <inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="shoulder" type="revolute">
+    <parent link="base_link"/><child link="arm"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="5" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+def test_plan_on_a_floating_base_suggests_the_body_to_weld(tmp_path, capsys):
+    (tmp_path / "floating.urdf").write_text(FLOATING_ARM)
+    assert main(["plan", str(tmp_path / "floating.urdf"), "--goal-q", "1.0"]) == 2
+    err = capsys.readouterr().err
+    assert "the plant has 8 positions, 7 of them the free base 'base_link'" in err
+    assert "--weld-base base_link" in err
+    assert main(["plan", str(tmp_path / "floating.urdf"), "--goal-q", "1.0", "--weld-base", "base_link"]) == 0
