@@ -270,11 +270,31 @@ def _plan(args: argparse.Namespace) -> int:
         nq = model.embedding.num_positions
         start = _floats(args.start_q, "--start-q")
         goal = _floats(args.goal_q, "--goal-q")
-        if goal is None:
-            raise ValueError(f"--goal-q is needed: {nq} positions of the plant ({', '.join(_position_names(model))})")
+        constraints = []
+        if (args.goal_frame is None) != (args.goal_position is None):
+            raise ValueError("--goal-frame and --goal-position go together (a frame of the plant at x,y,z)")
+        if args.goal_frame is not None:
+            from .robots.task_space import frame_constraint
+
+            position = _floats(args.goal_position, "--goal-position")
+            if position.shape != (3,):
+                raise ValueError(f"--goal-position must be x,y,z, got {args.goal_position!r}")
+            emb = model.embedding
+            state_dim = None if args.mode == "kinematic" else emb.position_dim + model.plant.num_velocities()
+            try:
+                goal_row = frame_constraint(model, args.goal_frame, args.horizon, position, state_dim=state_dim)
+            except ValueError as exc:
+                where = f"--goal-frame {args.goal_frame} --goal-position {args.goal_position}"
+                raise ValueError(f"{where}: {exc}") from None
+            constraints.append(goal_row)
+        if goal is None and not constraints:
+            raise ValueError(
+                f"--goal-q is needed (or --goal-frame with --goal-position): {nq} positions of the plant "
+                f"({', '.join(_position_names(model))})"
+            )
         start = model.plant.GetDefaultPositions() if start is None else start
         for option, q in (("--start-q", start), ("--goal-q", goal)):
-            if q.shape != (nq,):
+            if q is not None and q.shape != (nq,):
                 raise ValueError(f"{option} has {q.size} values; the plant has {nq} positions{_floating_hint(model)}")
         bounds = args.bounds
         problem = plant_problem(
@@ -287,6 +307,7 @@ def _plan(args: argparse.Namespace) -> int:
             bounds=bounds,
             discretization=args.discretization,
             margin=args.margin,
+            constraints=constraints or None,
         )
         t_build = time.perf_counter() - t0
     except (ValueError, RuntimeError, OSError) as exc:
@@ -535,7 +556,7 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
     return ""  # --out is made and checked by prepare_output, before the first trial too
 
 
-LIST_OPTIONS = ("--start-q", "--goal-q")
+LIST_OPTIONS = ("--start-q", "--goal-q", "--goal-position")
 
 
 def _joined_negative_lists(argv: list[str]) -> list[str]:
@@ -611,6 +632,8 @@ def main(argv: list[str] | None = None) -> int:
     plan.add_argument("--discretization", choices=["midpoint", "trapezoidal", "gauss2"], default="gauss2")
     plan.add_argument("--margin", type=float, default=0.02, help="clearance kept from obstacles and between links (m)")
     plan.add_argument("--srdf", metavar="FILE", help="an SRDF whose disable_collisions pairs are never checked")
+    plan.add_argument("--goal-frame", metavar="FRAME", help="a frame (or body) of the plant to put at --goal-position")
+    plan.add_argument("--goal-position", metavar="X,Y,Z", help="where --goal-frame is at T (world, metres)")
     plan.add_argument(
         "--auto-filter",
         action="store_true",

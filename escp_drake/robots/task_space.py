@@ -32,6 +32,45 @@ def _quat_product_left(a: np.ndarray) -> np.ndarray:
     return np.array([[w, -x, -y, -z], [x, w, -z, y], [y, z, w, -x], [z, -y, x, w]])
 
 
+def check_reach(model: PlantModel, F, target: np.ndarray) -> None:
+    """A ValueError when ``target`` is farther from the chain's first moving joint than the chain can
+    reach: the sum of the distances between the joints' origins (at the default positions) up to
+    the frame F, plus each prismatic joint's travel. A chain with a floating joint or an unlimited
+    prismatic joint reaches anywhere."""
+    plant = model.plant
+    ctx = plant.CreateDefaultContext()
+    world = plant.world_frame()
+    parent_joint = {}
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        parent_joint[joint.child_body().index()] = joint
+    points, travel = [plant.CalcRelativeTransform(ctx, world, F).translation()], 0.0
+    first = None
+    body = F.body()
+    while body.index() in parent_joint:
+        joint = parent_joint[body.index()]
+        if joint.num_positions() > 1:
+            return  # a floating (or planar) joint: no bound on the reach
+        if joint.num_positions() == 1:
+            if joint.type_name() == "prismatic":
+                lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
+                if not (np.isfinite(lo) and np.isfinite(hi)):
+                    return
+                travel += max(abs(lo), abs(hi))
+            points.append(plant.CalcRelativeTransform(ctx, world, joint.frame_on_child()).translation())
+            first = joint
+        body = joint.parent_body()
+    if first is None:
+        return
+    reach = float(sum(np.linalg.norm(a - b) for a, b in zip(points[:-1], points[1:]))) + travel
+    distance = float(np.linalg.norm(target - points[-1]))
+    if distance > reach * (1 + 1e-9) + 1e-12:
+        raise ValueError(
+            f"the target {np.round(target, 4).tolist()} is {distance:.3f} m from joint {first.name()!r}, beyond the "
+            f"reach of the chain to {F.name()!r} ({reach:.3f} m): it cannot be reached"
+        )
+
+
 def frame_constraint(
     model: PlantModel,
     frame: str,
@@ -59,6 +98,8 @@ def frame_constraint(
         raise ValueError(f"frame {frame!r} is neither a frame nor a body of {model.source!r}")
     if position is None and rotation is None:
         raise ValueError(f"frame {frame!r}: give a position, a rotation or both")
+    if position is not None:
+        check_reach(model, F, np.asarray(position, dtype=float).reshape(3))
     emb = model.embedding
     N = state_dim if state_dim is not None else emb.position_dim
     Nq = emb.position_dim

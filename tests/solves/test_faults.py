@@ -541,3 +541,32 @@ def test_plan_on_a_floating_base_suggests_the_body_to_weld(tmp_path, capsys):
     assert "the plant has 8 positions, 7 of them the free base 'base_link'" in err
     assert "--weld-base base_link" in err
     assert main(["plan", str(tmp_path / "floating.urdf"), "--goal-q", "1.0", "--weld-base", "base_link"]) == 0
+
+
+TWO_LINKS = """<?xml version="1.0"?>
+<robot name="two">
+  <link name="world"/>
+  <link name="l1"><inertial><mass value="1"/>INERTIA</inertial></link>
+  <link name="l2"><inertial><mass value="1"/>INERTIA</inertial></link>
+  <link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="world"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="5" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.5 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="5" velocity="1"/></joint>
+  <joint name="t" type="fixed"><parent link="l2"/><child link="tip"/><origin xyz="0.5 0 0"/></joint>
+</robot>
+""".replace("INERTIA", '<inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/>')
+
+
+def test_plan_to_a_task_space_target_reaches_it_and_an_unreachable_one_is_refused_first(tmp_path, capsys):
+    (tmp_path / "two.urdf").write_text(TWO_LINKS)
+    model = str(tmp_path / "two.urdf")
+    base = ["plan", model, "--start-q", "0.3,0.5", "--goal-frame", "tip"]
+    assert main(base + ["--goal-position", "3,0,0"]) == 2
+    err = capsys.readouterr().err
+    assert "is 3.000 m from joint 'j1', beyond the reach of the chain to 'tip' (1.000 m)" in err
+    assert main(base + ["--goal-position", "-0.4,0.6,0"]) == 0  # 0.72 m away: within reach
+    out = capsys.readouterr().out
+    assert "converged" in out and "validation        passed" in out
+    assert main(["plan", model, "--goal-frame", "tip"]) == 2
+    assert "--goal-frame and --goal-position go together" in capsys.readouterr().err
