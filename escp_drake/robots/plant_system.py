@@ -124,6 +124,13 @@ def load_plant(
         if not os.path.isdir(folder):
             raise ValueError(f"package path {name}={folder!r} is not a folder")
     model = str(model)
+    source = model
+    if not model.endswith((".dmd.yaml", ".dmd.yml")):
+        from .meshes import convert_stl_meshes, has_stl_meshes
+
+        if has_stl_meshes(model):
+            # Drake 1.51 takes no STL: a copy on cached OBJ conversions, made once (robots/meshes.py)
+            model = str(convert_stl_meshes(model, package_paths=package_paths))
     if scene is not None:
         from .scene import Scene, load_scene
 
@@ -173,7 +180,7 @@ def load_plant(
         # declared on the model's SceneGraph, like the SRDF's: the contexts made after see them
         apply_filters(plant, scene_graph, found)
         pairs = pairs + found
-    return PlantModel(diagram, plant, scene_graph, source=model, loader=loader, filters=pairs)
+    return PlantModel(diagram, plant, scene_graph, source=source, loader=loader, filters=pairs)
 
 
 class PlantDynamics:

@@ -79,12 +79,14 @@ def frame_constraint(
     rotation=None,
     state_dim: Optional[int] = None,
     name: Optional[str] = None,
+    reachable_only: bool = True,
 ) -> PointwiseConstraint:
     """Frame ``frame`` (a frame or body name of the plant) at ``position`` (world, metres) and/or
     ``rotation`` (a pydrake RotationMatrix, a 3 x 3 matrix, or roll-pitch-yaw angles) at ``time``.
 
     ``state_dim``: the system's N (the embedded positions, and the velocities after them in torque
-    mode); by default the embedded positions' alone (kinematic mode).
+    mode); by default the embedded positions' alone (kinematic mode). ``reachable_only``: refuse a
+    position beyond the chain's reach (:func:`check_reach`) before any solve.
     """
     from pydrake.math import RollPitchYaw, RotationMatrix
     from pydrake.multibody.tree import JacobianWrtVariable
@@ -98,7 +100,7 @@ def frame_constraint(
         raise ValueError(f"frame {frame!r} is neither a frame nor a body of {model.source!r}")
     if position is None and rotation is None:
         raise ValueError(f"frame {frame!r}: give a position, a rotation or both")
-    if position is not None:
+    if position is not None and reachable_only:
         check_reach(model, F, np.asarray(position, dtype=float).reshape(3))
     emb = model.embedding
     N = state_dim if state_dim is not None else emb.position_dim

@@ -8,7 +8,6 @@ from __future__ import annotations
 import sysconfig
 from pathlib import Path
 
-from .meshes import convert_stl_meshes
 from .plant_system import PlantModel, load_plant
 
 PACKAGE = "example-robot-data"
@@ -23,16 +22,13 @@ def example_robot_data_folder() -> Path:
     raise ValueError(f"{PACKAGE} is not installed: pip install -e '.[robots]' (or pip install {PACKAGE}==6.0.0)")
 
 
-def load_example_robot(urdf: str, out_folder, scene=None) -> PlantModel:
+def load_example_robot(urdf: str, out_folder=None, scene=None, weld_base=None, **kwargs) -> PlantModel:
     """``urdf`` (relative to the package, e.g. "robots/ur_description/urdf/ur5_joint_limited_robot.urdf")
-    with its STL collision meshes converted to OBJ (written beside the STL files, the model copy
-    in ``out_folder``), loaded by :func:`load_plant` with the package's path."""
+    loaded by :func:`load_plant` with the package's path: its STL collision meshes are converted
+    once into the user cache (robots/meshes.py). ``out_folder`` is no longer needed (kept for old
+    callers); ``weld_base`` and the other keywords are load_plant's."""
     folder = example_robot_data_folder()
-    packages = {PACKAGE: str(folder)}
     source = folder / urdf
     if not source.is_file():
         raise ValueError(f"{urdf!r} is not a file of {PACKAGE} ({folder})")
-    out = Path(out_folder) / (source.stem + ".obj_meshes.urdf")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    converted = convert_stl_meshes(source, out=out, package_paths=packages)
-    return load_plant(str(converted), packages, scene=scene)
+    return load_plant(str(source), {PACKAGE: str(folder)}, scene=scene, weld_base=weld_base, **kwargs)

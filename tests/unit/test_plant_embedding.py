@@ -230,21 +230,32 @@ def _tetrahedron_model(folder):
     return folder / "tet.sdf"
 
 
-def test_an_stl_collision_mesh_is_refused_with_the_way_to_convert_it_and_converts(tmp_path):
-    from escp_drake.robots.meshes import convert_stl_meshes
+def test_stl_collision_meshes_are_converted_once_into_the_cache(tmp_path, monkeypatch):
+    """load_plant converts a model's STL meshes to OBJ by itself, into the user cache (not beside
+    the model), and a second load reuses the conversion; the hull is the mesh's."""
+    import escp_drake.robots.meshes as meshes
     from escp_drake.robots.scene import Scene
 
-    model_file = _tetrahedron_model(tmp_path)
-    with pytest.raises(ValueError, match=r"unsupported extension '\.stl'.*convert_stl_meshes"):
-        load_plant(str(model_file))
-    converted = convert_stl_meshes(model_file)
-    assert (tmp_path / "tet.obj").read_text().count("\nv ") + 1 >= 4
+    monkeypatch.setenv("ESCP_DRAKE_CACHE", str(tmp_path / "cache"))
+    (tmp_path / "model").mkdir()
+    model_file = _tetrahedron_model(tmp_path / "model")
     ball = Scene.from_dict({"obstacle_spheres": [{"center": [0.3, 0.0, 0.0], "radius": 0.1}]})
-    model = load_plant(str(converted), scene=ball)
+    model = load_plant(str(model_file), scene=ball)
+    assert model.source == str(model_file)
+    objs = list((tmp_path / "cache" / "meshes").glob("tet-*.obj"))
+    assert len(objs) == 1 and objs[0].read_text().count("\nv ") + 1 >= 4
+    assert not list((tmp_path / "model").glob("*.obj"))  # nothing written beside the model
     # the hull's nearest point to the ball is the vertex (0.1, 0, 0): 0.2 - 0.1 away; turned by
     # pi / 2 about z, the nearest is the vertex (0, 0.1, 0) -> (-0.1, 0, 0): farther
     assert model.collision.min_distance(np.array([0.0])) == pytest.approx(0.1, abs=1e-6)
     assert model.collision.min_distance(np.array([np.pi / 2])) > 0.1 + 1e-3
+
+    def no_conversion(*args):
+        raise AssertionError("converted again")
+
+    monkeypatch.setattr(meshes, "stl_to_obj", no_conversion)
+    again = load_plant(str(model_file), scene=ball)
+    assert again.collision.min_distance(np.array([0.0])) == pytest.approx(0.1, abs=1e-6)
 
 
 def test_a_directives_file_with_package_paths_loads(tmp_path):
@@ -277,7 +288,7 @@ def test_task_space_rows_have_their_exact_jacobians(models, name, frame, what):
         position=rng.standard_normal(3) if what != "rotation" else None,
         rotation=rng.uniform(-1, 1, 3) if what != "position" else None,
     )
-    con = frame_constraint(model, frame, 1.0, **target)
+    con = frame_constraint(model, frame, 1.0, **target, reachable_only=False)  # a random target: rows, not a task
     for q in _random_positions(model, rng, 3):
         x = model.embedding.embed(q[None])[0] * 1.01  # off the manifold too
         g, J = con.evaluate(x)
@@ -341,3 +352,18 @@ def test_a_goal_constraint_that_is_nan_at_the_start_is_named_when_the_problem_is
     goal = PointwiseConstraint(1.0, residual=lambda x: x[:2] * np.nan, name="nan goal")
     with pytest.raises(ValueError, match=r"constraints\[0\] \('nan goal'\) is not finite at x0"):
         Problem(system, 1.0, 5, x0, [goal])
+
+
+def test_a_target_beyond_the_chains_reach_is_refused_and_one_within_it_is_not(models):
+    """The acrobot's lower link reaches 1 m from its shoulder (its two link lengths): a target
+    farther is refused with its distance, a nearer one makes rows."""
+    from escp_drake.robots.task_space import frame_constraint
+
+    model = models["acrobot"]
+    plant = model.plant
+    shoulder = plant.GetJointByName("shoulder")
+    ctx = plant.CreateDefaultContext()
+    origin = plant.CalcRelativeTransform(ctx, plant.world_frame(), shoulder.frame_on_child()).translation()
+    with pytest.raises(ValueError, match=r"is 3\.000 m from joint 'shoulder', beyond the reach"):
+        frame_constraint(model, "lower_link", 1.0, origin + [0.0, 0.0, 3.0])
+    frame_constraint(model, "lower_link", 1.0, origin + [0.0, 0.0, 0.9])
