@@ -21,7 +21,7 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from ..model.problem import Problem
-from ..scp.result import Duals
+from ..transcription.duals import Duals
 
 
 @dataclass

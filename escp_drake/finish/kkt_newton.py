@@ -82,7 +82,7 @@ from ..model.checks import finite_positive, integer_at_least
 from ..model.cost import control_energy
 from ..model.penalty import LinearPenalty, as_penalty, rows_by_label
 from ..model.problem import Problem
-from ..scp.result import Duals
+from ..transcription.duals import Duals
 from .base import Finish, FinishParameters, Iterate
 from .complementarity import fischer_burmeister
 

@@ -14,7 +14,7 @@ from ..model.checks import integer_at_least
 from .base import FinishParameters
 from .complementarity import fischer_burmeister  # noqa: F401 (re-exported for the shooters)
 from ..model.problem import Problem
-from ..scp.result import Duals
+from ..transcription.duals import Duals
 
 
 @dataclass

@@ -66,7 +66,7 @@ from .pmp import (  # noqa: F401 (ShootingParameters, ShootingReport and the PMP
     waypoint_error,
 )
 from ..model.problem import Problem
-from ..scp.result import Duals
+from ..transcription.duals import Duals
 
 
 @dataclass

@@ -14,7 +14,7 @@ import numpy as np
 
 from .cost import Cost
 from .instance import InstanceDescription
-from ..transcription.discretization import SCHEMES as DISCRETIZATIONS, check_substeps
+from .schemes import SCHEMES as DISCRETIZATIONS, check_substeps
 from .penalty import StateConstraintPenalty
 from .pointwise import PointwiseConstraint
 from .system import EmbeddedSystem

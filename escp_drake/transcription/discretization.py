@@ -40,7 +40,6 @@ import numpy as np
 
 from ..model.system import EmbeddedSystem
 
-SCHEMES = ("midpoint", "trapezoidal", "gauss2")
 _S3 = np.sqrt(3.0) / 6.0
 GAUSS2_A = np.array([[0.25, 0.25 - _S3], [0.25 + _S3, 0.25]])  # the Butcher matrix; b = (1/2, 1/2)
 
@@ -53,20 +52,6 @@ class Linearization:
     jac_x0: np.ndarray  # (K-1, N, N)
     jac_x1: np.ndarray  # (K-1, N, N)
     jac_u: np.ndarray  # (K-1, N, m)
-
-
-def check_substeps(scheme: str, substeps) -> int:
-    """``substeps`` as an int >= 1, or a ValueError naming the field; more than one needs "gauss2"."""
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ValueError(f"problem.substeps must be an integer >= 1, got {substeps!r}")
-    if substeps > MAX_SUBSTEPS:
-        raise ValueError(f"problem.substeps must be at most {MAX_SUBSTEPS}, got {substeps!r} (more knots instead)")
-    if substeps > 1 and scheme != "gauss2":
-        raise ValueError(f"problem.substeps = {substeps} needs discretization 'gauss2', got {scheme!r}")
-    return int(substeps)
-
-
-MAX_SUBSTEPS = 64
 
 
 def gauss2_flow(
