@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from .model.instance import ROBOT_KINDS
+from .benchmark.instances import ROBOT_KINDS
 
 SCENE_DEMOS = ("manipulator", "spacecraft", "unicycle")
 PLANT_DEMOS = ("acrobot", "cart-pole", "pendulum")  # Drake's shipped models (robots/drake_models.py)
@@ -27,7 +27,7 @@ def _build(example: str, seed: int, scene: str | None):
 
         return spacecraft_problem(scene=scene or "iss_module", seed=seed)
     if example == "unicycle":
-        from .systems.unicycle import unicycle_scene_problem
+        from .robots.unicycle import unicycle_scene_problem
 
         return unicycle_scene_problem(scene=scene or "unicycle_field", seed=seed)
     if example in PLANT_DEMOS:

@@ -15,7 +15,7 @@ import argparse
 import numpy as np
 
 from escp_drake import solve
-from escp_drake.model.instance import make_instance
+from escp_drake.benchmark.instances import make_instance
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ import sys
 
 def fingerprint(robots: list[str], seeds: list[int]) -> list[dict]:
     from escp_drake import solve
-    from escp_drake.model.instance import make_instance
+    from escp_drake.benchmark.instances import make_instance
 
     rows = []
     for robot in robots:

@@ -129,7 +129,7 @@ def main() -> int:
     probe("7 a guess of all 5.0", last_line(r.stderr), "knot 0 is off the manifold" in r.stderr)
     r = api(
         "import numpy as np\nfrom escp_drake import GustoSolver, solve\n"
-        "from escp_drake.model.instance import make_instance\n"
+        "from escp_drake.benchmark.instances import make_instance\n"
         "p = make_instance('spacecraft', 3).problem; free = solve(p); s = GustoSolver(p); k = p.num_knots // 2\n"
         "b = free.states[k, 2] - 0.1; s.prog.AddBoundingBoxConstraint(-np.inf, b, s.builder.X[k, 2])\n"
         "r = s.solve(); print(r.status.value, r.states[k, 2] <= b + 1e-7, 'terms added by the user' in r.message)"

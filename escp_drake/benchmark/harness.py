@@ -36,7 +36,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ..model.instance import (  # noqa: F401 (Instance, make_instance and the names re-exported)
+from .instances import (  # noqa: F401 (Instance, make_instance and the names re-exported)
     INITIALIZATIONS,
     ROBOT_KINDS,
     Instance,

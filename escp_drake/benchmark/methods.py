@@ -10,7 +10,7 @@
   linearised and l1-penalised at every knot (two hinge rows per row of E, weight omega).
 - ``scp-chart``: the same engine in local coordinates, the usual Euclidean route: joint angles
   in R^7 for the arm (a global chart of the joints' range, which never crosses +-pi here),
-  modified Rodrigues parameters for the spacecraft's attitude (systems/spacecraft_mrp.py), as
+  modified Rodrigues parameters for the spacecraft's attitude (benchmark/spacecraft_mrp.py), as
   the authors' code has its SE(3) free flyer. Its answers are mapped back to the embedding
   (cos/sin, quaternions) for the same metrics and the same Simulator validation.
 
@@ -165,10 +165,10 @@ def _joint_chart_problem(instance) -> Problem:
 
 
 def _mrp_chart_problem(instance) -> Problem:
-    """The spacecraft with its attitude in modified Rodrigues parameters (systems/spacecraft_mrp.py):
+    """The spacecraft with its attitude in modified Rodrigues parameters (benchmark/spacecraft_mrp.py):
     the same collision penalty on r, the goal attitude as the MRP the initial guess's path ends at."""
     from ..robots.collision import SignedDistancePenalty
-    from ..systems.spacecraft_mrp import free_flyer_mrp, to_mrp_states
+    from .spacecraft_mrp import free_flyer_mrp, to_mrp_states
 
     p = instance.problem
     sd = p.penalties[0]
@@ -218,7 +218,7 @@ def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:
     if instance.robot_kind == "manipulator":
         result = solve(_joint_chart_problem(instance), params)
         return _from_result(result, states=torus_embed(result.states))
-    from ..systems.spacecraft_mrp import to_quaternion_states
+    from .spacecraft_mrp import to_quaternion_states
 
     result = solve(_mrp_chart_problem(instance), params)
     X = to_quaternion_states(result.states)

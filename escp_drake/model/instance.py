@@ -2,14 +2,13 @@
 
 The builders (``arm_problem``, ``spacecraft_problem``, ``unicycle_scene_problem``) put one in
 ``Problem.instance``; the benchmark's methods that rebuild a problem in other coordinates (the
-joint-angle and MRP charts) read the start and the goal from it. :func:`make_instance` draws the
-seeded instances of the built-in robots, as the benchmark and the tests use them.
+joint-angle and MRP charts) read the start and the goal from it. The seeded instances of the
+built-in robots are drawn by ``escp_drake.benchmark.instances.make_instance``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -37,80 +36,3 @@ class InstanceDescription:
     start: np.ndarray
     goal: np.ndarray
     initialization: str
-
-
-@dataclass
-class Instance:
-    """A benchmark instance: its problem (whose ``instance`` field describes what was drawn) and robot."""
-
-    robot_kind: str
-    seed: int
-    problem: object
-    robot: object
-
-
-_ROBOTS: dict = {}  # robot models are built once per process and scene
-
-
-SWING_UPS = ("acrobot", "cart-pole", "pendulum")  # torque-driven plants of Drake's wheel, robots/drake_models.py
-ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle", "manipulator-torque") + SWING_UPS
-INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
-
-
-def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
-    """ValueError unless ``robot_kind`` is a built-in robot and ``init`` a guess it has (None: its default)."""
-    if robot_kind not in ROBOT_KINDS:
-        raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
-    if init is not None and init not in INITIALIZATIONS:
-        raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
-    if robot_kind == "unicycle" and init == "roadmap":
-        raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
-    if robot_kind == "manipulator-torque" and init is not None:
-        raise ValueError(f"--init {init}: the torque-driven arm starts from its roadmap route, gravity held, only")
-    if robot_kind in SWING_UPS and init is not None:
-        raise ValueError(f"--init {init}: the {robot_kind} swing-up starts from its zero-control guess only")
-
-
-def _cached(robot_kind: str, scene: str, build):
-    """The robot model (or scene) of ``robot_kind`` in ``scene``, built once per process."""
-    key = (robot_kind, scene)
-    if key not in _ROBOTS:
-        _ROBOTS[key] = build(scene)
-    return _ROBOTS[key]
-
-
-def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
-    """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
-    default, or "straight"; the unicycle has only "straight", the swing-ups only their zero-control
-    guess, ``init`` None)."""
-    check_robot_and_guess(robot_kind, init)
-    guess = {} if init is None else {"initialization": init}
-    if robot_kind in SWING_UPS:
-        from ..robots.drake_models import example_problem
-
-        problem, model = example_problem(robot_kind, seed=seed)
-        return Instance(robot_kind, seed, problem, model)
-    if robot_kind == "unicycle":
-        from ..robots.scene import load_scene
-        from ..systems.unicycle import unicycle_scene_problem
-
-        # each instance adds its own discs to the scene
-        problem, model = unicycle_scene_problem(_cached(robot_kind, scene or "unicycle_field", load_scene), seed=seed)
-        return Instance(robot_kind, seed, problem, model)
-    if robot_kind == "manipulator-torque":
-        from ..robots.arm import build_arm, torque_arm_problem
-
-        arm = _cached("manipulator", scene or "table_shelves", build_arm)
-        problem, arm = torque_arm_problem(seed=seed, arm=arm)
-        return Instance(robot_kind, seed, problem, arm.plant_model)
-    if robot_kind == "manipulator":
-        from ..robots.arm import arm_problem, build_arm
-
-        problem, arm = arm_problem(seed=seed, arm=_cached(robot_kind, scene or "table_shelves", build_arm), **guess)
-        return Instance(robot_kind, seed, problem, arm)
-    from ..robots.spacecraft import build_flyer, spacecraft_problem
-
-    problem, flyer = spacecraft_problem(
-        seed=seed, flyer=_cached(robot_kind, scene or "iss_module", build_flyer), **guess
-    )
-    return Instance(robot_kind, seed, problem, flyer)

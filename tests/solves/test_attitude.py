@@ -93,7 +93,7 @@ def test_mrp_chart_flow_is_the_quaternion_flow():
     from scipy.integrate import solve_ivp
 
     from escp_drake.robots.spacecraft import free_flyer
-    from escp_drake.systems.spacecraft_mrp import free_flyer_mrp, to_mrp_states, to_quaternion_states
+    from escp_drake.benchmark.spacecraft_mrp import free_flyer_mrp, to_mrp_states, to_quaternion_states
 
     fq, fm = free_flyer(), free_flyer_mrp()
     rng = np.random.default_rng(0)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from escp_drake import GustoParameters, solve
-from escp_drake.model.instance import make_instance
+from escp_drake.benchmark.instances import make_instance
 from escp_drake.scp.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
 from escp_drake.examples import torus_arm
 from escp_drake.finish.kkt_newton import NewtonParameters

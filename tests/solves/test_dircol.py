@@ -11,7 +11,7 @@ from escp_drake import GustoParameters
 from escp_drake.benchmark import METHODS, run_benchmark
 from escp_drake.benchmark.harness import validate_instance
 from escp_drake.model.cost import control_energy, interval_means
-from escp_drake.model.instance import Instance, check_robot_and_guess, make_instance
+from escp_drake.benchmark.instances import Instance, check_robot_and_guess, make_instance
 from escp_drake.robots.drake_models import example_problem
 from escp_drake.sim.plant_validation import simulate_plant
 

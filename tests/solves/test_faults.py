@@ -207,7 +207,7 @@ def test_parameter_types_are_named(group, kwargs, field):
 
 
 def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are_off():
-    from escp_drake.model.instance import make_instance
+    from escp_drake.benchmark.instances import make_instance
 
     problem = make_instance("spacecraft", 3).problem
     free = solve(problem)

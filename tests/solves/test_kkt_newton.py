@@ -8,7 +8,7 @@ import pytest
 
 from escp_drake import GustoParameters, Status, solve
 from escp_drake.examples import attitude_slew, torus_arm
-from escp_drake.model.instance import make_instance
+from escp_drake.benchmark.instances import make_instance
 from escp_drake.finish.kkt_newton import KktNewton, NewtonParameters, kkt_newton
 from escp_drake.robots.spacecraft import spacecraft_problem
 from escp_drake.sim.validation import validate

@@ -8,7 +8,7 @@ import pytest
 import escp_drake as ed
 from conftest import newton_jacobian_check, torus_problem
 from escp_drake import GustoParameters, Status, solve
-from escp_drake.model.instance import make_instance
+from escp_drake.benchmark.instances import make_instance
 from escp_drake.transcription.between_knots import IntervalRows
 from escp_drake.systems.torus import torus_kinematics
 from escp_drake.systems.unicycle import pose, straight_guess, unicycle_problem

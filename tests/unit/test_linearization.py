@@ -10,7 +10,7 @@ from escp_drake.transcription import discretization
 from escp_drake.examples import attitude_slew, point_mass, torus_arm
 from escp_drake.systems import double_integrator, rigid_body_attitude, torus, torus_kinematics
 from escp_drake.robots.spacecraft import free_flyer
-from escp_drake.systems.spacecraft_mrp import free_flyer_mrp
+from escp_drake.benchmark.spacecraft_mrp import free_flyer_mrp
 
 SYSTEMS = {
     "torus": lambda: torus_kinematics(4, 1.0),

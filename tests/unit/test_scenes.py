@@ -281,7 +281,7 @@ def test_signed_distance_rows_within_a_depth_are_those_of_the_full_evaluation(ar
 def test_the_builders_describe_their_instance_in_a_typed_field():
     from escp_drake.model.instance import InstanceDescription
     from escp_drake.robots.arm import arm_problem
-    from escp_drake.systems.unicycle import unicycle_scene_problem
+    from escp_drake.robots.unicycle import unicycle_scene_problem
 
     problem, arm = arm_problem(seed=4)
     d = problem.instance

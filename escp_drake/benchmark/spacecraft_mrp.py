@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.system import EmbeddedSystem, constant_input_matrix
-from .attitude import _skew_batch, gyroscopic_weighted_hessian
+from ..systems.attitude import _skew_batch, gyroscopic_weighted_hessian
 from ..robots.spacecraft import ACCEL_MAX, ANG_ACCEL_MAX, INERTIA, MASS, flyer_inertia_and_controls
 
 
