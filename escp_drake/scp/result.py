@@ -90,6 +90,23 @@ class ScpResult:
     def converged(self) -> bool:
         return self.status is Status.CONVERGED
 
+    def state_trajectory(self):
+        """The knot states as a Drake ``PiecewisePolynomial``, linear between the knots (a
+        first-order hold, as Drake's ``ReconstructStateTrajectory`` of a transcription without
+        derivatives): x(t_k) = states[k]; between the knots it is the chord, not the flow."""
+        from pydrake.trajectories import PiecewisePolynomial
+
+        return PiecewisePolynomial.FirstOrderHold(np.asarray(self.times, dtype=float), self.states.T)
+
+    def input_trajectory(self):
+        """The controls as a Drake ``PiecewisePolynomial`` held over each interval (a zero-order
+        hold): u(t) = controls[k] on [t_k, t_{k+1}), the way the solve and the Simulator's
+        validation apply them."""
+        from pydrake.trajectories import PiecewisePolynomial
+
+        U = np.vstack([self.controls, self.controls[-1:]])  # the hold's value at the last break
+        return PiecewisePolynomial.ZeroOrderHold(np.asarray(self.times, dtype=float), U.T)
+
     def attempts(self, finish: str) -> list:
         """The reports of the finish named ``finish``, in order."""
         return [a.report for a in self.finishes if a.finish == finish]

@@ -570,3 +570,19 @@ def test_plan_to_a_task_space_target_reaches_it_and_an_unreachable_one_is_refuse
     assert "converged" in out and "validation        passed" in out
     assert main(["plan", model, "--goal-frame", "tip"]) == 2
     assert "--goal-frame and --goal-position go together" in capsys.readouterr().err
+
+
+def test_a_result_gives_drake_trajectories_of_its_states_and_held_controls():
+    from escp_drake.examples import point_mass
+
+    result = solve(point_mass(0, num_knots=12))
+    x, u = result.state_trajectory(), result.input_trajectory()
+    t = result.times
+    for k in range(len(t) - 1):
+        np.testing.assert_allclose(x.value(t[k])[:, 0], result.states[k], atol=1e-12)
+        mid = 0.5 * (t[k] + t[k + 1])
+        np.testing.assert_allclose(x.value(mid)[:, 0], 0.5 * (result.states[k] + result.states[k + 1]), atol=1e-12)
+        np.testing.assert_allclose(u.value(mid)[:, 0], result.controls[k], atol=1e-12)
+        np.testing.assert_allclose(u.value(t[k])[:, 0], result.controls[k], atol=1e-12)  # held from t_k on
+    np.testing.assert_allclose(x.value(t[-1])[:, 0], result.states[-1], atol=1e-12)
+    assert x.start_time() == t[0] and u.end_time() == t[-1]
