@@ -84,6 +84,14 @@ def _unwritable(path: str, is_dir: bool) -> str:
     return _try_write(parent)
 
 
+def _seed_refused(seed: int) -> bool:
+    """True, with the error printed, for a seed numpy's generators refuse."""
+    if seed < 0:
+        print(f"error: --seed must be >= 0, got {seed}", file=sys.stderr)
+        return True
+    return False
+
+
 def _demo(args: argparse.Namespace) -> int:
     from . import GustoParameters, NewtonParameters, ShootingParameters, solve
     from .scp.parameters import ConvexSolverParameters, ScpParameters
@@ -93,8 +101,7 @@ def _demo(args: argparse.Namespace) -> int:
     if args.example not in names:
         print(f"unknown example {args.example!r}; choose one of {names}", file=sys.stderr)
         return 2
-    if args.seed < 0:
-        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+    if _seed_refused(args.seed):
         return 2
     if args.scene is not None and args.example not in SCENE_DEMOS:
         print(f"--scene applies to {SCENE_DEMOS} only", file=sys.stderr)
@@ -331,8 +338,6 @@ MAX_DISTURBANCE = 20.0
 
 def _progress_every(seconds: float):
     """progress(t, t_end): a line on stderr at most every ``seconds`` of wall time, for long runs."""
-    import time
-
     last = [time.perf_counter()]
 
     def progress(t: float, end: float) -> None:
@@ -347,8 +352,7 @@ def _progress_every(seconds: float):
 def _mpc(args: argparse.Namespace) -> int:
     """``escp-drake mpc spacecraft|unicycle``: the planner in closed loop (the flyer around Drake's own
     floating body, pushed; the unicycle past a moving disc)."""
-    if args.seed < 0:
-        print(f"error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+    if _seed_refused(args.seed):
         return 2
     if args.robot in ("manipulator", "unicycle") and (args.meshcat or args.html):
         print(f"error: --meshcat and --html: the {args.robot}'s loop has no display yet", file=sys.stderr)
@@ -581,8 +585,11 @@ FLAG_NAMES = {"start_q": "--start-q", "goal_q": "--goal-q", "velocity_bounds": "
 def _as_flags(message: str) -> str:
     import re
 
-    message = message.replace("give velocity_bounds = (lower, upper) explicitly", "give --bounds B (|v| <= B)")
-    message = message.replace("give effort_bounds = (lower, upper) explicitly", "give --bounds B (|effort| <= B)")
+    message = re.sub(
+        r"give (velocity|effort)_bounds = \(lower, upper\) explicitly",
+        lambda m: f"give --bounds B (|{'v' if m.group(1) == 'velocity' else 'effort'}| <= B)",
+        message,
+    )
     return re.sub(r"\b(" + "|".join(FLAG_NAMES) + r")\b(?!-)", lambda m: FLAG_NAMES[m.group(1)], message)
 
 

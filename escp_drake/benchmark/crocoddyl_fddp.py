@@ -96,6 +96,14 @@ def _models(crocoddyl, problem, solver_ref: list):
                 J.append(Ji)
         return np.concatenate(g), np.concatenate(J)
 
+    def goal_cost(g: np.ndarray) -> float:
+        return TERMINAL_WEIGHT * float(g @ g)
+
+    def goal_derivatives(data, g: np.ndarray, J: np.ndarray) -> None:
+        """The Gauss-Newton derivatives of goal_cost: its gradient and J'J curvature."""
+        data.Lx = 2.0 * TERMINAL_WEIGHT * (J.T @ g)
+        data.Lxx = 2.0 * TERMINAL_WEIGHT * (J.T @ J)
+
     class Interval(crocoddyl.ActionModelAbstract):
         def __init__(self, k: int):
             crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(N), m, 1)
@@ -118,7 +126,7 @@ def _models(crocoddyl, problem, solver_ref: list):
             data.cost = self.h * float(u @ R @ u)
             g, _ = self._goal(x)
             if g is not None:
-                data.cost += TERMINAL_WEIGHT * float(g @ g)
+                data.cost += goal_cost(g)
 
         def calcDiff(self, data, x, u=None):
             u = np.zeros(m) if u is None else np.asarray(u)
@@ -131,21 +139,17 @@ def _models(crocoddyl, problem, solver_ref: list):
             data.Luu = 2.0 * self.h * R
             g, J = self._goal(x)
             if g is not None:
-                data.Lx = 2.0 * TERMINAL_WEIGHT * (J.T @ g)
-                data.Lxx = 2.0 * TERMINAL_WEIGHT * (J.T @ J)
+                goal_derivatives(data, g, J)
 
     class Terminal(crocoddyl.ActionModelAbstract):
         def __init__(self):
             crocoddyl.ActionModelAbstract.__init__(self, crocoddyl.StateVector(N), m, 1)
 
         def calc(self, data, x, u=None):
-            g, _ = goal_terms(p.num_knots - 1, np.asarray(x))
-            data.cost = TERMINAL_WEIGHT * float(g @ g)
+            data.cost = goal_cost(goal_terms(p.num_knots - 1, np.asarray(x))[0])
 
         def calcDiff(self, data, x, u=None):
-            g, J = goal_terms(p.num_knots - 1, np.asarray(x))
-            data.Lx = 2.0 * TERMINAL_WEIGHT * (J.T @ g)
-            data.Lxx = 2.0 * TERMINAL_WEIGHT * (J.T @ J)
+            goal_derivatives(data, *goal_terms(p.num_knots - 1, np.asarray(x)))
 
     return [Interval(k) for k in range(p.num_knots - 1)], Terminal()
 

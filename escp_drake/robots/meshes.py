@@ -42,11 +42,13 @@ def _key(path: Path, *extra: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
-def _write_atomically(path: Path, text: str) -> None:
+def _write_atomically(path: Path, write) -> None:
+    """``write(tmp)`` to a file beside ``path``, then renamed onto it: a reader never sees half a file,
+    and a second process converting the same mesh writes the same text."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)  # a second process converting the same mesh writes the same text
+    write(tmp)
+    tmp.replace(path)
 
 
 def hull_obj(stl, out) -> Path:
@@ -74,10 +76,7 @@ def cached_obj(stl, hull: bool = False) -> Path:
     stl = Path(stl)
     out = mesh_cache() / "meshes" / f"{stl.stem}-{_key(stl, 'hull' if hull else 'mesh')}.obj"
     if not out.exists():
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        (hull_obj if hull else stl_to_obj)(stl, tmp)
-        tmp.replace(out)
+        _write_atomically(out, lambda tmp: (hull_obj if hull else stl_to_obj)(stl, tmp))
     return out
 
 
@@ -164,5 +163,5 @@ def convert_stl_meshes(model, out=None, package_paths: dict | None = None) -> Pa
     )
     new = STL_REFERENCE.sub(convert, new)
     new = re.sub(r"""(filename=["']|<uri>\s*)([^"'<>\s]+)""", absolute, new)
-    _write_atomically(Path(out), new)
+    _write_atomically(Path(out), lambda tmp: tmp.write_text(new))
     return Path(out)

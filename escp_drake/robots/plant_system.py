@@ -176,8 +176,9 @@ def load_plant(
     apply_filters(plant, scene_graph, pairs)
     diagram = builder.Build()
     if auto_filter:
-        found = [p for p in always_close_pairs(diagram, plant, scene_graph, margin) if p not in pairs]
-        # declared on the model's SceneGraph, like the SRDF's: the contexts made after see them
+        # sampled with the SRDF's pairs already filtered, so none of them is found again; declared on
+        # the model's SceneGraph, like the SRDF's: the contexts made after see them
+        found = always_close_pairs(diagram, plant, scene_graph, margin)
         apply_filters(plant, scene_graph, found)
         pairs = pairs + found
     return PlantModel(diagram, plant, scene_graph, source=source, loader=loader, filters=pairs)

@@ -346,10 +346,10 @@ class GustoSolver:
         start as the parameters have it; ``initial_guess`` None: the problem's default).
         ``time_limit``: this solve's budget (None: the parameters'). Bad input raises ValueError (the
         Problem's checks)."""
-        if time_limit is not None and (
-            isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not 0 < time_limit < np.inf
-        ):
-            raise ValueError(f"replan: time_limit must be > 0 seconds or None, got {time_limit!r}")
+        saved = self.params
+        limit = time_limit if time_limit is not None else saved.time_limit
+        # GustoParameters checks the limit, before the problem or the program is touched
+        params = replace(saved, time_limit=limit) if cold else replace(saved, coarse_start=None, time_limit=limit)
         problem = self.problem.retimed(
             self.problem.horizon if horizon is None else horizon,
             x0=np.asarray(x0, dtype=float),
@@ -359,9 +359,7 @@ class GustoSolver:
         self.builder.retime(problem)
         if self.builder.elastic:
             self.builder.set_elastic(False)
-        saved = self.params
-        limit = time_limit if time_limit is not None else saved.time_limit
-        self.params = replace(saved, time_limit=limit) if cold else replace(saved, coarse_start=None, time_limit=limit)
+        self.params = params
         self._warm_start = not cold
         try:
             return self.solve(callback)
