@@ -168,6 +168,7 @@ class TrajOpt:
                 it += 1
                 self._write(X, U, delta, mu)
                 for screening_round in range(4):
+                    self.solver.prepare(self.prog)
                     res = self.solver.solver.Solve(self.prog, None, self.solver.options)
                     if not res.is_success():
                         return self._out("solver_failure", False, it, X, U, start, failure_message(res))

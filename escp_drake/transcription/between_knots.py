@@ -143,9 +143,10 @@ class IntervalRows:
         for i, _, P, _ in self.blocks:
             pen = self.penalties[i]
             Xs = self._stacked(X, s)
-            # only rows near their kink can be violated: deeper ones may read as unused
+            # only rows near their kink can be violated: deeper ones may read as unused; and the
+            # check reads values only (a signed distance's gradient is most of its query)
             ws = np.full(Xs.shape[0], 2.0 * max(float(slack[i]), 1e-3))
-            g, _ = pen.evaluate_within(Xs, ws)
+            g = pen.evaluate_labelled(Xs, ws, with_gradient=False)[0]
             v = np.max(g, axis=1) - float(slack[i])
             r = int(np.argmax(v))
             if v[r] > worst:

@@ -459,6 +459,7 @@ class LeocpBuilder:
         cones = self.trust_region in ("penalty", "hard") and lin is not None  # the region is centred at lin.X
         full = False
         for screening_round in range(5):
+            self.solver.prepare(self.prog)
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
             self.solve_count += 1
             if not result.is_success() and not full:

@@ -36,6 +36,9 @@ SOLVER_NAMES = tuple(_SOLVERS)
 # the options that ConvexSolver.loosen_tolerances switches, per solver
 _TOLERANCE_KEYS = {"clarabel": ("tol_feas", "tol_gap_abs", "tol_gap_rel")}
 
+# the option that ConvexSolver.prepare switches by whether the program has cones, per solver
+_REFINEMENT_KEY = {"clarabel": "iterative_refinement_enable"}
+
 
 @dataclass
 class ConvexSolver:
@@ -45,6 +48,27 @@ class ConvexSolver:
     supports_cones: bool
     tight: dict = field(default_factory=dict)  # the configured values of the switchable tolerances
     loose: Optional[float] = None  # the tolerance now in force instead of them (None: the configured ones)
+    refinement_key: Optional[str] = None  # the option prepare() switches (None: the user set it, or no such option)
+    refining: Optional[bool] = None  # its value now in force (None: the solver's default)
+
+    def prepare(self, prog) -> None:
+        """Set the options that depend on the program's kind before solving ``prog``.
+
+        Clarabel's iterative refinement of its KKT solves is off for a program without cones
+        (a QP, which every screened LEOCP near convergence is) and on for one with them: on a QP
+        the unrefined solves reach the same iterates and residuals, and on cones they do not
+        (docs/benchmarks.md, "Where the time goes")."""
+        if self.refinement_key is None:
+            return
+        cones = bool(
+            prog.lorentz_cone_constraints()
+            or prog.rotated_lorentz_cone_constraints()
+            or prog.exponential_cone_constraints()
+            or prog.positive_semidefinite_constraints()
+        )
+        if cones != self.refining:
+            self.options.SetOption(self.solver.solver_id(), self.refinement_key, int(cones))
+            self.refining = cones
 
     def loosen_tolerances(self, tolerance: Optional[float]) -> None:
         """Solve with ``tolerance`` for the switchable tolerances (Clarabel's feasibility and gap
@@ -75,7 +99,9 @@ def make_solver(name: str, overrides: dict | None = None) -> ConvexSolver:
             value = int(value)
         opts.SetOption(solver.solver_id(), key, value)
     tight = {k: float(values[k]) for k in _TOLERANCE_KEYS.get(name.lower(), ()) if k not in (overrides or {})}
-    return ConvexSolver(name.lower(), solver, opts, cones, tight)
+    key = _REFINEMENT_KEY.get(name.lower())
+    refinement = key if key is not None and key not in (overrides or {}) else None
+    return ConvexSolver(name.lower(), solver, opts, cones, tight, refinement_key=refinement)
 
 
 def failure_message(result) -> str:
