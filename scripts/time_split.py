@@ -33,6 +33,16 @@ for seed in seeds:
 print(json.dumps(rows))
 """
 
+_LOOP_CHILD = r"""
+import json, sys
+from escp_drake.control.spacecraft_loop import spacecraft_closed_loop
+rows = []
+for seed in [int(s) for s in sys.argv[2].split(",")]:
+    r = spacecraft_closed_loop(seed=seed, disturbance=1.0, closed=True)
+    rows.append(dict(seed=seed, success=bool(r.success), **{k: r.statistics[k] for k in ("p50", "p99", "fallbacks")}))
+print(json.dumps(rows))
+"""
+
 
 def _seeds(text: str) -> list[int]:
     out: list[int] = []
@@ -42,10 +52,10 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def _run(tree: str, robot: str, seeds: list[int]) -> list[dict]:
+def _run(tree: str, robot: str, seeds: list[int], child: str = _CHILD) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=os.path.abspath(tree))
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, robot, ",".join(map(str, seeds))],
+        [sys.executable, "-c", child, robot, ",".join(map(str, seeds))],
         env=env,
         cwd="/",
         capture_output=True,
@@ -90,16 +100,42 @@ def _table(robot: str, runs: dict[str, dict[int, dict]], seeds: list[int]) -> st
     return "\n".join(lines)
 
 
+def _loop_table(runs: dict[str, dict[int, dict]], seeds: list[int]) -> str:
+    lines = [f"**the flyer's closed loop**, runs {', '.join(map(str, seeds))}: warm replans (ms)", ""]
+    lines.append("| tree | median of the runs' p50 | median of their p99 | successes | fallbacks |")
+    lines.append("|---|---|---|---|---|")
+    for name, rows in runs.items():
+        r = [rows[s] for s in seeds]
+        lines.append(
+            f"| {name} | {1e3 * np.median([x['p50'] for x in r]):.0f} | {1e3 * np.median([x['p99'] for x in r]):.0f} "
+            f"| {sum(x['success'] for x in r)}/{len(r)} | {sum(x['fallbacks'] for x in r)} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", required=True, help="the earlier tree (a folder holding escp_drake/)")
     ap.add_argument("--after", default=".", help="the later tree (default: this one)")
-    ap.add_argument("--robots", nargs="+", default=["manipulator", "spacecraft", "unicycle"])
+    ap.add_argument("--robots", nargs="*", default=["manipulator", "spacecraft", "unicycle"])
     ap.add_argument("--seeds", default="0-9", help="instance seeds, e.g. 0-9 or 3,17,40")
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument(
+        "--loop-seeds", default=None, help="also the flyer's closed loop on these run seeds (e.g. 601000-601009)"
+    )
     args = ap.parse_args()
     seeds = _seeds(args.seeds)
     trees = {"before": args.before, "after": args.after}
+    if args.loop_seeds:
+        loop_seeds = _seeds(args.loop_seeds)
+        loops: dict[str, dict[int, dict]] = {name: {} for name in trees}
+        for _ in range(args.rounds):
+            for name, tree in trees.items():
+                for row in _run(tree, "spacecraft", loop_seeds, _LOOP_CHILD):
+                    best = loops[name].get(row["seed"])
+                    if best is None or row["p50"] < best["p50"]:
+                        loops[name][row["seed"]] = row
+        print(_loop_table(loops, loop_seeds), "\n", flush=True)
     for robot in args.robots:
         runs: dict[str, dict[int, dict]] = {name: {} for name in trees}
         for _ in range(args.rounds):

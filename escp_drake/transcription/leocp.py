@@ -552,20 +552,16 @@ class LeocpBuilder:
         it hands an iterate to a finish, or returns it."""
         dynamics, initial, constraints = self.dynamics, self.initial, list(self.constraints)
         pool, ipool = self.penalty_rows, self.interval_rows
-        pool_binding, pool_rows = (pool.binding, pool.rows.copy()) if pool is not None else (None, None)
-        ipool_binding, ipool_rows = (ipool.binding, ipool.rows.copy()) if ipool is not None else (None, None)
+        pool_state = pool.snapshot() if pool is not None else None
+        ipool_state = ipool.snapshot() if ipool is not None else None
         K, N = self.K, self.N
         memo: dict = {}
 
         def penalties():
             # read once: the SCP reads them for the contact set as soon as the iterate is accepted
             if "pen" not in memo:
-                memo["pen"] = (
-                    pool.multipliers(result, pool_binding, pool_rows) if pool is not None else np.zeros((K, 0))
-                )
-                memo["int"] = (
-                    ipool.multipliers(result, ipool_binding, ipool_rows) if ipool is not None else np.zeros((K - 1, 0))
-                )
+                memo["pen"] = pool.multipliers(result, pool_state) if pool is not None else np.zeros((K, 0))
+                memo["int"] = ipool.multipliers(result, ipool_state) if ipool is not None else np.zeros((K - 1, 0))
             return memo["pen"], memo["int"]
 
         def materialise():

@@ -56,13 +56,15 @@ class PenaltyRowPool:
         self.capacity = 0
         self.slacks = np.zeros(0, dtype=object)
         self.binding = self.cost = None
+        self.bounds: list = []  # the slacks' bindings s >= 0, one per growth, in slot order
+        self.costs = np.zeros(0)  # the slots' cost coefficients now
         self.rows = np.zeros(0, dtype=int)  # flat row indices k * P + j of the filled slots
         self._grow(min(max(capacity, 1), self.K * P))
 
     def _grow(self, need: int) -> None:
         cap = min(self.K * self.P, max(need, 2 * self.capacity))
         s = self.prog.NewContinuousVariables(cap - self.capacity, "s")
-        self.prog.AddBoundingBoxConstraint(0.0, np.inf, s)
+        self.bounds.append(self.prog.AddBoundingBoxConstraint(0.0, np.inf, s))
         self.slacks = np.concatenate([self.slacks, s])
         if self.binding is not None:
             self.prog.RemoveConstraint(self.binding)
@@ -124,7 +126,7 @@ class PenaltyRowPool:
         cost = np.ones(cap)
         cost[:n] = omega * self.w[k]
         self.cost.evaluator().UpdateCoefficients(cost, 0.0)
-        self.rows = rows
+        self.rows, self.costs = rows, cost
 
     def missing(self, values: np.ndarray, jacobians: np.ndarray, Xr: np.ndarray, X: np.ndarray) -> np.ndarray:
         """The left-out rows whose linearisation at Xr is not strictly negative at the solution X."""
@@ -151,15 +153,23 @@ class PenaltyRowPool:
         self.write(values, jacobians, Xr, omega, rows)
         return True
 
-    def multipliers(self, result, binding=None, rows: np.ndarray | None = None) -> np.ndarray:
-        """(K, P): each filled row's hinge multiplier (minus Drake's dual of its upper bound), 0 elsewhere.
+    def snapshot(self) -> tuple:
+        """What ``multipliers`` needs of the pool as it is now, to read a solve's multipliers after
+        the pool has changed (grown, or been rewritten for the next LEOCP)."""
+        return tuple(self.bounds), self.rows.copy(), self.costs.copy()
 
-        ``binding`` and ``rows`` are the pool's at the solve of ``result`` (default: now)."""
-        binding = self.binding if binding is None else binding
-        rows = self.rows if rows is None else rows
+    def multipliers(self, result, snapshot: tuple | None = None) -> np.ndarray:
+        """(K, P): each filled row's hinge multiplier lambda >= 0, 0 elsewhere, from the dual of its
+        slack's bound: stationarity in the slack s of a row (cost c s, rows s >= g + J dx and
+        s >= 0) gives c = lambda + mu, with mu Drake's dual of s >= 0, so lambda = c - mu.
+
+        The slacks' bounds are read because Drake's ``GetDualSolution`` copies a binding's
+        variables, and the row binding's are all of X (its cost grows with the knots), the
+        bounds' only the slacks. ``snapshot`` is the pool's at the solve of ``result`` (default: now)."""
+        bounds, rows, costs = self.snapshot() if snapshot is None else snapshot
+        mu = np.concatenate([np.asarray(result.GetDualSolution(b)).reshape(-1) for b in bounds])
         lam = np.zeros(self.K * self.P)
-        dual = -np.asarray(result.GetDualSolution(binding)).reshape(-1)
-        lam[rows] = dual[: rows.size]
+        lam[rows] = costs[: rows.size] - mu[: rows.size]
         return lam.reshape(self.K, self.P)
 
 

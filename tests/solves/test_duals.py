@@ -101,3 +101,28 @@ def test_deferred_duals_are_those_of_their_solve_after_the_program_changed():
     for a, c in zip(later()[:2], now[:2]):
         assert np.array_equal(a, c)
     assert all(np.array_equal(a, c) for a, c in zip(later()[2], now[2]))
+
+
+def test_hinge_multipliers_from_the_slack_bounds_are_the_rows_duals():
+    """PenaltyRowPool.multipliers reads lambda = c - mu from the slacks' bounds; Drake's duals of
+    the rows themselves must be the same numbers, on an arm LEOCP whose rows touch obstacles."""
+    from escp_drake.benchmark.instances import make_instance
+
+    problem = make_instance("manipulator", 2).problem
+    solver = GustoSolver(problem)
+    result = solver.solve()
+    assert result.status is Status.CONVERGED
+    lin, _, _ = solver._evaluate(result.states, result.controls)
+    b = solver.builder
+    b.update(lin, result.delta, result.omega, result.omega)
+    sol = b.solve()
+    assert sol.success
+    checked = 0
+    for pool in (b.penalty_rows, b.interval_rows):
+        ours = pool.multipliers(sol.result).reshape(-1)
+        drake = np.zeros_like(ours)
+        drake[pool.rows] = -np.asarray(sol.result.GetDualSolution(pool.binding)).reshape(-1)[: pool.rows.size]
+        scale = max(1.0, float(np.abs(drake).max()))
+        assert np.abs(ours - drake).max() <= 1e-6 * scale
+        checked += int(np.sum(drake > 1e-6))
+    assert checked > 0  # some rows are in contact: the multipliers are not trivially zero
