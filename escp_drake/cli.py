@@ -435,11 +435,25 @@ def _bench(args: argparse.Namespace) -> int:
     from .benchmark.run_folder import prepare_output
 
     cores = os.cpu_count() or 1
-    if args.jobs > cores:
-        # more trial processes than cores only share them: every trial's wall time would grow
-        print(f"note: --jobs {args.jobs} is more than the {cores} cores here: running {cores} at a time")
-        args.jobs = cores
+    if args.ray is None:
+        args.jobs = 1 if args.jobs is None else args.jobs
+        if args.jobs > cores:
+            # more trial processes than cores only share them: every trial's wall time would grow
+            print(f"note: --jobs {args.jobs} is more than the {cores} cores here: running {cores} at a time")
+            args.jobs = cores
 
+    runner = None
+    if args.ray is not None:  # connected first: a wrong address leaves no output folder behind
+        from .benchmark.ray_runner import RayTrials
+
+        try:
+            runner = RayTrials(args.ray)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        cpus = runner.cpus()
+        args.jobs = cpus if args.jobs is None else args.jobs
+        print(f"ray: {args.ray}, {cpus} CPUs, {args.jobs} trials at a time")
     settings = {
         "robot": args.robot,
         "seed": args.seed,
@@ -449,14 +463,18 @@ def _bench(args: argparse.Namespace) -> int:
         "init": args.init,
     }
     try:
-        stream, done, lock = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
-    except (ValueError, OSError) as exc:
-        print(f"error: --out {args.out!r}: {exc}", file=sys.stderr)
-        return 2
-    try:
-        return _bench_run(args, methods, command, stream, done)
+        try:
+            stream, done, lock = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
+        except (ValueError, OSError) as exc:
+            print(f"error: --out {args.out!r}: {exc}", file=sys.stderr)
+            return 2
+        try:
+            return _bench_run(args, methods, command, stream, done, runner)
+        finally:
+            lock.release()
     finally:
-        lock.release()
+        if runner is not None:
+            runner.close()
 
 
 def _terminate(signum, frame):
@@ -468,7 +486,7 @@ class _Terminated(KeyboardInterrupt):
     pass
 
 
-def _bench_run(args: argparse.Namespace, methods: list, command: str, stream, done: list) -> int:
+def _bench_run(args: argparse.Namespace, methods: list, command: str, stream, done: list, runner=None) -> int:
     import resource
     import signal
 
@@ -492,6 +510,7 @@ def _bench_run(args: argparse.Namespace, methods: list, command: str, stream, do
             init=args.init,
             stream=stream,
             done=done,
+            runner=runner,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -544,8 +563,10 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
         return f"--trials must be >= 1, got {args.trials}"
     if args.seed < 0:
         return f"--seed must be >= 0 (instance seeds are 1000 S + i), got {args.seed}"
-    if args.jobs < 1:
+    if args.jobs is not None and args.jobs < 1:
         return f"--jobs must be >= 1, got {args.jobs}"
+    if args.ray is not None and not args.ray.strip():
+        return "--ray needs an address: HOST:PORT of a head node, 'auto', or 'local'"
     if not (np.isfinite(args.time_limit) and 0 < args.time_limit <= MAX_TRIAL_TIME):
         return f"--time-limit must be > 0 and at most {MAX_TRIAL_TIME:g} seconds (a day), got {args.time_limit}"
     if args.max_iterations < 1:
@@ -663,7 +684,19 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--trials", type=int, default=50)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--methods", default="all", help="comma-separated, or 'all'")
-    bench.add_argument("--jobs", type=int, default=1, help="worker processes (results do not depend on it)")
+    bench.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="trials at a time (results do not depend on it): 1 by default, the cluster's CPUs with --ray",
+    )
+    bench.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run the trials as Ray tasks on a cluster: HOST:PORT of its head, 'auto' for the one this "
+        "machine belongs to, or 'local' for a private one (needs the extra [cluster])",
+    )
     bench.add_argument("--scene", default=None, help="scene name or JSON path")
     bench.add_argument("--time-limit", type=float, default=60.0, help="per-trial wall-time limit (s)")
     bench.add_argument("--max-iterations", type=int, default=100)

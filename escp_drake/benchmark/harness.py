@@ -115,20 +115,27 @@ def run_trial(
         with _LIVE_LOCK:
             _LIVE.discard(proc)
     if record is None:
-        record = {k: None for k in RECORD_FIELDS}
         if timed_out:
-            status, message, elapsed = "timeout", f"no answer within {deadline:.0f} s", deadline
-        else:  # died by itself: a signal (an out-of-memory kill, a user's kill) or an exit; no time to report
-            code = proc.exitcode
-            how = (
-                f"killed by signal {signal.Signals(-code).name}"
-                if code is not None and code < 0
-                else f"exited with code {code}"
-            )
-            status, message, elapsed = "crashed", f"the trial process {how} before it answered", None
-        record.update(
-            method=method, trial=trial, seed=seed, success=False, status=status, message=message, solve_time_s=elapsed
+            return crashed_record(method, trial, seed, f"no answer within {deadline:.0f} s", "timeout", deadline)
+        # died by itself: a signal (an out-of-memory kill, a user's kill) or an exit; no time to report
+        code = proc.exitcode
+        how = (
+            f"killed by signal {signal.Signals(-code).name}"
+            if code is not None and code < 0
+            else f"exited with code {code}"
         )
+        return crashed_record(method, trial, seed, f"the trial process {how} before it answered")
+    return record
+
+
+def crashed_record(
+    method: str, trial: int, seed: int, message: str, status: str = "crashed", elapsed: Optional[float] = None
+) -> dict:
+    """The record of a trial that gave no answer: a failure with ``status`` and ``message``."""
+    record = {k: None for k in RECORD_FIELDS}
+    record.update(
+        method=method, trial=trial, seed=seed, success=False, status=status, message=message, solve_time_s=elapsed
+    )
     return record
 
 
@@ -137,8 +144,23 @@ _LIVE_LOCK = threading.Lock()
 
 
 def _trial_in_child(conn, *args) -> None:
+    _die_with_parent()
     conn.send(_run_trial(*args))
     conn.close()
+
+
+def _die_with_parent() -> None:
+    """Linux: this process is killed when the one that forked it dies (a runner killed by SIGKILL,
+    a Ray worker lost), so that no trial outlives the run it belongs to."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, 9)
+    except OSError:  # no libc of that name: the trial still runs, only without the guard
+        pass
 
 
 def _run_trial(
@@ -257,8 +279,13 @@ def run_benchmark(
     init: Optional[str] = None,
     stream: Optional[os.PathLike] = None,
     done: Sequence[dict] = (),
+    runner=None,
 ) -> list[dict]:
     """Every (method, trial), each in a process of its own (run_trial), ``jobs`` at a time.
+
+    ``runner``: where the trials run: None for processes forked here, or a
+    :class:`escp_drake.benchmark.ray_runner.RayTrials` for Ray tasks on its cluster (``jobs``
+    is then the number of tasks in flight). The records are the same either way, times aside.
 
     ``stream``: a JSON-lines file each record is appended to (and flushed) as it finishes, so that
     an interrupted run keeps what it finished. ``done``: records of an earlier run with the same
@@ -315,7 +342,7 @@ def run_benchmark(
     def submit(n: int) -> None:
         # a few trials ahead of the workers, not every trial up front: a long run starts at once and stops at once
         for t in itertools.islice(pending, n):
-            running.add(pool.submit(run_trial, *t))
+            running.add(pool.submit(run_trial if runner is None else runner.run, *t))
 
     def stop() -> None:
         for f in running:
@@ -323,6 +350,8 @@ def run_benchmark(
         with _LIVE_LOCK:
             for proc in list(_LIVE):
                 proc.kill()
+        if runner is not None:
+            runner.cancel()
         pool.shutdown(wait=True, cancel_futures=True)
         if sink is not None:
             try:

@@ -88,3 +88,16 @@ def test_torque_plant_problems_state_a_goal_tolerance():
     assert plant_problem(model, "kinematic", [0.0], [1.0], 3.0, 20, bounds=5.0).goal_tolerance is None
     with pytest.raises(ValueError, match="goal_tolerance"):
         plant_problem(model, "torque", [0.0], [1.0], 3.0, 20, bounds=5.0, goal_tolerance=-1.0)
+
+
+def test_bench_ray_address_errors_come_before_any_output(tmp_path, capsys):
+    """A wrong --ray address is refused with the address and the reason, and leaves no output
+    folder behind; neither needs Ray installed, nor waits on Ray's own retries."""
+    out = tmp_path / "out"
+    for address, words in (("127.0.0.1:1", "no Ray head answers there"), ("nohost", "give HOST:PORT")):
+        assert main(["bench", "spacecraft", "--trials", "1", "--ray", address, "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"--ray {address!r}" in err and words in err
+        assert not out.exists()
+    assert main(["bench", "spacecraft", "--trials", "1", "--ray", " ", "--out", str(out)]) == 2
+    assert "--ray needs an address" in capsys.readouterr().err
