@@ -315,7 +315,14 @@ def _plan(args: argparse.Namespace) -> int:
             discretization=args.discretization,
             margin=args.margin,
             constraints=constraints or None,
+            initialization=args.init,
         )
+        if problem.initial_guess is not None:
+            print(
+                "guess: a route from OMPL's RRT-Connect (the straight line is not clear)"
+                if args.init == "auto"
+                else "guess: a route from OMPL's RRT-Connect"
+            )
         t_build = time.perf_counter() - t0
     except (ValueError, RuntimeError, OSError) as exc:
         print(f"error: {_as_flags(str(exc))}", file=sys.stderr)
@@ -665,7 +672,14 @@ def main(argv: list[str] | None = None) -> int:
     plan.add_argument(
         "--auto-filter",
         action="store_true",
-        help="never check link pairs closer than --margin in every sampled configuration (MoveIt's 'always')",
+        help="never check link pairs closer than --margin in 95 %% of sampled configurations (MoveIt's 'always')",
+    )
+    plan.add_argument(
+        "--init",
+        choices=["auto", "plan", "straight"],
+        default="auto",
+        help="the guess: a route from OMPL's RRT-Connect (plan), the straight line, or auto (default): "
+        "the route only where the straight line is not clear",
     )
     plan.add_argument("--verbose", "-v", action="store_true")
     plan.add_argument("--meshcat", action="store_true")
@@ -712,10 +726,10 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument("--overwrite", action="store_true", help="replace the results already in OUT")
     bench.add_argument(
         "--init",
-        choices=["roadmap", "straight"],
+        choices=["roadmap", "plan", "straight"],
         default=None,
         help="the initial guess of every method: the robot's default (roadmap for the arm and the "
-        "flyer, the straight line for the unicycle) or the straight line",
+        "flyer, the straight line for the unicycle), OMPL's RRT-Connect (plan), or the straight line",
     )
     args = parser.parse_args(_joined_negative_lists(sys.argv[1:] if argv is None else list(argv)))
     np.set_printoptions(precision=4)

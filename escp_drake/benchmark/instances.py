@@ -23,7 +23,7 @@ _ROBOTS: dict = {}  # robot models are built once per process and scene
 
 SWING_UPS = ("acrobot", "cart-pole", "pendulum")  # torque-driven plants of Drake's wheel, robots/drake_models.py
 ROBOT_KINDS = ("manipulator", "spacecraft", "unicycle", "manipulator-torque") + SWING_UPS
-INITIALIZATIONS = ("roadmap", "straight")  # bench --init: every method of a run starts from the same guess
+INITIALIZATIONS = ("roadmap", "plan", "straight")  # bench --init: every method of a run starts from the same guess
 
 
 def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
@@ -32,8 +32,13 @@ def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
         raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
     if init is not None and init not in INITIALIZATIONS:
         raise ValueError(f"--init must be one of {INITIALIZATIONS}, got {init!r}")
-    if robot_kind == "unicycle" and init == "roadmap":
-        raise ValueError("--init roadmap: the unicycle starts from the straight line only (no roadmap helps it)")
+    if robot_kind == "unicycle" and init in ("roadmap", "plan"):
+        raise ValueError(f"--init {init}: the unicycle starts from the straight line only (no route helps it)")
+    if init == "plan":
+        from ..robots.sampling_planner import INSTALL_HINT, available
+
+        if not available():
+            raise ValueError(f"--init plan: {INSTALL_HINT}")
     if robot_kind == "manipulator-torque" and init is not None:
         raise ValueError(f"--init {init}: the torque-driven arm starts from its roadmap route, gravity held, only")
     if robot_kind in SWING_UPS and init is not None:
@@ -50,8 +55,8 @@ def _cached(robot_kind: str, scene: str, build):
 
 def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init: Optional[str] = None) -> Instance:
     """Instance ``seed`` of a robot; ``init`` the initial guess ("roadmap", the arm's and the flyer's
-    default, or "straight"; the unicycle has only "straight", the swing-ups only their zero-control
-    guess, ``init`` None)."""
+    default, "plan", OMPL's RRT-Connect, or "straight"; the unicycle has only "straight", the
+    swing-ups only their zero-control guess, ``init`` None)."""
     check_robot_and_guess(robot_kind, init)
     guess = {} if init is None else {"initialization": init}
     if robot_kind in SWING_UPS:

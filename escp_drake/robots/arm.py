@@ -165,6 +165,26 @@ def joint_roadmap_route(
     return None
 
 
+def joint_planned_route(
+    arm: ArmModel,
+    a: np.ndarray,
+    b: np.ndarray,
+    margin: float,
+    seed: int,
+    clearance: float = 0.01,
+    time_limit: float = 5.0,
+) -> Optional[np.ndarray]:
+    """A collision-free polyline of joint angles from a to b, within the limits, from OMPL's
+    RRT-Connect (:func:`escp_drake.robots.sampling_planner.rrt_connect`; seeded from ``seed``),
+    with the roadmap's clearance: every point margin + clearance from contact. None when none is
+    found within ``time_limit``."""
+    from .sampling_planner import rrt_connect
+
+    sd = lambda q: arm.collision.min_distance(q, cutoff=margin + clearance + 0.05)
+    plan_seed = int(np.random.default_rng([seed, 7]).integers(2**31))
+    return rrt_connect(a, b, arm.lower, arm.upper, lambda q: sd(q) >= margin + clearance, 0.05, plan_seed, time_limit)
+
+
 def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:
     s = np.linspace(0.0, 1.0, samples)[:, None]
     return any(arm.collision.min_distance(q, cutoff=0.05) < 0.0 for q in q0 + s * (qf - q0))
@@ -192,7 +212,8 @@ def arm_problem(
 
     ``initialization``: "roadmap" (default) follows a collision-free route in joint space
     from :func:`escp_drake.robots.roadmap.lazy_prm` (seeded from ``seed``; the straight line when none
-    is found), "straight" the straight line in the angles; either way the controls are the
+    is found), "plan" a route from OMPL's RRT-Connect (:func:`joint_planned_route`, the same
+    clearance), "straight" the straight line in the angles; either way the controls are the
     exact speeds of the discrete dynamics along it (:func:`polyline_speeds`).
 
     ``discretization``: "gauss2" by default. On a circle the midpoint rule turns by
@@ -201,8 +222,8 @@ def arm_problem(
     joint-angle chart's exact discretisation); the fourth-order Gauss step's error is about
     (h u)^4 / 720.
     """
-    if initialization not in ("roadmap", "straight"):
-        raise ValueError(f"initialization must be 'roadmap' or 'straight', got {initialization!r}")
+    if initialization not in ("roadmap", "plan", "straight"):
+        raise ValueError(f"initialization must be 'roadmap', 'plan' or 'straight', got {initialization!r}")
     arm = arm if arm is not None else build_arm(scene)
     rng = np.random.default_rng(seed)
     clearance = margin + 0.01
@@ -225,11 +246,11 @@ def arm_problem(
         if given or not require_collision or straight_line_collides(arm, a, b):
             break
     system = kinematic_system(arm.plant_model, name="Panda arm T^7")
-    route = (
-        joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7]))
-        if initialization == "roadmap"
-        else None
-    )
+    route = None
+    if initialization == "roadmap":
+        route = joint_roadmap_route(arm, a, b, margin, np.random.default_rng([seed, 7]))
+    elif initialization == "plan":
+        route = joint_planned_route(arm, a, b, margin, seed)
     Q = polyline_at(route if route is not None else np.array([a, b]), np.linspace(0.0, 1.0, num_knots))
     guess = (torus_embed(Q), polyline_speeds(Q, horizon, discretization))
     penalties = [collision_penalty(arm, margin), joint_limit_penalty(arm)]

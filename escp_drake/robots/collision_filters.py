@@ -14,8 +14,9 @@ An SRDF is read for its ``<disable_collisions link1=... link2=...>`` elements; a
 that the plant does not have is an error naming it. The automatic filter (``always_close_pairs``)
 samples configurations uniformly within the joint limits (+-pi for an unlimited revolute joint,
 +-1 m for an unlimited prismatic one), and keeps the pairs of the plant's own bodies that are
-closer than the margin at every sample. These are MoveIt's "always in collision" pairs. Pairs with
-the scene's obstacles are never filtered.
+closer than the margin at 95 % of the samples or more. These are MoveIt's "always in collision"
+pairs (its setup assistant's default threshold). Pairs with the scene's obstacles are never
+filtered.
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 AUTO_FILTER_SAMPLES = 200  # configurations sampled by always_close_pairs (MoveIt's assistant: 10 000 in C++)
+# the share of the samples at which a pair must be within the margin to be "always" close: MoveIt's
+# setup assistant's default for its "always in collision" pairs. At 100 %, a pair within the margin
+# nearly everywhere but a hair outside it at one sample (a UR10's base and upper arm) stayed in
+AUTO_FILTER_FRACTION = 0.95
 
 
 def srdf_pairs(path: os.PathLike) -> list[tuple[str, str]]:
@@ -77,7 +82,7 @@ def _sample_positions(plant, rng: np.random.Generator) -> np.ndarray:
 def always_close_pairs(
     diagram, plant, scene_graph, margin: float, samples: int = AUTO_FILTER_SAMPLES, seed: int = 0
 ) -> list[tuple[str, str]]:
-    """The pairs of the plant's bodies closer than ``margin`` at every one of ``samples``
+    """The pairs of the plant's bodies closer than ``margin`` at AUTO_FILTER_FRACTION of ``samples``
     configurations drawn within the joint limits, by body name."""
     rng = np.random.default_rng(seed)
     context = diagram.CreateDefaultContext()
@@ -96,11 +101,14 @@ def always_close_pairs(
             found.add(tuple(sorted(b.name() for b in bodies)))
         return found
 
-    always = None
-    for _ in range(samples):
+    counts: dict = {}
+    need = int(np.ceil(AUTO_FILTER_FRACTION * samples))
+    for i in range(samples):
         plant.SetPositions(plant_context, _sample_positions(plant, rng))
-        now = close_pairs()
-        always = now if always is None else always & now
-        if not always:
-            return []
-    return sorted(always or [])
+        for pair in close_pairs():
+            counts[pair] = counts.get(pair, 0) + 1
+        left = samples - i - 1
+        counts = {pair: n for pair, n in counts.items() if n + left >= need}  # those that can still make it
+        if not counts and i >= samples - need:
+            return []  # a pair first seen now could not reach ``need`` any more
+    return sorted(pair for pair, n in counts.items() if n >= need)

@@ -243,6 +243,8 @@ def plant_problem(
     velocity_bounds=None,
     constraints: Optional[list] = None,
     goal_tolerance: Optional[float] = None,
+    initialization: str = "auto",
+    seed: int = 0,
 ) -> Problem:
     """A rest-to-rest (or given-velocity) problem between two configurations of ``model``.
 
@@ -265,9 +267,18 @@ def plant_problem(
         constraints: pointwise constraints in place of the joint-space goal (``goal_q`` None), e.g.
             task-space goals and waypoints (robots/task_space.py), at increasing knot times; in
             torque mode the velocities at T are still ``goal_v`` (zero by default).
+        initialization: the guess, when ``initial_guess`` is None, with a joint-space goal among
+            obstacles: "plan" follows a route from OMPL's RRT-Connect (:func:`planned_route`,
+            seeded from ``seed``), "straight" the Problem's default, and "auto" (default) plans
+            only when the straight line in the positions is not clear of the margin (and falls
+            back to it when the planner finds nothing). The positions follow the route at
+            constant speed; in torque mode the velocities are its differences; the controls are
+            fitted (model/guesses.py).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if initialization not in INITIALIZATIONS:
+        raise ValueError(f"initialization must be one of {INITIALIZATIONS}, got {initialization!r}")
     for label, q in (("start_q", start_q), ("goal_q", goal_q)):
         if q is not None:
             check_positions(model, label, q)
@@ -308,7 +319,22 @@ def plant_problem(
             penalties.append(speeds)
     elif velocity_bounds is not None:
         raise ValueError("velocity_bounds: in kinematic mode the velocities are the controls; give them as bounds")
-    return Problem(
+    route = None
+    colliding = any(isinstance(p, SignedDistancePenalty) for p in penalties)
+    if initial_guess is None and goal_q is not None and initialization != "straight" and colliding:
+        start, goal = np.asarray(start_q, dtype=float), np.asarray(goal_q, dtype=float)
+        if initialization == "plan" or not straight_line_clear(model, start, goal, margin):
+            speeds = system.control_set.upper if mode == "kinematic" else model.plant.GetVelocityUpperLimits()
+            route = planned_route(model, start, goal, margin, seed, horizon, speeds)
+            if route is None and initialization == "plan":
+                raise ValueError(
+                    f"initialization = 'plan': RRT-Connect found no route from start_q to goal_q clear of the "
+                    f"margin {margin} m within {PLAN_TIME_LIMIT:g} s that the joints can follow in the "
+                    f"horizon {horizon:g} s at their speed bounds"
+                )
+    if route is not None:
+        initial_guess = route_guess(model, system, route, horizon, num_knots, x0, mode)
+    problem = Problem(
         system,
         horizon,
         num_knots,
@@ -320,3 +346,114 @@ def plant_problem(
         discretization=discretization,
         goal_tolerance=TORQUE_GOAL_TOLERANCE if goal_tolerance is None and mode == "torque" else goal_tolerance,
     )
+    return problem
+
+
+INITIALIZATIONS = ("auto", "plan", "straight")
+PLAN_TIME_LIMIT = 5.0  # s: RRT-Connect's budget for one route
+# the clearances beyond the margin a route is planned with, as fractions of the margin, the
+# largest first, each with a third of the budget: a clearance keeps the SCP's start strictly
+# clear, and a robot with a pair always a little beyond the margin (a UR10's forearm and wrist)
+# has room only with less of it
+PLAN_CLEARANCES = (0.5, 0.25, 0.0)
+PLAN_STEP = 0.05  # rad or m: the spacing of the checks along a route, in the max-norm
+
+
+def _plain_coordinates(model: PlantModel) -> bool:
+    plant = model.plant
+    return plant.num_positions() == plant.num_velocities()
+
+
+def straight_line_clear(model: PlantModel, start: np.ndarray, goal: np.ndarray, margin: float) -> bool:
+    """Every configuration on the segment start-goal, PLAN_STEP apart, keeps ``margin``."""
+    n = max(2, int(np.ceil(np.abs(goal - start).max() / PLAN_STEP)) + 1)
+    cutoff = margin + 0.05
+    return all(model.collision.min_distance(start + s * (goal - start), cutoff) >= margin for s in np.linspace(0, 1, n))
+
+
+def route_duration(route: np.ndarray, speeds: np.ndarray) -> float:
+    """The least time in which joints bounded by ``speeds`` follow ``route`` vertex to vertex:
+    sum over its segments of max_j |dq_j| / speeds_j (inf where a joint that moves has no speed)."""
+    speeds = np.asarray(speeds, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per = np.abs(np.diff(route, axis=0)) / speeds
+    per = np.where(np.abs(np.diff(route, axis=0)) == 0.0, 0.0, per)
+    return float(np.sum(np.max(per, axis=1)))
+
+
+def planned_route(
+    model: PlantModel,
+    start: np.ndarray,
+    goal: np.ndarray,
+    margin: float,
+    seed: int = 0,
+    horizon: Optional[float] = None,
+    speeds: Optional[np.ndarray] = None,
+) -> Optional[np.ndarray]:
+    """A polyline of the plant's positions from start to goal, clear of ``margin`` and more (the
+    model's own collision geometry and filters; PLAN_CLEARANCES), within the joint limits, from
+    OMPL's RRT-Connect; None when none is found in PLAN_TIME_LIMIT. With ``horizon`` and
+    ``speeds`` (the joints' speed bounds, finite where they matter), a route the joints cannot
+    follow in the horizon (:func:`route_duration`) is planned again from the next seed: a guess
+    that must outrun the bounds leaves the SCP infeasible dynamics it cannot meet.
+
+    The positions must be plain coordinates (no quaternion: weld a floating base). Each is
+    searched within its limits and at most half a turn beyond the start and the goal."""
+    from .sampling_planner import rrt_connect
+
+    if not _plain_coordinates(model):
+        raise ValueError(
+            "initialization = 'plan': the plant's positions include a quaternion (a floating base); "
+            "weld it (--weld-base) or give initialization = 'straight'"
+        )
+    plant = model.plant
+    # within the limits and at most half a turn beyond the start and the goal: a UR10's +-2 pi
+    # limits are two turns of the same configurations, four times the volume to search
+    lower = np.maximum(plant.GetPositionLowerLimits(), np.minimum(start, goal) - np.pi)
+    upper = np.minimum(plant.GetPositionUpperLimits(), np.maximum(start, goal) + np.pi)
+    seeds = np.random.default_rng([seed, 7]).integers(2**31, size=len(PLAN_CLEARANCES))
+    ends = (start, goal)
+    for fraction, plan_seed in zip(PLAN_CLEARANCES, seeds):
+        vertex, edge = margin * (1.0 + fraction), margin * (1.0 + 0.5 * fraction)
+        # the ends need only the margin (require_clear checked them): the route leaves them at once
+        point_free = lambda q, d=vertex: _clear(model, q, d) or any(np.array_equal(q, e) for e in ends)
+        route = rrt_connect(
+            start,
+            goal,
+            lower,
+            upper,
+            point_free,
+            PLAN_STEP,
+            int(plan_seed),
+            PLAN_TIME_LIMIT / len(PLAN_CLEARANCES),
+            edge_free=lambda q, d=edge: _clear(model, q, d),
+        )
+        if route is None:
+            continue
+        if horizon is None or speeds is None or route_duration(route, speeds) <= horizon:
+            return route
+    return None
+
+
+def _clear(model: PlantModel, q: np.ndarray, distance: float) -> bool:
+    return model.collision.min_distance(q, distance + 0.05) >= distance
+
+
+def route_guess(
+    model: PlantModel, system, route: np.ndarray, horizon: float, num_knots: int, x0: np.ndarray, mode: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(X, U): the positions along ``route`` at constant speed (by arc length), embedded; in
+    torque mode the velocities their central differences (the start's and zero at the ends); the
+    controls fitted to the knots (model/guesses.py)."""
+    from ..model.guesses import fit_controls
+    from .roadmap import polyline_at
+
+    times = np.linspace(0.0, horizon, num_knots)
+    Q = polyline_at(route, times / horizon)
+    X = model.embedding.embed(Q)
+    if mode == "torque":
+        V = np.gradient(Q, times, axis=0)
+        V[0], V[-1] = x0[X.shape[1] :], 0.0
+        X = np.concatenate([X, V], axis=1)
+    X[0] = x0
+    return X, fit_controls(system, X, np.diff(times))

@@ -202,6 +202,34 @@ def roadmap_route(
     )
 
 
+def planned_route(
+    flyer: FlyerModel,
+    a: np.ndarray,
+    b: np.ndarray,
+    margin: float,
+    seed: int,
+    clearance: float = 0.01,
+    time_limit: float = 5.0,
+) -> Optional[np.ndarray]:
+    """A collision-free polyline of positions from a to b inside the usable keep-in boxes, from
+    OMPL's RRT-Connect (:func:`escp_drake.robots.sampling_planner.rrt_connect`, seeded from
+    ``seed``), with the roadmap's clearance; None when none is found within ``time_limit``."""
+    from .sampling_planner import rrt_connect
+
+    boxes = flyer.scene.usable_keepin()
+    if not boxes:
+        return None
+    lo = np.min([box[0] for box in boxes], axis=0)
+    hi = np.max([box[1] for box in boxes], axis=0)
+    inside = lambda p: any(np.all(p >= box[0]) and np.all(p <= box[1]) for box in boxes)
+    sd = lambda p: flyer.collision.min_distance(flyer_positions(p[None])[0], cutoff=margin + clearance + 0.1)
+    free = lambda p: inside(p) and sd(p) >= margin + clearance
+    if not (free(np.asarray(a, dtype=float)) and free(np.asarray(b, dtype=float))):
+        return None  # a start or goal outside the boxes: the keep-in route decides
+    plan_seed = int(np.random.default_rng([seed, 7]).integers(2**31))
+    return rrt_connect(a, b, lo, hi, free, 0.1, plan_seed, time_limit)
+
+
 def detour_obstacles(
     flyer: FlyerModel, route: np.ndarray, margin: float, samples: int = 20, clearance: float = 0.05
 ) -> np.ndarray:
@@ -278,12 +306,13 @@ def spacecraft_problem(
     ``initialization`` (positions at constant speed along a polyline, attitudes by SLERP):
     "roadmap" (default) a collision-free route from a lazy probabilistic roadmap in the
     keep-in boxes (:func:`roadmap_route`, seeded from ``seed``), else the keep-in route;
+    "plan" the same from OMPL's RRT-Connect (:func:`planned_route`), else the keep-in route;
     "keepin" the scene's keep-in route (:meth:`Scene.keepin_route`, through the faces the
     corridors share) bent round obstacles (:func:`detour_obstacles`); "straight" the straight
     line, through walls if need be.
     """
-    if initialization not in ("roadmap", "keepin", "straight"):
-        raise ValueError(f"initialization must be 'roadmap', 'keepin' or 'straight', got {initialization!r}")
+    if initialization not in ("roadmap", "plan", "keepin", "straight"):
+        raise ValueError(f"initialization must be 'roadmap', 'plan', 'keepin' or 'straight', got {initialization!r}")
     flyer = flyer if flyer is not None else build_flyer(scene)
     rng = np.random.default_rng(seed)
     for name, r in (("r0", r0), ("rf", rf)):
@@ -309,7 +338,9 @@ def spacecraft_problem(
     route = None
     if initialization == "roadmap":
         route = roadmap_route(flyer, a, b, margin, np.random.default_rng([seed, 7]))
-    if route is None and initialization in ("roadmap", "keepin") and corridor is not None:
+    elif initialization == "plan":
+        route = planned_route(flyer, a, b, margin, seed)
+    if route is None and initialization in ("roadmap", "plan", "keepin") and corridor is not None:
         route = detour_obstacles(flyer, corridor, margin)
     if route is None:  # straight, or given start and goal with no route between them
         route = np.array([a, b])
