@@ -434,6 +434,8 @@ def _bench(args: argparse.Namespace) -> int:
     methods = (
         list(METHODS) if args.methods in (None, "all") else [m.strip() for m in args.methods.split(",") if m.strip()]
     )
+    if args.robot == "mbm" and args.methods in (None, "all"):
+        methods = ["escp"]  # the peers need a robot's own instance fields
     command = "escp-drake " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("escp-drake") else "escp-drake bench ..."
     why = _bench_arguments(args, methods)
     if why:
@@ -469,6 +471,8 @@ def _bench(args: argparse.Namespace) -> int:
         "max_iterations": args.max_iterations,
         "init": args.init,
     }
+    if args.mbm is not None:
+        settings.update(problems=args.mbm.problems, model=args.mbm.model, srdf=args.mbm.srdf)
     try:
         try:
             stream, done, lock = prepare_output(args.out, settings, resume=args.resume, overwrite=args.overwrite)
@@ -518,6 +522,7 @@ def _bench_run(args: argparse.Namespace, methods: list, command: str, stream, do
             stream=stream,
             done=done,
             runner=runner,
+            mbm=args.mbm,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -578,6 +583,22 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
         return f"--time-limit must be > 0 and at most {MAX_TRIAL_TIME:g} seconds (a day), got {args.time_limit}"
     if args.max_iterations < 1:
         return f"--max-iterations must be >= 1, got {args.max_iterations}"
+    args.mbm = None
+    if args.robot == "mbm":
+        if args.problems is None:
+            return "bench mbm needs --problems DIR (MotionBenchMaker scene folders)"
+        if args.scene is not None:
+            return "--scene: MBM problems bring their own scenes"
+        if args.methods not in (None, "all") and set(methods) - {"escp"}:
+            return f"--methods: MBM problems are solved by escp only, not {sorted(set(methods) - {'escp'})}"
+        from .benchmark.mbm import default_source
+
+        try:
+            args.mbm = default_source(args.problems, args.model, args.srdf)
+        except ValueError as exc:
+            return str(exc)
+    elif args.problems is not None or args.model is not None or args.srdf is not None:
+        return "--problems, --model and --srdf are for bench mbm only"
     if args.scene is not None:
         from .robots.scene import load_scene
 
@@ -694,7 +715,15 @@ def main(argv: list[str] | None = None) -> int:
     mpc.add_argument("--meshcat", action="store_true")
     mpc.add_argument("--html", metavar="PATH")
     bench = sub.add_parser("bench", help="compare methods on seeded instances (the paper's Table I)")
-    bench.add_argument("robot", choices=list(ROBOT_KINDS))
+    bench.add_argument("robot", choices=list(ROBOT_KINDS) + ["mbm"], help="a robot, or mbm with --problems")
+    bench.add_argument(
+        "--problems",
+        metavar="DIR",
+        default=None,
+        help="mbm: MotionBenchMaker scene folders (sceneNNNN.yaml, requestNNNN.yaml); --trials per scene",
+    )
+    bench.add_argument("--model", default=None, help="mbm: the Panda's URDF (default: panda_spherized.urdf beside DIR)")
+    bench.add_argument("--srdf", default=None, help="mbm: its SRDF (default: panda.srdf beside DIR)")
     bench.add_argument("--trials", type=int, default=50)
     bench.add_argument("--seed", type=int, default=0)
     bench.add_argument("--methods", default="all", help="comma-separated, or 'all'")

@@ -178,7 +178,10 @@ def _run_trial(
     record = {k: None for k in RECORD_FIELDS}
     record.update(method=method, trial=trial, seed=seed, success=False)
     try:
+        built = time.perf_counter()
         instance = make_instance(robot_kind, seed, scene, init)
+        if robot_kind == "mbm":  # the model, the scene and the planned guess: part of MBM's time to answer
+            record["build_time_s"] = time.perf_counter() - built
         params = GustoParameters(scp=ScpParameters(max_iterations=max_iterations), time_limit=time_limit)
         out = METHODS[method](instance, params)
         p = instance.problem
@@ -239,7 +242,7 @@ def validate_instance(instance: Instance, result, hold: str = "zoh"):
     if isinstance(instance.robot, PlantModel):
         from ..sim.plant_validation import validate_on_plant
 
-        return validate_on_plant(instance.problem, result, instance.robot, "torque", hold=hold)
+        return validate_on_plant(instance.problem, result, instance.robot, instance.plant_mode, hold=hold)
     if hold != "zoh":
         raise ValueError(f"hold {hold!r}: the embedded equations' diagram replays held controls only")
     from ..sim.validation import validate
@@ -280,12 +283,17 @@ def run_benchmark(
     stream: Optional[os.PathLike] = None,
     done: Sequence[dict] = (),
     runner=None,
+    mbm=None,
 ) -> list[dict]:
     """Every (method, trial), each in a process of its own (run_trial), ``jobs`` at a time.
 
     ``runner``: where the trials run: None for processes forked here, or a
     :class:`escp_drake.benchmark.ray_runner.RayTrials` for Ray tasks on its cluster (``jobs``
     is then the number of tasks in flight). The records are the same either way, times aside.
+
+    ``mbm``: for ``robot_kind`` "mbm", the :class:`escp_drake.benchmark.mbm.MbmSource` of the run:
+    its trials are the first ``trials`` problems of each scene (``seed`` unused), and each record
+    names its ``scene`` and ``problem``.
 
     ``stream``: a JSON-lines file each record is appended to (and flushed) as it finishes, so that
     an interrupted run keeps what it finished. ``done``: records of an earlier run with the same
@@ -306,18 +314,37 @@ def run_benchmark(
         raise ValueError(f"--jobs must be >= 1, got {jobs}")
     check_robot_and_guess(robot_kind, init)
     finished = {(r["method"], r["trial"]) for r in done}
-    tasks = (  # made as they are submitted: a million trials start at once
-        (robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
-        for i in range(trials)
-        for m in methods
-        if (m, i) not in finished
-    )
-    records: list[dict] = [r for r in done if r["method"] in methods and r["trial"] < trials]
-    total = trials * len(methods)
+    named: dict = {}  # trial -> (scene, problem), for MBM's records
+    if robot_kind == "mbm":
+        from .mbm import list_problems
+
+        if mbm is None:
+            raise ValueError("robot 'mbm' needs its problems (--problems DIR)")
+        problems = list_problems(mbm.problems, trials)
+        named = {i: (p.scene, p.index) for i, p in enumerate(problems)}
+        count = len(problems)
+        tasks = (
+            (robot_kind, m, i, i, (mbm, p), time_limit, max_iterations, grace, init)
+            for i, p in enumerate(problems)
+            for m in methods
+            if (m, i) not in finished
+        )
+    else:
+        count = trials
+        tasks = (  # made as they are submitted: a million trials start at once
+            (robot_kind, m, i, seed * 1000 + i, scene, time_limit, max_iterations, grace, init)
+            for i in range(trials)
+            for m in methods
+            if (m, i) not in finished
+        )
+    records: list[dict] = [r for r in done if r["method"] in methods and r["trial"] < count]
+    total = count * len(methods)
     start = time.perf_counter()
     sink = open(stream, "a") if stream is not None else None
 
     def keep(record: dict) -> None:
+        if record["trial"] in named:
+            record["scene"], record["problem"] = named[record["trial"]]
         records.append(record)
         if sink is not None:
             try:
@@ -462,9 +489,42 @@ def summarize(records: list[dict], methods: Sequence[str]) -> dict:
             ),
         }
     out = {"methods": per, "escp_cost_vs": wins, "escp_time_vs": times, "escp_cost_lowest": lowest}
+    scenes = sorted({r["scene"] for r in records if r.get("scene") is not None})
+    if scenes:  # MBM's records name their scene: the figures per scene and method too
+        out["scenes"] = {
+            scene: {
+                m: _scene_stats([r for r in records if r.get("scene") == scene and r["method"] == m]) for m in methods
+            }
+            for scene in scenes
+        }
     if "escp-shooting" in methods and ("escp" in methods or "escp-plain" in methods):
         out["shooting"] = _shooting_table(records)
     return out
+
+
+def _scene_stats(rs: list[dict]) -> dict:
+    times = np.array([r["solve_time_s"] for r in rs if _finite_time(r["solve_time_s"])], dtype=float)
+    totals = np.array(
+        [
+            r["solve_time_s"] + r["build_time_s"]
+            for r in rs
+            if _finite_time(r["solve_time_s"]) and r.get("build_time_s")
+        ],
+        dtype=float,
+    )
+    ok = [r for r in rs if r["success"]]
+    pct = lambda values, q: float(np.percentile(values, q)) if values.size else None
+    return {
+        "trials": len(rs),
+        "successes": len(ok),
+        "false_successes": sum(r.get("status") == "converged" and not r["success"] for r in rs),
+        "time_median_s": pct(times, 50),
+        "time_p90_s": pct(times, 90),
+        # with the building of the problem: the model, the scene and the planned guess
+        "total_median_s": pct(totals, 50),
+        "total_p90_s": pct(totals, 90),
+        "cost_mean": float(np.mean([r["cost"] for r in ok])) if ok else None,
+    }
 
 
 def _shooting_table(records: list[dict]) -> dict:
@@ -585,6 +645,23 @@ def summary_markdown(summary: dict, robot_kind: str, command: str) -> str:
                     f"SCP iterations ratio {_fmt(w['iteration_ratio'], '.2f')}; "
                     f"median wall-time ratio {_fmt(w['wall_time_ratio'], '.2f')}.",
                 ]
+    if summary.get("scenes"):
+        lines += [
+            "",
+            "Per scene:",
+            "",
+            "| scene | method | success | false successes | solve time median / p90 (s) | "
+            "with the guess median / p90 (s) | cost (mean) |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for scene, by_method in summary["scenes"].items():
+            for m, v in by_method.items():
+                lines.append(
+                    f"| {scene} | {m} | {v['successes']}/{v['trials']} | {v['false_successes']} | "
+                    f"{_fmt(v['time_median_s'], '.3f')} / {_fmt(v['time_p90_s'], '.3f')} | "
+                    f"{_fmt(v['total_median_s'], '.3f')} / {_fmt(v['total_p90_s'], '.3f')} | "
+                    f"{_fmt(v['cost_mean'], '.4g')} |"
+                )
     return "\n".join(lines) + "\n"
 
 

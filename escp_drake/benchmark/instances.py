@@ -16,6 +16,7 @@ class Instance:
     seed: int
     problem: object
     robot: object
+    plant_mode: str = "torque"  # how a robot that is a PlantModel is validated on its plant
 
 
 _ROBOTS: dict = {}  # robot models are built once per process and scene
@@ -27,7 +28,12 @@ INITIALIZATIONS = ("roadmap", "plan", "straight")  # bench --init: every method 
 
 
 def check_robot_and_guess(robot_kind: str, init: Optional[str]) -> None:
-    """ValueError unless ``robot_kind`` is a built-in robot and ``init`` a guess it has (None: its default)."""
+    """ValueError unless ``robot_kind`` is a built-in robot (or "mbm") and ``init`` a guess it has
+    (None: its default)."""
+    if robot_kind == "mbm":
+        if init is not None:
+            raise ValueError(f"--init {init}: MBM problems start from RRT-Connect where the straight line is not clear")
+        return
     if robot_kind not in ROBOT_KINDS:
         raise ValueError(f"robot {robot_kind!r} is not one of {ROBOT_KINDS}")
     if init is not None and init not in INITIALIZATIONS:
@@ -58,6 +64,10 @@ def make_instance(robot_kind: str, seed: int, scene: Optional[str] = None, init:
     default, "plan", OMPL's RRT-Connect, or "straight"; the unicycle has only "straight", the
     swing-ups only their zero-control guess, ``init`` None)."""
     check_robot_and_guess(robot_kind, init)
+    if robot_kind == "mbm":  # scene: (MbmSource, MbmProblem), benchmark/mbm.py
+        from .mbm import mbm_instance
+
+        return mbm_instance(*scene)
     guess = {} if init is None else {"initialization": init}
     if robot_kind in SWING_UPS:
         from ..robots.drake_models import example_problem

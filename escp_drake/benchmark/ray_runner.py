@@ -107,7 +107,7 @@ class RayTrials:
         ray = self._ray
         scene = args[4]
         shipped = None
-        if scene is not None and Path(scene).suffix == ".json" and Path(scene).is_file():
+        if isinstance(scene, str) and Path(scene).suffix == ".json" and Path(scene).is_file():
             shipped = (Path(scene).name, Path(scene).read_text())
         ref = self._task.remote(args, shipped)
         with self._lock:
