@@ -108,11 +108,17 @@ def default_source(problems: str, model: Optional[str], srdf: Optional[str]) -> 
 
 def _welded_model(model: str, values: dict, folder: str) -> str:
     """``model`` (a URDF) with each movable joint named in ``values`` but not in the planning group
-    turned fixed at that value along its axis: the fingers, at the request's start."""
+    turned fixed at that value along its axis (the fingers, at the request's start), and no
+    ``mimic`` on a fixed joint."""
     tree = ET.parse(model)
     changed = False
     for joint in tree.getroot().iter("joint"):
         name, kind = joint.get("name"), joint.get("type")
+        if kind == "fixed" and joint.find("mimic") is not None:
+            # a fixed finger that mimics another (VAMP's model): Drake warns at every load and ignores it
+            joint.remove(joint.find("mimic"))
+            changed = True
+            continue
         if name in MBM_GROUP_JOINTS or name not in values or kind not in ("prismatic", "revolute", "continuous"):
             continue
         if kind != "prismatic":
