@@ -7,6 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
+from ..model.problem import Problem
+from ..robots.robot_model import RobotModel
+
 
 @dataclass
 class Instance:
@@ -14,8 +17,8 @@ class Instance:
 
     robot_kind: str
     seed: int
-    problem: object
-    robot: object
+    problem: Problem
+    robot: RobotModel
     plant_mode: str = "torque"  # how a robot that is a PlantModel is validated on its plant
 
 

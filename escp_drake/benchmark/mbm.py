@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,10 +105,16 @@ def default_source(problems: str, model: Optional[str], srdf: Optional[str]) -> 
     return MbmSource(str(Path(problems).resolve()), str(Path(model).resolve()), srdf and str(Path(srdf).resolve()))
 
 
-def _welded_model(model: str, values: dict, folder: str) -> str:
+def _welded_model(model: str, values: dict) -> str:
     """``model`` (a URDF) with each movable joint named in ``values`` but not in the planning group
     turned fixed at that value along its axis (the fingers, at the request's start), and no
-    ``mimic`` on a fixed joint."""
+    ``mimic`` on a fixed joint; ``model`` itself when nothing changes. The copy goes to the
+    package's cache (``mesh_cache()/models``, named by its text), never beside the user's file,
+    with its relative mesh paths made absolute."""
+    import hashlib
+
+    from ..robots.meshes import _write_atomically, mesh_cache
+
     tree = ET.parse(model)
     changed = False
     for joint in tree.getroot().iter("joint"):
@@ -137,9 +142,15 @@ def _welded_model(model: str, values: dict, folder: str) -> str:
         changed = True
     if not changed:
         return model
-    # beside the original, so that its relative mesh paths still resolve
-    out = Path(tempfile.mkdtemp(prefix="welded_", dir=folder)) / Path(model).name
-    tree.write(out)
+    folder = Path(model).resolve().parent
+    for mesh in tree.getroot().iter("mesh"):
+        name = mesh.get("filename", "")
+        if name and "://" not in name and not Path(name).is_absolute():
+            mesh.set("filename", str(folder / name))
+    text = ET.tostring(tree.getroot(), encoding="unicode")
+    out = mesh_cache() / "models" / f"{Path(model).stem}-welded-{hashlib.sha1(text.encode()).hexdigest()[:16]}.urdf"
+    if not out.is_file():
+        _write_atomically(out, lambda tmp: tmp.write_text(text))
     return str(out)
 
 
@@ -158,7 +169,7 @@ def mbm_instance(source: MbmSource, problem: MbmProblem):
         raise ValueError(f"{problem.request_file}: no start or goal for {missing}")
     folder = str(Path(source.model).parent)
     packages = {"meshes": str(Path(folder) / "meshes")} if (Path(folder) / "meshes").is_dir() else {}
-    model_file = _welded_model(source.model, request.start, folder)
+    model_file = _welded_model(source.model, request.start)
     model = load_plant(
         model_file, packages, scene=scene.scene, weld_base="panda_link0", srdf=source.srdf, margin=MBM_MARGIN
     )

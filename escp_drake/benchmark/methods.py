@@ -99,11 +99,14 @@ class ManifoldPenalty:
 
 
 def manifold_groups(system: EmbeddedSystem) -> list:
-    """The unit-norm groups of the built-in systems: circles of a torus, the quaternion of a flyer."""
-    N = system.state_dim
-    if system.name.startswith("free flyer"):
-        return [np.arange(6, 10)]
-    return [np.array([2 * i, 2 * i + 1]) for i in range(N // 2)]
+    """The system's unit-norm groups (``EmbeddedSystem.unit_norm_groups``): the circles of a torus,
+    the quaternion of a flyer. ValueError for a system that declares none."""
+    if system.unit_norm_groups is None:
+        raise ValueError(
+            f"system {system.name!r} declares no unit_norm_groups: a method that imposes or penalises the "
+            "manifold itself needs them"
+        )
+    return [np.asarray(g) for g in system.unit_norm_groups]
 
 
 def manifold_penalty_problem(p: Problem) -> Problem:

@@ -68,6 +68,9 @@ class EmbeddedSystem:
         state_names, control_names: optional labels of each coordinate, for plots and messages.
         state_groups: optional {group name: coordinate indices} (positions, velocities, attitude,
             rates), each drawn in a panel of its own.
+        unit_norm_groups: optional coordinate index groups whose norm is 1 on M (a circle's
+            (cos, sin), a quaternion), when E(x) is exactly those rows: what a method that
+            imposes or penalises the manifold itself (the benchmark's peers) needs to know.
     """
 
     name: str
@@ -85,6 +88,7 @@ class EmbeddedSystem:
     state_names: Optional[Sequence[str]] = None
     control_names: Optional[Sequence[str]] = None
     state_groups: Optional[dict] = None
+    unit_norm_groups: Optional[Sequence[Sequence[int]]] = None
 
     def __post_init__(self) -> None:
         for field_name in ("state_dim", "control_dim"):
@@ -107,6 +111,9 @@ class EmbeddedSystem:
             names = getattr(self, field_name)
             if names is not None and len(names) != size:
                 raise ValueError(f"system.{field_name} has {len(names)} names for {size} coordinates")
+        for idx in self.unit_norm_groups or ():
+            if not all(isinstance(i, (int, np.integer)) and 0 <= i < self.state_dim for i in idx):
+                raise ValueError(f"system.unit_norm_groups: {list(idx)} is outside 0..{self.state_dim - 1}")
         for group, idx in (self.state_groups or {}).items():
             if any(not 0 <= int(i) < self.state_dim for i in idx):
                 raise ValueError(f"system.state_groups[{group!r}] = {list(idx)} is outside 0..{self.state_dim - 1}")

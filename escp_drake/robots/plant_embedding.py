@@ -169,6 +169,13 @@ class PlantEmbedding:
             D[:, b.q_start + 2, b.x_start + 3] = ds
         return D
 
+    def unit_norm_groups(self) -> list[list[int]]:
+        """The coordinate groups of unit norm, in the order of ``manifold_residual``'s rows."""
+        groups = [[int(i), int(i) + 1] for i in self._rev_x]
+        groups += [list(range(b.x_start, b.x_start + 4)) for b in self._quat]
+        groups += [[b.x_start + 2, b.x_start + 3] for b in self._planar]
+        return groups
+
     def manifold_residual(self, X: np.ndarray) -> np.ndarray:
         """E(x) (K, r): one row per circle and per quaternion (none for prismatic joints)."""
         X = np.atleast_2d(X)

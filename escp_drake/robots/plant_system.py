@@ -340,6 +340,7 @@ def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=emb.rate_matrix,
+        unit_norm_groups=emb.unit_norm_groups(),
         **labels,
     )
 
@@ -401,6 +402,7 @@ def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
         state_names=state_names(model, "torque"),
         control_names=actuator_names(model),
         state_groups={**position_groups(model), "velocities": list(range(Nq, N))},
+        unit_norm_groups=emb.unit_norm_groups(),
     )
 
 

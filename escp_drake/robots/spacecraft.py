@@ -93,6 +93,7 @@ def free_flyer(
         state_names=["x", "y", "z", "vx", "vy", "vz", "qw", "qx", "qy", "qz", "wx", "wy", "wz"],
         control_names=["Fx", "Fy", "Fz", "Mx", "My", "Mz"],
         state_groups={"position": [0, 1, 2], "velocity": [3, 4, 5], "attitude": [6, 7, 8, 9], "rates": [10, 11, 12]},
+        unit_norm_groups=[[6, 7, 8, 9]],
     )
 
 

@@ -56,6 +56,7 @@ def rigid_body_attitude(inertia: np.ndarray | float = 0.1083, torque_limit: floa
         control_dim=3,
         dynamics=dynamics,
         manifold_residual=lambda X: np.sum(np.asarray(X)[..., :4] ** 2, axis=-1, keepdims=True) - 1.0,
+        unit_norm_groups=[[0, 1, 2, 3]],
         control_set=controls,
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,

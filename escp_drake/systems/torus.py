@@ -95,6 +95,7 @@ def torus_kinematics(n: int, velocity_limit: float | np.ndarray = np.inf, name: 
         dynamics=dynamics,
         manifold_residual=torus_residual,
         control_set=ControlSet(dim=n, lower=-lim, upper=lim),
+        unit_norm_groups=[[2 * i, 2 * i + 1] for i in range(n)],
         batch_dynamics=batch_dynamics,
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,

@@ -65,6 +65,7 @@ def unicycle_system(max_speed: float = 1.0, max_turn_rate: float = 1.0) -> Embed
         state_names=["x", "y", "cos heading", "sin heading"],
         control_names=["speed", "turn rate"],
         state_groups={"position": [0, 1], "heading": [2, 3]},
+        unit_norm_groups=[[2, 3]],
     )
 
 

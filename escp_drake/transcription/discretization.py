@@ -237,9 +237,10 @@ def gauss2_stages(
     intervals in turn. Raises StageEquationsDiverged if the iteration does not converge (a step
     with h |dF/dx| far beyond 1).
     """
-    key = (id(system), X0.shape, X0.tobytes(), U.tobytes(), h.tobytes())
-    for k, st in _STAGES:
-        if k == key and (st.dK_dx is not None or not jacobians):
+    key = (X0.shape, X0.tobytes(), U.tobytes(), h.tobytes())
+    for owner, k, st in _STAGES:
+        # the system itself, not its id: an id is reused once its object is gone
+        if owner is system and k == key and (st.dK_dx is not None or not jacobians):
             return st
     K1, N = X0.shape
     m = U.shape[1]
@@ -281,12 +282,12 @@ def gauss2_stages(
             inv = _stage_inverse(A, h)
         sol = inv.solve(rhs)
         st = Gauss2Stages(Ks, Z, inv, sol[:, :, :N].reshape(K1, 2, N, N), sol[:, :, N:].reshape(K1, 2, N, m))
-    _STAGES.insert(0, (key, st))
+    _STAGES.insert(0, (system, key, st))
     del _STAGES[2:]
     return st
 
 
-_STAGES: list = []  # the last two (key, Gauss2Stages) of gauss2_stages
+_STAGES: list = []  # the last two (system, key, Gauss2Stages) of gauss2_stages
 
 
 def _substep_hessian(

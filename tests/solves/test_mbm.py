@@ -35,14 +35,16 @@ def test_problems_are_listed_by_scene_and_name_and_the_model_found_beside_them(t
         default_source(str(tmp_path), None, None)
 
 
-def test_a_moving_finger_is_welded_at_the_start_value(tmp_path: Path) -> None:
+def test_a_moving_finger_is_welded_at_the_start_value(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("ESCP_DRAKE_CACHE", str(tmp_path / "cache"))
     tree = ET.parse(DATA / "panda_spherized.urdf")
     joint = next(j for j in tree.getroot().iter("joint") if j.get("name") == "panda_finger_joint1")
     joint.set("type", "prismatic")
     ET.SubElement(joint, "limit", lower="0", upper="0.04", effort="20", velocity="0.2")
     model = tmp_path / "panda.urdf"
     tree.write(model)
-    welded = _welded_model(str(model), {"panda_finger_joint1": 0.03, "panda_joint1": 0.5}, str(tmp_path))
+    welded = _welded_model(str(model), {"panda_finger_joint1": 0.03, "panda_joint1": 0.5})
+    assert Path(welded).parent != tmp_path  # into the package's cache, not beside the user's file
     out = next(j for j in ET.parse(welded).getroot().iter("joint") if j.get("name") == "panda_finger_joint1")
     assert out.get("type") == "fixed" and out.find("limit") is None
     before = np.array([float(v) for v in joint.find("origin").get("xyz").split()])

@@ -60,3 +60,20 @@ def test_control_set_violation():
     assert U.violation(np.array([[0.5, 0.5, 0.9]])) == 0.0
     assert np.isclose(U.violation(np.array([[0.0, 0.0, 1.5]])), 0.5)
     assert np.isclose(U.violation(np.array([[0.8, 0.8, 0.0]])), np.hypot(0.8, 0.8) - 1.0)
+
+
+def test_each_systems_unit_norm_groups_are_its_manifold_rows():
+    """E(x) is exactly |x_g|^2 - 1 over the declared groups, for every built-in system that declares them."""
+    from escp_drake.benchmark.instances import make_instance
+    from escp_drake.systems import rigid_body_attitude, torus_kinematics
+    from escp_drake.systems.unicycle import unicycle_system
+
+    systems = [torus_kinematics(3), rigid_body_attitude(), unicycle_system()]
+    systems += [make_instance(r, 0).problem.system for r in ("manipulator", "spacecraft", "pendulum")]
+    rng = np.random.default_rng(0)
+    for system in systems:
+        assert system.unit_norm_groups is not None, system.name
+        X = rng.normal(size=(5, system.state_dim))
+        expected = np.stack([np.sum(X[:, list(g)] ** 2, axis=1) - 1.0 for g in system.unit_norm_groups], axis=1)
+        E = np.asarray(system.manifold_residual(X)).reshape(5, -1)
+        np.testing.assert_allclose(np.sort(E, axis=1), np.sort(expected, axis=1), atol=1e-12, err_msg=system.name)
