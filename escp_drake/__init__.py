@@ -7,55 +7,60 @@ Theoretically-Guaranteed Embedded Sequential Convex Programming Approach", RSS 2
 from .model.control_set import Ball, ControlSet
 from .model.cost import Cost
 from .model.guesses import constraint_point, fit_controls, interpolated_guess, project_to_manifold
-from .scp.gusto import GustoSolver, solve
-from .finish.kkt_newton import NewtonParameters, NewtonReport, kkt_newton
-from .scp.parameters import ConvexSolverParameters, GustoParameters, ScpParameters
-from .scp.coarse_start import CoarseStartParameters
-from .finish.base import Finish, FinishParameters, Iterate
-from .model.penalty import FunctionPenalty, StateConstraintPenalty
+from .model.penalty import FunctionPenalty, LinearPenalty, PenaltyBase, StateConstraintPenalty
 from .model.pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
 from .model.problem import Problem
-from .scp.result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
-from .finish.shooting import ShootingParameters, ShootingReport, shoot
 from .model.system import EmbeddedSystem
+from .scp.gusto import GustoSolver, solve
+from .scp.parameters import ConvexSolverParameters, GustoParameters, ScpParameters
+from .scp.coarse_start import CoarseStartParameters
+from .scp.result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
+from .finish.base import Finish, FinishParameters, Iterate
+from .finish.kkt_newton import NewtonParameters, NewtonReport
+from .finish.shooting import ShootingParameters, ShootingReport
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the one source: pyproject.toml reads it
 
 __all__ = [
-    "Ball",
-    "CoarseStartParameters",
-    "ConvexSolverParameters",
-    "Finish",
-    "FinishAttempt",
-    "FinishParameters",
-    "Iterate",
-    "ScpParameters",
-    "ControlSet",
-    "Cost",
-    "Duals",
+    # the model: the system, its manifold and control set, the problem
     "EmbeddedSystem",
-    "FunctionPenalty",
-    "GustoParameters",
-    "GustoSolver",
-    "IterationRecord",
-    "NewtonParameters",
-    "NewtonReport",
-    "PointwiseConstraint",
+    "ControlSet",
+    "Ball",
     "Problem",
-    "ScpResult",
-    "ShootingParameters",
-    "ShootingReport",
-    "StateConstraintPenalty",
-    "Status",
-    "euclidean_rows",
+    "Cost",
+    "PointwiseConstraint",
     "linear_constraint",
+    "euclidean_rows",
     "quaternion_rows",
-    "kkt_newton",
-    "shoot",
-    "solve",
     "torus_rows",
+    "StateConstraintPenalty",
+    "PenaltyBase",
+    "FunctionPenalty",
+    "LinearPenalty",
+    # guesses
+    "interpolated_guess",
     "constraint_point",
     "fit_controls",
-    "interpolated_guess",
     "project_to_manifold",
+    # the solve and its settings
+    "solve",
+    "GustoSolver",
+    "GustoParameters",
+    "ScpParameters",
+    "ConvexSolverParameters",
+    "CoarseStartParameters",
+    # the finishes
+    "Finish",
+    "FinishParameters",
+    "Iterate",
+    "NewtonParameters",
+    "NewtonReport",
+    "ShootingParameters",
+    "ShootingReport",
+    # the answer
+    "ScpResult",
+    "Status",
+    "IterationRecord",
+    "FinishAttempt",
+    "Duals",
 ]

@@ -166,40 +166,10 @@ class ConvexSolverParameters:
         finite_positive(f"{f}.loose_step", self.loose_step)
 
 
-def _moved_names(cls):
-    """A class decorator: GustoParameters' generated __init__, with a clear error for a setting given
-    where it no longer lives (the flat fields of before the groups), naming the group to give it in."""
-    init = cls.__init__
-    from dataclasses import fields as _fields
-
-    homes = {f.name: "scp=ScpParameters" for f in _fields(ScpParameters)}
-    homes.update(
-        {
-            "solver": "convex=ConvexSolverParameters(name=...)",
-            "solver_options": "convex=ConvexSolverParameters(options=...)",
-        }
-    )
-    homes.update({f.name: "convex=ConvexSolverParameters" for f in _fields(ConvexSolverParameters) if f.name != "name"})
-    homes.update({"newton": "finishes=(NewtonParameters(...),)", "shooting": "finishes=(ShootingParameters(...),)"})
-
-    def __init__(self, *args, **kwargs):
-        for key in kwargs:
-            if key in homes:
-                where = homes[key]
-                hint = where if "(" in where else f"{where}({key}=...)"
-                raise ValueError(f"parameters.{key} is set in a group now: GustoParameters({hint})")
-        init(self, *args, **kwargs)
-
-    __init__.__doc__ = init.__doc__
-    cls.__init__ = __init__
-    return cls
-
-
 def _default_finishes() -> tuple:
     return (NewtonParameters(),)
 
 
-@_moved_names
 @dataclass
 class GustoParameters:
     """Every setting of a solve, grouped by what it configures; change one with

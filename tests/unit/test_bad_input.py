@@ -219,20 +219,6 @@ def test_system_errors():
         EmbeddedSystem("s", 2, 1, lambda x, u: x, lambda X: X, ControlSet(dim=2))
 
 
-@pytest.mark.parametrize(
-    "kwargs, hint",
-    [
-        (dict(max_iterations=5), r"scp=ScpParameters\(max_iterations=\.\.\.\)"),
-        (dict(solver="osqp"), r"convex=ConvexSolverParameters\(name=\.\.\.\)"),
-        (dict(newton=None), r"finishes=\(NewtonParameters"),
-        (dict(loose_tolerance=None), r"convex=ConvexSolverParameters\(loose_tolerance=\.\.\.\)"),
-    ],
-)
-def test_a_setting_given_where_it_no_longer_lives_names_its_group(kwargs, hint):
-    with pytest.raises(ValueError, match=rf"parameters\.{next(iter(kwargs))} is set in a group now: .*{hint}"):
-        GustoParameters(**kwargs)
-
-
 def test_a_guess_the_gauss_step_cannot_take_is_refused_by_name():
     """x' = x^2 + u at x = 2, u = 5 with 5 s steps: the stage equations K_i = (x + h sum_j a_ij K_j)^2 + u
     have no real solution there (for one stage, K = (x + c K)^2 + u needs 4 c (x + c u) <= 1)."""
