@@ -10,9 +10,10 @@ Each problem becomes a kinematic plant-path problem (``plant_problem``) of the m
 ``panda_spherized.urdf``, VAMP's conservative 59 spheres, with ``panda.srdf``'s pairs filtered,
 both from DIR's parent), with the scene's objects as obstacles and its joint-space goal. The
 choices a user would make, and why:
-- margin MBM_MARGIN (5 mm): MBM's validity is no contact of the conservative spheres, and its
-  start states have self pairs 1.5 cm apart (link 5 and link 7), which the plant path's 2 cm
-  default refuses; 5 mm keeps the answers strictly clear;
+- margin MBM_MARGIN (5 mm), or half the start's or the goal's clearance where that is less
+  (``problem_margin``): MBM's validity is no contact of the conservative spheres, its start
+  states have self pairs 1.5 cm apart (link 5 and link 7), which the plant path's 2 cm default
+  refuses, and some goals have pairs 3 mm apart; a margin keeps the answers strictly clear;
 - horizon: MBM_SLACK times the time the slowest joint needs at its velocity limit to go straight
   from start to goal, at least 1 s: the guess's route is longer than the line, and the Panda's
   limits (2.4-2.9 rad/s) bound the speeds;
@@ -119,6 +120,9 @@ def _welded_model(model: str, values: dict) -> str:
     changed = False
     for joint in tree.getroot().iter("joint"):
         name, kind = joint.get("name"), joint.get("type")
+        for child in [c for c in joint if c.tag == "safety_controller"]:
+            joint.remove(child)  # Drake warns at every load that it ignores these
+            changed = True
         if kind == "fixed" and joint.find("mimic") is not None:
             # a fixed finger that mimics another (VAMP's model): Drake warns at every load and ignores it
             joint.remove(joint.find("mimic"))
@@ -154,6 +158,17 @@ def _welded_model(model: str, values: dict) -> str:
     return str(out)
 
 
+def problem_margin(model, q0: np.ndarray, qf: np.ndarray) -> float:
+    """MBM_MARGIN, or half the clearance of the start or the goal where that is less: MBM's
+    validity is no contact, and some of its goals put two links 3 mm apart. ValueError when the
+    start or the goal is in contact (the problem itself is invalid)."""
+    clearance = min(model.collision.min_distance(q, MBM_MARGIN + 0.05) for q in (q0, qf))
+    if clearance <= 0.0:
+        which = "start" if model.collision.min_distance(q0, 0.05) <= 0.0 else "goal"
+        raise ValueError(f"the request's {which} is in collision (signed distance {clearance:.4f} m)")
+    return min(MBM_MARGIN, 0.5 * clearance)
+
+
 def mbm_instance(source: MbmSource, problem: MbmProblem):
     """The benchmark Instance of one MBM problem (the module's docstring)."""
     from ..model.instance import InstanceDescription
@@ -182,6 +197,7 @@ def mbm_instance(source: MbmSource, problem: MbmProblem):
     qf[index] = [request.goal[j] for j in MBM_GROUP_JOINTS]
     speeds = plant.GetVelocityUpperLimits()
     horizon = max(1.0, MBM_SLACK * float(np.max(np.abs(qf - q0) / speeds)))
-    prob = plant_problem(model, "kinematic", q0, qf, horizon, MBM_KNOTS, margin=MBM_MARGIN, seed=problem.index)
+    margin = problem_margin(model, q0, qf)
+    prob = plant_problem(model, "kinematic", q0, qf, horizon, MBM_KNOTS, margin=margin, seed=problem.index)
     described = InstanceDescription("mbm", problem.index, f"{problem.scene}/{problem.index:04d}", q0, qf, "auto")
     return Instance("mbm", problem.index, dataclasses.replace(prob, instance=described), model, plant_mode="kinematic")
