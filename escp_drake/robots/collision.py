@@ -45,7 +45,7 @@ class CollisionModel:
         self.sg_context = scene_graph.GetMyContextFromRoot(self.context)
         self._query_port = scene_graph.get_query_output_port()
         self._frames: dict = {}  # geometry id -> (body frame or None, R_BG, p_BG)
-        self._world = plant.world_frame()  # 17 us per call through pybind: fetched once
+        self._world = plant.world_frame()  # fetched once: a pybind call per use costs more than the use
 
     def query(self):
         return self._query_port.Eval(self.sg_context)
@@ -72,7 +72,7 @@ class CollisionModel:
         qo = self.query()
         pairs = qo.ComputeSignedDistancePairwiseClosestPoints(cutoff)
         # This runs once per knot per iteration: plain Python sorting and cached numpy poses
-        # (a RigidTransform product costs 4 us through pybind, numpy 1 us) keep it cheap.
+        # (cheaper than RigidTransform products through pybind) keep it cheap.
         if nearest is not None and len(pairs) > 1:
             pairs = sorted(pairs, key=lambda p: p.distance)[:nearest]
         dist = np.array([p.distance for p in pairs])
@@ -215,7 +215,7 @@ class SignedDistancePenalty(PenaltyBase):
         """``evaluate``, where a row whose value at knot k is below -within[k] may read as unused:
         only the pairs closer than margin + within[k] (and the cut-off) are queried. The SCP
         asks for the rows its next LEOCP can use, which late in a solve are those within a few
-        centimetres (pairs per arm knot: 3.9 within the 12 cm cut-off, 1.2 within 8 cm)."""
+        centimetres, far fewer than within the cut-off."""
         return self.evaluate_labelled(X, within)[:2]
 
     def evaluate_labelled(

@@ -42,8 +42,8 @@ def lazy_prm(
         if point_free(p):
             pts.append(p)
     P = np.array(pts)
-    # nearest neighbours a block of rows at a time: the whole distance matrix of a 4000-node
-    # roadmap took 0.9 GB in its temporaries
+    # nearest neighbours a block of rows at a time: the whole distance matrix of a large
+    # roadmap does not fit in memory (docs/benchmarks.md, "Measurements behind the code")
     adj = [set() for _ in range(len(P))]
     length: dict = {}  # (i, j) -> |P_i - P_j|, both ways
     for i0 in range(0, len(P), 256):

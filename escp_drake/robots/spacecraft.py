@@ -237,9 +237,8 @@ def detour_obstacles(
     """Bend each segment of ``route`` round the obstacles in its way: the segment's midpoint
     moved sideways (0.35 or 0.7 m along either normal), whichever leaves the least penetration
     of margin + clearance along it (measured at ``samples`` points); unchanged where nothing
-    comes that close. (Measured on 30 iss_module instances: 27 converge collision-free from
-    this route, 22 from the straight line; cutting the segments into metre-long pieces first,
-    each bent on its own, gave 24.)"""
+    comes that close. More instances converge from this route than from the straight line
+    (docs/benchmarks.md, "Measurements behind the code")."""
     want = margin + clearance
 
     def penetration(points: np.ndarray) -> float:

@@ -28,8 +28,8 @@ F the expansion in u is exact, so this is the paper's linearisation.
 Why the midpoint rule is the default: if the flow keeps a quadratic Q(x) = x' S x (S
 symmetric, x' S F(x, u) = 0 for every u, as circles and unit quaternions), the midpoint
 step keeps it exactly, since Q(x_{k+1}) - Q(x_k) = (x_{k+1} - x_k)' S (x_{k+1} + x_k)
-= 2 h F(x_m, u)' S x_m = 0. Measured on the attitude test: 1e-15 against the
-trapezoidal rule's h^2 |w|^2 / 16 drift (tests/solves/test_attitude.py).
+= 2 h F(x_m, u)' S x_m = 0, where the trapezoidal rule drifts by O(h^2 |w|^2)
+(tests/solves/test_attitude.py checks both).
 """
 
 from __future__ import annotations

@@ -263,7 +263,8 @@ class LeocpBuilder:
 
     def _add_trust_region(self) -> None:
         """The trust region's cones, one per knot after the first, each added only while its knot
-        can reach the region's edge (see ``solve``): the cones took half of Clarabel's time."""
+        can reach the region's edge (see ``solve``): a cone costs Clarabel as much where it
+        cannot bind as where it does."""
         N = self.N
         self.tr_bindings: dict = {}
         self.screen_trust_region = True  # False keeps every cone in (the tests compare the two)
@@ -463,8 +464,8 @@ class LeocpBuilder:
             result = self.solver.solver.Solve(self.prog, None, self.solver.options)
             self.solve_count += 1
             if not result.is_success() and not full:
-                # a screened LEOCP the solver failed on (Clarabel's NumericalError, seen on the
-                # spacecraft with the manifold rows penalised): once more with every term in
+                # a screened LEOCP the solver failed on (a NumericalError): once more with every
+                # term in, which is the same program without the screening's near-degenerate rows
                 full = True
                 if pool is not None and lin is not None:
                     pool.write(lin.penalty_values, lin.penalty_jacobians, lin.X, self._omega, np.arange(K * self.P))

@@ -84,7 +84,7 @@ class PenaltyRowPool:
         Returns (required, optional): the rows above ``-screen``, and the rows that a step of
         ``reach[k]`` at their knot can bring there to first order, most likely first. Early
         steps are long, and without the reach they left out rows that the solution then
-        touched, which cost up to three solves per iteration on the spacecraft. Optional rows
+        touched, each of which costs a re-solve. Optional rows
         only fill free slots, so that the pool grows only for rows that a solution touched
         (unused slots cost the solver as much as rows).
         """
