@@ -170,7 +170,9 @@ def _report(args, label: str, problem, result, robot, t_build: float, plant_mode
         if plant_mode is not None:
             from .sim.plant_validation import validate_on_plant
 
-            report = validate_on_plant(problem, result, robot, plant_mode)
+            report = validate_on_plant(
+                problem, result, robot, plant_mode, wrench_body=getattr(args, "wrench_body", None)
+            )
             print("on the plant itself (its own dynamics, not the embedded equations):")
         elif meshcat is not None:
             report = display_report
@@ -270,6 +272,7 @@ def _plan(args: argparse.Namespace) -> int:
             srdf=args.srdf,
             auto_filter=args.auto_filter,
             margin=args.margin,
+            gravity=_floats(args.gravity, "--gravity") if args.gravity is not None else None,
         )
         if model.filters:
             pairs = ", ".join(f"{a}/{b}" for a, b in model.filters)
@@ -316,6 +319,7 @@ def _plan(args: argparse.Namespace) -> int:
             margin=args.margin,
             constraints=constraints or None,
             initialization=args.init,
+            wrench_body=args.wrench_body,
         )
         if problem.initial_guess is not None:
             print(
@@ -609,7 +613,7 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
     return ""  # --out is made and checked by prepare_output, before the first trial too
 
 
-LIST_OPTIONS = ("--start-q", "--goal-q", "--goal-position")
+LIST_OPTIONS = ("--start-q", "--goal-q", "--goal-position", "--gravity")
 
 
 def _joined_negative_lists(argv: list[str]) -> list[str]:
@@ -628,7 +632,14 @@ def _joined_negative_lists(argv: list[str]) -> list[str]:
 
 
 # the plan command's flags for the library's argument names, so that an error names what the user typed
-FLAG_NAMES = {"start_q": "--start-q", "goal_q": "--goal-q", "velocity_bounds": "--bounds", "effort_bounds": "--bounds"}
+FLAG_NAMES = {
+    "start_q": "--start-q",
+    "goal_q": "--goal-q",
+    "velocity_bounds": "--bounds",
+    "effort_bounds": "--bounds",
+    "wrench_body": "--wrench-body",
+    "gravity": "--gravity",
+}
 
 
 def _as_flags(message: str) -> str:
@@ -677,7 +688,18 @@ def main(argv: list[str] | None = None) -> int:
     plan.add_argument("--package-path", action="append", metavar="NAME=DIR", help="a package:// folder (repeatable)")
     plan.add_argument("--scene", default=None, help="an escp_drake scene (name or JSON path) of obstacles to add")
     plan.add_argument("--weld-base", default=None, metavar="BODY", help="weld this body to the world")
-    plan.add_argument("--mode", choices=["kinematic", "torque"], default="kinematic")
+    plan.add_argument(
+        "--mode",
+        choices=["kinematic", "torque", "wrench"],
+        default="kinematic",
+        help="the controls: joint velocities, actuator efforts, or the spatial force on --wrench-body",
+    )
+    plan.add_argument(
+        "--wrench-body", metavar="BODY", default=None, help="wrench mode: the floating body the force acts on"
+    )
+    plan.add_argument(
+        "--gravity", metavar="X,Y,Z", default=None, help="the gravity vector (m/s^2), e.g. 0,0,0 for a flyer in orbit"
+    )
     plan.add_argument("--start-q", default=None, help="the plant's positions at t = 0 (default: its default positions)")
     plan.add_argument("--goal-q", default=None, help="the plant's positions at t = T")
     plan.add_argument("--horizon", type=float, default=5.0, help="T in seconds")

@@ -27,7 +27,7 @@ from ..model.pointwise import PointwiseConstraint, quaternion_rows
 from ..model.problem import Problem
 from ..model.cost import Cost
 from .collision import SignedDistancePenalty
-from .plant_system import MODES, PlantModel, kinematic_system, resolve_bounds, torque_system
+from .plant_system import MODES, SECOND_ORDER, PlantModel, kinematic_system, resolve_bounds, torque_system
 
 
 # rad, rad/s or m/s in the goal rows: the region a stabilising controller at the goal takes over from
@@ -245,11 +245,13 @@ def plant_problem(
     goal_tolerance: Optional[float] = None,
     initialization: str = "auto",
     seed: int = 0,
+    wrench_body: Optional[str] = None,
 ) -> Problem:
     """A rest-to-rest (or given-velocity) problem between two configurations of ``model``.
 
     Args:
-        mode: "kinematic" (controls v) or "torque" (controls the actuation).
+        mode: "kinematic" (controls v), "torque" (controls the actuation) or "wrench" (controls
+            the spatial force on ``wrench_body``, a floating body, in the world frame).
         start_q, goal_q: the plant's positions at 0 and at ``horizon``.
         start_v, goal_v: torque mode only; zero by default (goal_v None: zero too).
         bounds: velocity bounds (kinematic) or effort bounds (torque), as ``kinematic_system`` /
@@ -285,7 +287,14 @@ def plant_problem(
     for label, v in (("start_v", start_v), ("goal_v", goal_v)):
         if v is not None and not np.all(np.isfinite(np.asarray(v, dtype=float))):
             raise ValueError(f"{label} = {np.asarray(v).tolist()} is not finite")
-    system = kinematic_system(model, bounds) if mode == "kinematic" else torque_system(model, bounds)
+    if mode == "wrench" and wrench_body is None:
+        raise ValueError("wrench_body: wrench mode needs the floating body the spatial force acts on")
+    if mode != "wrench" and wrench_body is not None:
+        raise ValueError(f"wrench_body = {wrench_body!r} is for mode 'wrench', not {mode!r}")
+    if mode == "kinematic":
+        system = kinematic_system(model, bounds)
+    else:
+        system = torque_system(model, bounds, wrench_body=wrench_body)
     emb, N = model.embedding, system.state_dim
     x0 = emb.embed(np.asarray(start_q, dtype=float).reshape(1, -1))[0]
     if goal_q is None and not constraints:
@@ -293,7 +302,7 @@ def plant_problem(
     if mode == "kinematic" and (start_v is not None or goal_v is not None):
         raise ValueError("start_v and goal_v: kinematic mode has no velocity state (the velocities are the controls)")
     goals = list(constraints or [])
-    if mode == "torque":
+    if mode in SECOND_ORDER:
         nv = emb.num_velocities
         v0 = np.zeros(nv) if start_v is None else np.asarray(start_v, dtype=float).reshape(nv)
         x0 = np.concatenate([x0, v0])
@@ -313,7 +322,7 @@ def plant_problem(
     limits = joint_limit_penalty(model, N)
     if limits is not None:
         penalties.append(limits)
-    if mode == "torque":
+    if mode in SECOND_ORDER:
         speeds = velocity_limit_penalty(model, N, velocity_bounds)
         if speeds is not None:
             penalties.append(speeds)
@@ -323,7 +332,8 @@ def plant_problem(
     colliding = any(isinstance(p, SignedDistancePenalty) for p in penalties)
     if initial_guess is None and goal_q is not None and initialization != "straight" and colliding:
         start, goal = np.asarray(start_q, dtype=float), np.asarray(goal_q, dtype=float)
-        if initialization == "plan" or not straight_line_clear(model, start, goal, margin):
+        plannable = _plain_coordinates(model)  # "auto" plans only where RRT-Connect can (no quaternion)
+        if initialization == "plan" or (plannable and not straight_line_clear(model, start, goal, margin)):
             speeds = system.control_set.upper if mode == "kinematic" else model.plant.GetVelocityUpperLimits()
             route = planned_route(model, start, goal, margin, seed, horizon, speeds)
             if route is None and initialization == "plan":
@@ -344,7 +354,7 @@ def plant_problem(
         penalties=penalties,
         initial_guess=initial_guess,
         discretization=discretization,
-        goal_tolerance=TORQUE_GOAL_TOLERANCE if goal_tolerance is None and mode == "torque" else goal_tolerance,
+        goal_tolerance=TORQUE_GOAL_TOLERANCE if goal_tolerance is None and mode in SECOND_ORDER else goal_tolerance,
     )
     return problem
 
@@ -451,7 +461,7 @@ def route_guess(
     times = np.linspace(0.0, horizon, num_knots)
     Q = polyline_at(route, times / horizon)
     X = model.embedding.embed(Q)
-    if mode == "torque":
+    if mode in SECOND_ORDER:
         V = np.gradient(Q, times, axis=0)
         V[0], V[-1] = x0[X.shape[1] :], 0.0
         X = np.concatenate([X, V], axis=1)

@@ -14,7 +14,13 @@ Two modes (``mode``):
   mass matrix. U is the box of the actuators' effort limits (or the bounds given: Drake's shipped
   models declare infinite limits).
 
-Both are control-affine, as E-SCP needs, and the circles' and quaternions' norms are kept by the
+- ``"wrench"``: the state as in torque mode, the controls u = (tau, f) the spatial force on one
+  floating body B at its origin, expressed in the world frame (Drake's ``F_Bo_W``, as its
+  ``applied_spatial_force`` port takes it): B u becomes J_B(q)' u, with J_B the body origin's
+  spatial velocity Jacobian in v (``CalcJacobianSpatialVelocity``), so v' = M^-1 (J_B' u + tau_g -
+  C v) and dF/du = [0; M^-1 J_B']. U is the box of the bounds given (a body has no declared limits).
+
+All three are control-affine, as E-SCP needs, and the circles' and quaternions' norms are kept by the
 discrete dynamics alone, so the plant's configuration manifold is never constrained.
 """
 
@@ -31,7 +37,8 @@ from ..model.system import EmbeddedSystem
 from .collision import CollisionModel
 from .plant_embedding import PlantEmbedding
 
-MODES = ("kinematic", "torque")
+MODES = ("kinematic", "torque", "wrench")
+SECOND_ORDER = ("torque", "wrench")  # the modes whose state carries the velocities
 
 
 def drake_model(path: str) -> str:
@@ -55,6 +62,7 @@ class PlantModel:
     loader: Optional[Callable] = None  # adds the same model (and scene) to another plant: add_to_plant
     filters: list = field(default_factory=list)  # (link, link) pairs excluded from collision (collision_filters.py)
     _dynamics: Optional["PlantDynamics"] = field(init=False, default=None, repr=False)
+    _wrench_dynamics: dict = field(init=False, default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.plant.time_step() != 0.0:
@@ -69,6 +77,12 @@ class PlantModel:
         if self._dynamics is None:
             self._dynamics = PlantDynamics(self.plant)
         return self._dynamics
+
+    def wrench_dynamics(self, body: str) -> "PlantDynamics":
+        """The dynamics driven by a spatial force on ``body`` (wrench mode), made once per body."""
+        if body not in self._wrench_dynamics:
+            self._wrench_dynamics[body] = PlantDynamics(self.plant, wrench_body=body)
+        return self._wrench_dynamics[body]
 
     # the interface the simulation and display use (as ArmModel's)
     def positions(self, X: np.ndarray) -> np.ndarray:
@@ -98,6 +112,7 @@ def load_plant(
     srdf: Optional[str] = None,
     auto_filter: bool = False,
     margin: float = 0.02,
+    gravity: Optional[Sequence[float]] = None,
 ) -> PlantModel:
     """A :class:`PlantModel` from a model file (URDF, SDFormat, MJCF as far as Drake reads it) or a
     model directives file (``.dmd.yaml``).
@@ -112,8 +127,12 @@ def load_plant(
         srdf: an SRDF file whose ``disable_collisions`` pairs become collision filters
             (robots/collision_filters.py).
         auto_filter: also filter the pairs of the plant's links that are closer than ``margin`` at
-            every sampled configuration; ``PlantModel.filters`` lists every filtered pair.
+            95 % of the sampled configurations; ``PlantModel.filters`` lists every filtered pair.
+        gravity: the gravity vector (m/s^2, world frame) instead of Drake's (0, 0, -9.81): (0, 0, 0)
+            for a flyer in orbit; every copy of the model (validation, display) has the same.
     """
+    if gravity is not None and (np.shape(gravity) != (3,) or not np.all(np.isfinite(gravity))):
+        raise ValueError(f"gravity must be 3 finite numbers (m/s^2), got {gravity!r}")
     from pydrake.multibody.parsing import LoadModelDirectives, Parser, ProcessModelDirectives
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder
@@ -158,6 +177,8 @@ def load_plant(
             if not plant.HasBodyNamed(weld_base):
                 raise ValueError(f"weld_base = {weld_base!r} is not a body of {model!r}")
             plant.WeldFrames(plant.world_frame(), plant.GetBodyByName(weld_base).body_frame())
+        if gravity is not None:
+            plant.mutable_gravity_field().set_gravity_vector(np.asarray(gravity, dtype=float))
         if scene is not None and plant.geometry_source_is_registered():
             # as Drake's parser does: a plant without a SceneGraph (a dynamics-only copy) gets no geometry
             from .scene import add_scene_geometry
@@ -194,7 +215,7 @@ class PlantDynamics:
     dynamics (``_gradients``), and da/du = M^-1 B.
     """
 
-    def __init__(self, plant):
+    def __init__(self, plant, wrench_body: Optional[str] = None):
         from pydrake.autodiffutils import AutoDiffXd
         from pydrake.multibody.tree import MultibodyForces, MultibodyForces_
 
@@ -204,12 +225,39 @@ class PlantDynamics:
         self.ad_plant = plant.ToAutoDiffXd()
         self.ad_context = self.ad_plant.CreateDefaultContext()
         self.ad_forces = MultibodyForces_[AutoDiffXd](self.ad_plant)
-        self.B = plant.MakeActuationMatrix()
-        self.nq, self.nv, self.nu = plant.num_positions(), plant.num_velocities(), plant.num_actuators()
+        self.nq, self.nv = plant.num_positions(), plant.num_velocities()
+        self.wrench_body = wrench_body
+        if wrench_body is None:
+            self.B = plant.MakeActuationMatrix()
+            self.nu = plant.num_actuators()
+        else:
+            if not plant.HasBodyNamed(wrench_body):
+                raise ValueError(f"wrench_body = {wrench_body!r}: the plant has no such body")
+            body = plant.GetBodyByName(wrench_body)
+            if not body.is_floating_base_body():
+                raise ValueError(
+                    f"wrench_body = {wrench_body!r} is not a floating body: a spatial force drives a free body"
+                )
+            self._frames = (body.body_frame(), plant.world_frame())
+            ad_body = self.ad_plant.GetBodyByName(wrench_body)
+            self._ad_frames = (ad_body.body_frame(), self.ad_plant.world_frame())
+            self.B = None
+            self.nu = 6
+
+    def input_map(self, plant=None, ctx=None):
+        """The generalized forces per unit of u at the context's state (nv, nu): B, or J_B' (wrench mode)."""
+        if self.B is not None:
+            return self.B
+        from pydrake.multibody.tree import JacobianWrtVariable
+
+        plant, ctx = (self.plant, self.context) if plant is None else (plant, ctx)
+        frames = self._frames if plant is self.plant else self._ad_frames
+        J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frames[0], np.zeros(3), frames[1], frames[1])
+        return J.T
 
     def _rhs(self, plant, ctx, forces, u):
         plant.CalcForceElementsContribution(ctx, forces)
-        return self.B @ u + plant.CalcGeneralizedForces(ctx, forces) - plant.CalcBiasTerm(ctx)
+        return self.input_map() @ u + plant.CalcGeneralizedForces(ctx, forces) - plant.CalcBiasTerm(ctx)
 
     def accelerations(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray) -> np.ndarray:
         """a(q, v, u) (K, nv)."""
@@ -239,7 +287,10 @@ class PlantDynamics:
         ad.SetVelocities(actx, z[nq:])
         ad.CalcForceElementsContribution(actx, self.ad_forces)
         known = InitializeAutoDiff(a, np.zeros((a.size, z.size)))[:, 0]
-        da = -np.linalg.solve(M, ExtractGradient(ad.CalcInverseDynamics(actx, known, self.ad_forces)))
+        residual = ad.CalcInverseDynamics(actx, known, self.ad_forces)
+        if self.B is None:  # ID(q, v, a) = J_B(q)' u: the input's generalized forces move with q
+            residual = residual - self.input_map(ad, actx) @ np.asarray(u, dtype=float)
+        da = -np.linalg.solve(M, ExtractGradient(residual))
         return a, da[:, :nq], da[:, nq:], M
 
     def jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):
@@ -250,7 +301,7 @@ class PlantDynamics:
         du = np.empty((K, self.nv, self.nu))
         for k in range(K):
             a[k], dq[k], dv[k], M = self._gradients(Q[k], V[k], U[k])
-            du[k] = np.linalg.solve(M, self.B)
+            du[k] = np.linalg.solve(M, self.input_map())  # the context is at knot k's state
         return a, dq, dv, du
 
     def input_matrices(self, Q: np.ndarray) -> np.ndarray:
@@ -258,7 +309,7 @@ class PlantDynamics:
         out = np.empty((Q.shape[0], self.nv, self.nu))
         for k in range(Q.shape[0]):
             self.plant.SetPositions(self.context, Q[k])
-            out[k] = np.linalg.solve(self.plant.CalcMassMatrix(self.context), self.B)
+            out[k] = np.linalg.solve(self.plant.CalcMassMatrix(self.context), self.input_map())
         return out
 
     def accelerations_autodiff(self, q, v, u):
@@ -269,7 +320,7 @@ class PlantDynamics:
         qv, uv = ExtractValue(q)[:, 0], ExtractValue(u)[:, 0]
         a, da_dq, da_dv, M = self._gradients(qv, ExtractValue(v)[:, 0], uv)
         gq, gv, gu = ExtractGradient(q), ExtractGradient(v), ExtractGradient(u)
-        grad = da_dq @ gq + da_dv @ gv + np.linalg.solve(M, self.B) @ gu
+        grad = da_dq @ gq + da_dv @ gv + np.linalg.solve(M, self.input_map()) @ gu
         return InitializeAutoDiff(a, grad)[:, 0]
 
 
@@ -345,17 +396,31 @@ def kinematic_system(model: PlantModel, velocity_bounds=None, name: Optional[str
     )
 
 
-def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
+WRENCH_NAMES = ("tau_x", "tau_y", "tau_z", "f_x", "f_y", "f_z")
+
+
+def torque_system(model: PlantModel, effort_bounds=None, wrench_body: Optional[str] = None) -> EmbeddedSystem:
     """x = (x_q, v), u = actuation, x' = (G(x_q) v, a(q(x_q), v, u)) (the module's docstring).
     ``effort_bounds``: a scalar b (|u_i| <= b) or (lower, upper); by default the actuators' effort
-    limits, which must then be finite."""
-    emb, plant, dyn = model.embedding, model.plant, model.dynamics
-    Nq, nv, nu = emb.position_dim, emb.num_velocities, plant.num_actuators()
-    if nu == 0:
-        raise ValueError(f"model {model.source!r} has no actuators: torque mode needs some")
-    limits = np.array([_actuator(plant, i).effort_limit() for i in range(nu)])
-    lo, hi = resolve_bounds(effort_bounds, -limits, limits, nu)
-    U = _box("effort_bounds", lo, hi, actuator_names(model))
+    limits, which must then be finite. With ``wrench_body``, u is the spatial force (tau, f) on
+    that floating body in the world frame (wrench mode), and ``effort_bounds`` must be given."""
+    emb, plant = model.embedding, model.plant
+    dyn = model.dynamics if wrench_body is None else model.wrench_dynamics(wrench_body)
+    Nq, nv, nu = emb.position_dim, emb.num_velocities, dyn.nu
+    if wrench_body is not None:
+        if effort_bounds is None:
+            raise ValueError(
+                f"effort_bounds: wrench mode on {wrench_body!r} needs bounds on the torque and force (a scalar, "
+                "or (lower, upper) of 6): a body declares none"
+            )
+        lo, hi = resolve_bounds(effort_bounds, np.full(6, -np.inf), np.full(6, np.inf), 6)
+        U = _box("effort_bounds", lo, hi, list(WRENCH_NAMES))
+    else:
+        if nu == 0:
+            raise ValueError(f"model {model.source!r} has no actuators: torque mode needs some")
+        limits = np.array([_actuator(plant, i).effort_limit() for i in range(nu)])
+        lo, hi = resolve_bounds(effort_bounds, -limits, limits, nu)
+        U = _box("effort_bounds", lo, hi, actuator_names(model))
     N = Nq + nv
 
     def split(X):
@@ -390,7 +455,7 @@ def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
         return np.concatenate([_object_rate(emb, xq, v), dyn.accelerations_autodiff(_object_positions(emb, xq), v, u)])
 
     return EmbeddedSystem(
-        f"{_stem(model)} (torque)",
+        f"{_stem(model)} (torque)" if wrench_body is None else f"{_stem(model)} (wrench on {wrench_body})",
         N,
         nu,
         dynamics,
@@ -400,7 +465,7 @@ def torque_system(model: PlantModel, effort_bounds=None) -> EmbeddedSystem:
         batch_jacobian=batch_jacobian,
         batch_input_matrix=batch_input_matrix,
         state_names=state_names(model, "torque"),
-        control_names=actuator_names(model),
+        control_names=actuator_names(model) if wrench_body is None else list(WRENCH_NAMES),
         state_groups={**position_groups(model), "velocities": list(range(Nq, N))},
         unit_norm_groups=emb.unit_norm_groups(),
     )

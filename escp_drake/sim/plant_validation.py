@@ -6,6 +6,8 @@ extension did is taken on trust:
 
 - torque mode: the plant's diagram (with its SceneGraph) with the actuation input held at u_k over
   each interval; the plant's state (q, v) is the simulation's;
+- wrench mode: the same, with the spatial force u_k on the body held on the plant's
+  ``applied_spatial_force`` input;
 - torque mode with a first-order hold (a collocation method's input, linear between knot values
   u_k): the plant's own time derivatives (``EvalTimeDerivatives`` in the same diagram's context, so
   with the same geometry) at u(t), in a LeafSystem whose state is (q, v);
@@ -18,6 +20,8 @@ distance from the plant's SceneGraph at every sample.
 """
 
 from __future__ import annotations
+
+from typing import Optional
 
 import time
 
@@ -86,13 +90,16 @@ def simulate_plant(
     distance_cutoff: float = 1.0,
     hold: str = "zoh",
     stop_on_collision: bool = False,
+    wrench_body: Optional[str] = None,
 ) -> SimulatedTrajectory:
     """The plant's trajectory under the controls, sampled ``substeps`` times per interval, in the
     embedded coordinates (x_q, and v in torque mode). ``hold``: "zoh", u_k (K-1 rows) held over
     each interval, or "foh" (torque mode only), u linear between K knot values.
     ``stop_on_collision``: end the replay at the first sample in collision (``stopped_at``): the
     verdict is then settled, and a torque-driven plant pressed into an obstacle makes the
-    integrator crawl through the stiff contact."""
+    integrator crawl through the stiff contact. Wrench mode (``wrench_body``): u_k is the spatial
+    force (tau, f) on that body at its origin, in the world frame, fed to the plant's
+    ``applied_spatial_force`` port, its actuation (if any) held at zero."""
     start = time.perf_counter()
     emb, plant = model.embedding, model.plant
     Nq = emb.position_dim
@@ -120,16 +127,35 @@ def simulate_plant(
         def state():
             x = context.get_continuous_state_vector().CopyToVector()
             return np.concatenate([emb.embed(x[None, : plant.num_positions()])[0], x[plant.num_positions() :]])
-    elif mode == "torque":
+    elif mode in ("torque", "wrench"):
         diagram = model.diagram
         context = diagram.CreateDefaultContext()
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetPositions(plant_context, q0)
         plant.SetVelocities(plant_context, np.asarray(x0, dtype=float)[Nq:])
-        port = plant.get_actuation_input_port()
+        if mode == "torque":
+            port = plant.get_actuation_input_port()
 
-        def set_input(u):
-            port.FixValue(plant_context, u)
+            def set_input(u):
+                port.FixValue(plant_context, u)
+
+        else:
+            if wrench_body is None:
+                raise ValueError("wrench mode: give wrench_body, the body the spatial force acts on")
+            from pydrake.multibody.math import SpatialForce
+            from pydrake.multibody.plant import ExternallyAppliedSpatialForce
+
+            body = plant.GetBodyByName(wrench_body)
+            if plant.num_actuators():
+                plant.get_actuation_input_port().FixValue(plant_context, np.zeros(plant.num_actuators()))
+            port = plant.get_applied_spatial_force_input_port()
+
+            def set_input(u):
+                force = ExternallyAppliedSpatialForce()
+                force.body_index = body.index()
+                force.p_BoBq_B = np.zeros(3)
+                force.F_Bq_W = SpatialForce(np.asarray(u[:3], dtype=float), np.asarray(u[3:6], dtype=float))
+                port.FixValue(plant_context, [force])
 
         def state():
             return np.concatenate(
@@ -182,19 +208,33 @@ def simulate_plant(
 
 
 def validate_on_plant(
-    problem: Problem, result: ScpResult, model: PlantModel, mode: str, substeps: int = 4, hold: str = "zoh"
+    problem: Problem,
+    result: ScpResult,
+    model: PlantModel,
+    mode: str,
+    substeps: int = 4,
+    hold: str = "zoh",
+    wrench_body: Optional[str] = None,
 ) -> ValidationReport:
     """Replay ``result.controls`` on the plant itself (the module's docstring), held as ``hold``
     says, and check the figures and tolerances of sim/validation.py; the replay stops at its first
-    collision, a failure whatever follows."""
+    collision, a failure whatever follows. ``wrench_body``: wrench mode's body (``simulate_plant``)."""
     with DRAKE_LOCK:  # model/drake_lock.py
-        return _validate_on_plant(problem, result, model, mode, substeps, hold)
+        return _validate_on_plant(problem, result, model, mode, substeps, hold, wrench_body)
 
 
-def _validate_on_plant(problem, result, model, mode, substeps, hold) -> ValidationReport:
+def _validate_on_plant(problem, result, model, mode, substeps, hold, wrench_body=None) -> ValidationReport:
     start = time.perf_counter()
     traj = simulate_plant(
-        model, mode, result.times, result.controls, problem.x0, substeps, hold=hold, stop_on_collision=True
+        model,
+        mode,
+        result.times,
+        result.controls,
+        problem.x0,
+        substeps,
+        hold=hold,
+        stop_on_collision=True,
+        wrench_body=wrench_body,
     )
     tol = knot_tolerance(problem, result.states, result.controls, hold)
     report = check(problem, result, traj, tol, hold)
