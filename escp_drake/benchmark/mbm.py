@@ -10,10 +10,11 @@ Each problem becomes a kinematic plant-path problem (``plant_problem``) of the m
 ``panda_spherized.urdf``, VAMP's conservative 59 spheres, with ``panda.srdf``'s pairs filtered,
 both from DIR's parent), with the scene's objects as obstacles and its joint-space goal. The
 choices a user would make, and why:
-- margin MBM_MARGIN (5 mm), or half the start's or the goal's clearance where that is less
-  (``problem_margin``): MBM's validity is no contact of the conservative spheres, its start
-  states have self pairs 1.5 cm apart (link 5 and link 7), which the plant path's 2 cm default
-  refuses, and some goals have pairs 3 mm apart; a margin keeps the answers strictly clear;
+- margin MBM_MARGIN (5 mm), or half the start's or the goal's clearance where that is less, at
+  least MBM_MARGIN_MIN (2 mm, which covers the chords' gap to the replayed path;
+  ``problem_margin``): MBM's validity is no contact of the conservative spheres, its start states
+  have self pairs 1.5 cm apart (link 5 and link 7), which the plant path's 2 cm default refuses,
+  and some goals have pairs 3 mm apart; a margin keeps the answers strictly clear;
 - horizon: MBM_SLACK times the time the slowest joint needs at its velocity limit to go straight
   from start to goal, at least 1 s: the guess's route is longer than the line, and the Panda's
   limits (2.4-2.9 rad/s) bound the speeds;
@@ -36,6 +37,10 @@ from typing import Optional
 import numpy as np
 
 MBM_MARGIN = 0.005
+# the least margin: the rows hold on the chords between the knots, the replay follows the held
+# joint speeds, and the two part by O(dq^3) (transcription/between_knots.py), which the margin
+# must cover: at 40 knots an answer with a 0.7 mm margin crossed 0.1 mm into contact between them
+MBM_MARGIN_MIN = 0.002
 MBM_SLACK = 3.0
 MBM_KNOTS = 40
 MBM_GROUP_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -159,14 +164,15 @@ def _welded_model(model: str, values: dict) -> str:
 
 
 def problem_margin(model, q0: np.ndarray, qf: np.ndarray) -> float:
-    """MBM_MARGIN, or half the clearance of the start or the goal where that is less: MBM's
-    validity is no contact, and some of its goals put two links 3 mm apart. ValueError when the
-    start or the goal is in contact (the problem itself is invalid)."""
+    """MBM_MARGIN, or half the clearance of the start or the goal where that is less, but never
+    below MBM_MARGIN_MIN: MBM's validity is no contact, and some of its goals put two links 3 mm
+    apart. ValueError when the start or the goal is in contact (the problem itself is invalid);
+    a start or goal closer than MBM_MARGIN_MIN is refused by the problem's own check, by name."""
     clearance = min(model.collision.min_distance(q, MBM_MARGIN + 0.05) for q in (q0, qf))
     if clearance <= 0.0:
         which = "start" if model.collision.min_distance(q0, 0.05) <= 0.0 else "goal"
         raise ValueError(f"the request's {which} is in collision (signed distance {clearance:.4f} m)")
-    return min(MBM_MARGIN, 0.5 * clearance)
+    return max(MBM_MARGIN_MIN, min(MBM_MARGIN, 0.5 * clearance))
 
 
 def mbm_instance(source: MbmSource, problem: MbmProblem):
