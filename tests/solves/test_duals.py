@@ -7,8 +7,10 @@ from escp_drake import GustoSolver, Status
 from conftest import torus_problem
 
 
-def _converged_leocp():
-    problem, _, _ = torus_problem(n=2, K=20, T=5.0, seed=11)
+def _converged_leocp(problem=None):
+    """The LEOCP at a converged answer of ``problem`` (a torus instance by default), solved again."""
+    if problem is None:
+        problem, _, _ = torus_problem(n=2, K=20, T=5.0, seed=11)
     solver = GustoSolver(problem)
     result = solver.solve()
     assert result.status is Status.CONVERGED
@@ -108,15 +110,7 @@ def test_hinge_multipliers_from_the_slack_bounds_are_the_rows_duals():
     the rows themselves must be the same numbers, on an arm LEOCP whose rows touch obstacles."""
     from escp_drake.benchmark.instances import make_instance
 
-    problem = make_instance("manipulator", 2).problem
-    solver = GustoSolver(problem)
-    result = solver.solve()
-    assert result.status is Status.CONVERGED
-    lin, _, _ = solver._evaluate(result.states, result.controls)
-    b = solver.builder
-    b.update(lin, result.delta, result.omega, result.omega)
-    sol = b.solve()
-    assert sol.success
+    _, b, sol, _ = _converged_leocp(make_instance("manipulator", 2).problem)
     checked = 0
     for pool in (b.penalty_rows, b.interval_rows):
         ours = pool.multipliers(sol.result).reshape(-1)
