@@ -272,7 +272,7 @@ def _plan(args: argparse.Namespace) -> int:
             srdf=args.srdf,
             auto_filter=args.auto_filter,
             margin=args.margin,
-            gravity=_floats(args.gravity, "--gravity") if args.gravity is not None else None,
+            gravity=_floats(args.gravity, "--gravity"),
         )
         if model.filters:
             pairs = ", ".join(f"{a}/{b}" for a, b in model.filters)

@@ -119,7 +119,7 @@ def _welded_model(model: str, values: dict) -> str:
     with its relative mesh paths made absolute."""
     import hashlib
 
-    from ..robots.meshes import _write_atomically, mesh_cache
+    from ..robots.meshes import write_atomically, mesh_cache
 
     tree = ET.parse(model)
     changed = False
@@ -159,7 +159,7 @@ def _welded_model(model: str, values: dict) -> str:
     text = ET.tostring(tree.getroot(), encoding="unicode")
     out = mesh_cache() / "models" / f"{Path(model).stem}-welded-{hashlib.sha1(text.encode()).hexdigest()[:16]}.urdf"
     if not out.is_file():
-        _write_atomically(out, lambda tmp: tmp.write_text(text))
+        write_atomically(out, lambda tmp: tmp.write_text(text))
     return str(out)
 
 
@@ -168,9 +168,10 @@ def problem_margin(model, q0: np.ndarray, qf: np.ndarray) -> float:
     below MBM_MARGIN_MIN: MBM's validity is no contact, and some of its goals put two links 3 mm
     apart. ValueError when the start or the goal is in contact (the problem itself is invalid);
     a start or goal closer than MBM_MARGIN_MIN is refused by the problem's own check, by name."""
-    clearance = min(model.collision.min_distance(q, MBM_MARGIN + 0.05) for q in (q0, qf))
+    at_start, at_goal = (model.collision.min_distance(q, MBM_MARGIN + 0.05) for q in (q0, qf))
+    clearance = min(at_start, at_goal)
     if clearance <= 0.0:
-        which = "start" if model.collision.min_distance(q0, 0.05) <= 0.0 else "goal"
+        which = "start" if at_start <= 0.0 else "goal"
         raise ValueError(f"the request's {which} is in collision (signed distance {clearance:.4f} m)")
     return max(MBM_MARGIN_MIN, min(MBM_MARGIN, 0.5 * clearance))
 

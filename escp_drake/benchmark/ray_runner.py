@@ -96,6 +96,7 @@ class RayTrials:
         self._task = ray.remote(num_cpus=1, max_retries=0)(_trial_on_worker)
         self._live: set = set()
         self._lock = threading.Lock()
+        self._scenes: dict = {}  # path -> (file name, text) of the scene files shipped
 
     def cpus(self) -> int:
         """The cluster's CPUs now (at least 1): the default number of trials in flight."""
@@ -105,11 +106,7 @@ class RayTrials:
         """One trial's record, as ``run_trial(*args)`` returns it; a lost worker or node is a
         "crashed" record naming Ray's reason. Blocks until the task ends."""
         ray = self._ray
-        scene = args[4]
-        shipped = None
-        if isinstance(scene, str) and Path(scene).suffix == ".json" and Path(scene).is_file():
-            shipped = (Path(scene).name, Path(scene).read_text())
-        ref = self._task.remote(args, shipped)
+        ref = self._task.remote(args, self._shipped(args[4]))
         with self._lock:
             self._live.add(ref)
         try:
@@ -124,6 +121,14 @@ class RayTrials:
         finally:
             with self._lock:
                 self._live.discard(ref)
+
+    def _shipped(self, scene) -> Optional[tuple[str, str]]:
+        """(file name, text) of a scene given as a file, read once per run; None for a scene name."""
+        if not (isinstance(scene, str) and Path(scene).suffix == ".json" and Path(scene).is_file()):
+            return None
+        if scene not in self._scenes:
+            self._scenes[scene] = (Path(scene).name, Path(scene).read_text())
+        return self._scenes[scene]
 
     def cancel(self) -> None:
         """Stop every task in flight (an interrupt): their processes are killed."""

@@ -178,11 +178,11 @@ def joint_planned_route(
     RRT-Connect (:func:`escp_drake.robots.sampling_planner.rrt_connect`; seeded from ``seed``),
     with the roadmap's clearance: every point margin + clearance from contact. None when none is
     found within ``time_limit``."""
-    from .sampling_planner import rrt_connect
+    from .sampling_planner import route_seeds, rrt_connect
 
     sd = lambda q: arm.collision.min_distance(q, cutoff=margin + clearance + 0.05)
-    plan_seed = int(np.random.default_rng([seed, 7]).integers(2**31))
-    return rrt_connect(a, b, arm.lower, arm.upper, lambda q: sd(q) >= margin + clearance, 0.05, plan_seed, time_limit)
+    free = lambda q: sd(q) >= margin + clearance
+    return rrt_connect(a, b, arm.lower, arm.upper, free, 0.05, int(route_seeds(seed)[0]), time_limit)
 
 
 def straight_line_collides(arm: ArmModel, q0: np.ndarray, qf: np.ndarray, samples: int = 60) -> bool:

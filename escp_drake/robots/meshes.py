@@ -42,7 +42,7 @@ def _key(path: Path, *extra: str) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
-def _write_atomically(path: Path, write) -> None:
+def write_atomically(path: Path, write) -> None:
     """``write(tmp)`` to a file beside ``path``, then renamed onto it: a reader never sees half a file,
     and a second process converting the same mesh writes the same text."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -76,7 +76,7 @@ def cached_obj(stl, hull: bool = False) -> Path:
     stl = Path(stl)
     out = mesh_cache() / "meshes" / f"{stl.stem}-{_key(stl, 'hull' if hull else 'mesh')}.obj"
     if not out.exists():
-        _write_atomically(out, lambda tmp: (hull_obj if hull else stl_to_obj)(stl, tmp))
+        write_atomically(out, lambda tmp: (hull_obj if hull else stl_to_obj)(stl, tmp))
     return out
 
 
@@ -163,5 +163,5 @@ def convert_stl_meshes(model, out=None, package_paths: dict | None = None) -> Pa
     )
     new = STL_REFERENCE.sub(convert, new)
     new = re.sub(r"""(filename=["']|<uri>\s*)([^"'<>\s]+)""", absolute, new)
-    _write_atomically(Path(out), lambda tmp: tmp.write_text(new))
+    write_atomically(Path(out), lambda tmp: tmp.write_text(new))
     return Path(out)

@@ -375,10 +375,11 @@ def _plain_coordinates(model: PlantModel) -> bool:
 
 
 def straight_line_clear(model: PlantModel, start: np.ndarray, goal: np.ndarray, margin: float) -> bool:
-    """Every configuration on the segment start-goal, PLAN_STEP apart, keeps ``margin``."""
-    n = max(2, int(np.ceil(np.abs(goal - start).max() / PLAN_STEP)) + 1)
-    cutoff = margin + 0.05
-    return all(model.collision.min_distance(start + s * (goal - start), cutoff) >= margin for s in np.linspace(0, 1, n))
+    """Every configuration on the segment start-goal, its ends and PLAN_STEP apart, keeps ``margin``."""
+    from .sampling_planner import segment_free
+
+    clear = lambda q: _clear(model, q, margin)
+    return clear(start) and clear(goal) and segment_free(start, goal, clear, PLAN_STEP)
 
 
 def route_duration(route: np.ndarray, speeds: np.ndarray) -> float:
@@ -409,7 +410,7 @@ def planned_route(
 
     The positions must be plain coordinates (no quaternion: weld a floating base). Each is
     searched within its limits and at most half a turn beyond the start and the goal."""
-    from .sampling_planner import rrt_connect
+    from .sampling_planner import route_seeds, rrt_connect
 
     if not _plain_coordinates(model):
         raise ValueError(
@@ -421,7 +422,7 @@ def planned_route(
     # limits are two turns of the same configurations, four times the volume to search
     lower = np.maximum(plant.GetPositionLowerLimits(), np.minimum(start, goal) - np.pi)
     upper = np.minimum(plant.GetPositionUpperLimits(), np.maximum(start, goal) + np.pi)
-    seeds = np.random.default_rng([seed, 7]).integers(2**31, size=len(PLAN_CLEARANCES))
+    seeds = route_seeds(seed, len(PLAN_CLEARANCES))
     ends = (start, goal)
     for fraction, plan_seed in zip(PLAN_CLEARANCES, seeds):
         vertex, edge = margin * (1.0 + fraction), margin * (1.0 + 0.5 * fraction)

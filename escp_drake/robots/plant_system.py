@@ -255,9 +255,10 @@ class PlantDynamics:
         J = plant.CalcJacobianSpatialVelocity(ctx, JacobianWrtVariable.kV, frames[0], np.zeros(3), frames[1], frames[1])
         return J.T
 
-    def _rhs(self, plant, ctx, forces, u):
+    def _rhs(self, plant, ctx, forces, u, G):
+        """M a at the context's state under u, with G its input map there (``input_map``)."""
         plant.CalcForceElementsContribution(ctx, forces)
-        return self.input_map() @ u + plant.CalcGeneralizedForces(ctx, forces) - plant.CalcBiasTerm(ctx)
+        return G @ u + plant.CalcGeneralizedForces(ctx, forces) - plant.CalcBiasTerm(ctx)
 
     def accelerations(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray) -> np.ndarray:
         """a(q, v, u) (K, nv)."""
@@ -266,21 +267,25 @@ class PlantDynamics:
         for k in range(Q.shape[0]):
             plant.SetPositions(ctx, Q[k])
             plant.SetVelocities(ctx, V[k])
-            out[k] = np.linalg.solve(plant.CalcMassMatrix(ctx), self._rhs(plant, ctx, self.forces, U[k]))
+            out[k] = np.linalg.solve(
+                plant.CalcMassMatrix(ctx), self._rhs(plant, ctx, self.forces, U[k], self.input_map())
+            )
         return out
 
     def _gradients(self, q, v, u):
-        """(a, da/dq, da/dv, M) at one state. a from the double plant; its derivatives from the
-        inverse dynamics ID(q, v, a) = M a + C v - tau, differentiated by the AutoDiffXd plant at
-        the fixed a: ID(q, v, a(q, v)) = B u gives da/dz = -M^-1 dID/dz (one recursive pass in
-        autodiff instead of the mass matrix's and the bias term's)."""
+        """(a, da/dq, da/dv, M, G) at one state, G the input map there (da/du = M^-1 G). a from the
+        double plant; its derivatives from the inverse dynamics ID(q, v, a) = M a + C v - tau,
+        differentiated by the AutoDiffXd plant at the fixed a: ID(q, v, a(q, v)) = G u gives
+        da/dz = -M^-1 dID/dz (one recursive pass in autodiff instead of the mass matrix's and the
+        bias term's)."""
         from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
         plant, ctx, nq = self.plant, self.context, self.nq
         plant.SetPositions(ctx, q)
         plant.SetVelocities(ctx, v)
         M = plant.CalcMassMatrix(ctx)
-        a = np.linalg.solve(M, self._rhs(plant, ctx, self.forces, u))
+        G = self.input_map()  # once per state: in wrench mode it is the body's Jacobian
+        a = np.linalg.solve(M, self._rhs(plant, ctx, self.forces, u, G))
         ad, actx = self.ad_plant, self.ad_context
         z = InitializeAutoDiff(np.concatenate([q, v]))[:, 0]
         ad.SetPositions(actx, z[:nq])
@@ -291,7 +296,7 @@ class PlantDynamics:
         if self.B is None:  # ID(q, v, a) = J_B(q)' u: the input's generalized forces move with q
             residual = residual - self.input_map(ad, actx) @ np.asarray(u, dtype=float)
         da = -np.linalg.solve(M, ExtractGradient(residual))
-        return a, da[:, :nq], da[:, nq:], M
+        return a, da[:, :nq], da[:, nq:], M, G
 
     def jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):
         """(a (K, nv), da/dq (K, nv, nq), da/dv (K, nv, nv), da/du (K, nv, nu))."""
@@ -300,8 +305,8 @@ class PlantDynamics:
         dq, dv = np.empty((K, self.nv, self.nq)), np.empty((K, self.nv, self.nv))
         du = np.empty((K, self.nv, self.nu))
         for k in range(K):
-            a[k], dq[k], dv[k], M = self._gradients(Q[k], V[k], U[k])
-            du[k] = np.linalg.solve(M, self.input_map())  # the context is at knot k's state
+            a[k], dq[k], dv[k], M, G = self._gradients(Q[k], V[k], U[k])
+            du[k] = np.linalg.solve(M, G)
         return a, dq, dv, du
 
     def input_matrices(self, Q: np.ndarray) -> np.ndarray:
@@ -318,9 +323,9 @@ class PlantDynamics:
         from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
         qv, uv = ExtractValue(q)[:, 0], ExtractValue(u)[:, 0]
-        a, da_dq, da_dv, M = self._gradients(qv, ExtractValue(v)[:, 0], uv)
+        a, da_dq, da_dv, M, G = self._gradients(qv, ExtractValue(v)[:, 0], uv)
         gq, gv, gu = ExtractGradient(q), ExtractGradient(v), ExtractGradient(u)
-        grad = da_dq @ gq + da_dv @ gv + np.linalg.solve(M, self.input_map()) @ gu
+        grad = da_dq @ gq + da_dv @ gv + np.linalg.solve(M, G) @ gu
         return InitializeAutoDiff(a, grad)[:, 0]
 
 

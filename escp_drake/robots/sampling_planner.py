@@ -33,6 +33,12 @@ def _ompl():
     return base, geometric, util
 
 
+def route_seeds(seed: int, count: int = 1) -> np.ndarray:
+    """``count`` OMPL seeds for instance ``seed``: drawn from numpy's generator on [seed, 7], the
+    stream the roadmaps draw from, so that an instance's routes do not follow its seed's digits."""
+    return np.random.default_rng([seed, 7]).integers(2**31, size=count)
+
+
 def available() -> bool:
     """True when OMPL can be imported here."""
     try:
@@ -75,7 +81,7 @@ def rrt_connect(
         if not point_free(p):
             raise ValueError(f"rrt_connect: the {name} {np.round(p, 4)} is not free")
     edge_free = point_free if edge_free is None else edge_free
-    if _segment_free(a, b, point_free, step):
+    if segment_free(a, b, point_free, step):
         return np.array([a, b])
     base, geometric, util = _ompl()
     level = util.getLogLevel()
@@ -108,12 +114,12 @@ def rrt_connect(
     finally:
         util.setLogLevel(level)
     route[0], route[-1] = a, b
-    if not all(_segment_free(p, q, edge_free, step) for p, q in zip(route[:-1], route[1:])):
+    if not all(segment_free(p, q, edge_free, step) for p, q in zip(route[:-1], route[1:])):
         return None
     return route
 
 
-def _segment_free(p: np.ndarray, q: np.ndarray, point_free: Callable[[np.ndarray], bool], step: float) -> bool:
-    """Every point of the segment p-q, ``step`` apart in the max-norm, is free."""
+def segment_free(p: np.ndarray, q: np.ndarray, point_free: Callable[[np.ndarray], bool], step: float) -> bool:
+    """Every point of the segment p-q strictly between its ends, ``step`` apart in the max-norm, is free."""
     n = max(2, int(np.ceil(np.abs(q - p).max() / step)) + 1)
     return all(point_free(p + s * (q - p)) for s in np.linspace(0.0, 1.0, n)[1:-1])

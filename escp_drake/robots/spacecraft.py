@@ -215,7 +215,7 @@ def planned_route(
     """A collision-free polyline of positions from a to b inside the usable keep-in boxes, from
     OMPL's RRT-Connect (:func:`escp_drake.robots.sampling_planner.rrt_connect`, seeded from
     ``seed``), with the roadmap's clearance; None when none is found within ``time_limit``."""
-    from .sampling_planner import rrt_connect
+    from .sampling_planner import route_seeds, rrt_connect
 
     boxes = flyer.scene.usable_keepin()
     if not boxes:
@@ -227,8 +227,7 @@ def planned_route(
     free = lambda p: inside(p) and sd(p) >= margin + clearance
     if not (free(np.asarray(a, dtype=float)) and free(np.asarray(b, dtype=float))):
         return None  # a start or goal outside the boxes: the keep-in route decides
-    plan_seed = int(np.random.default_rng([seed, 7]).integers(2**31))
-    return rrt_connect(a, b, lo, hi, free, 0.1, plan_seed, time_limit)
+    return rrt_connect(a, b, lo, hi, free, 0.1, int(route_seeds(seed)[0]), time_limit)
 
 
 def detour_obstacles(
