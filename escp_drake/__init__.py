@@ -11,12 +11,13 @@ from .model.penalty import FunctionPenalty, LinearPenalty, PenaltyBase, StateCon
 from .model.pointwise import PointwiseConstraint, euclidean_rows, linear_constraint, quaternion_rows, torus_rows
 from .model.problem import Problem
 from .model.system import EmbeddedSystem
-from .scp.gusto import GustoSolver, solve
-from .scp.parameters import ConvexSolverParameters, GustoParameters, ScpParameters
+from .model.trajectory import Trajectory
+from .scp.escp_solver import EscpSolver, solve
+from .scp.parameters import ConvexSolverParameters, EscpParameters, GustoParameters
 from .scp.coarse_start import CoarseStartParameters
 from .scp.result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
-from .finish.base import Finish, FinishParameters, Iterate
-from .finish.kkt_newton import NewtonParameters, NewtonReport
+from .finish.base import Finish, FinishParameters, HingeMultipliers, Iterate
+from .finish.newton import NewtonParameters, NewtonReport
 from .finish.shooting import ShootingParameters, ShootingReport
 
 __version__ = "0.1.0"  # the one source: pyproject.toml reads it
@@ -44,21 +45,23 @@ __all__ = [
     "project_to_manifold",
     # the solve and its settings
     "solve",
-    "GustoSolver",
+    "EscpSolver",
+    "EscpParameters",
     "GustoParameters",
-    "ScpParameters",
     "ConvexSolverParameters",
     "CoarseStartParameters",
     # the finishes
     "Finish",
     "FinishParameters",
     "Iterate",
+    "HingeMultipliers",
     "NewtonParameters",
     "NewtonReport",
     "ShootingParameters",
     "ShootingReport",
     # the answer
     "ScpResult",
+    "Trajectory",
     "Status",
     "IterationRecord",
     "FinishAttempt",

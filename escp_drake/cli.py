@@ -93,8 +93,8 @@ def _seed_refused(seed: int) -> bool:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from . import GustoParameters, NewtonParameters, ShootingParameters, solve
-    from .scp.parameters import ConvexSolverParameters, ScpParameters
+    from . import EscpParameters, NewtonParameters, ShootingParameters, solve
+    from .scp.parameters import ConvexSolverParameters, GustoParameters
     from .examples import EXAMPLES
 
     names = list(SCENE_DEMOS) + list(PLANT_DEMOS) + sorted(EXAMPLES)
@@ -121,15 +121,15 @@ def _demo(args: argparse.Namespace) -> int:
         t_build = time.perf_counter() - t0
         # --shooting finishes by the PMP shooting of Section IV instead of the KKT Newton finish;
         # OSQP solves QPs only: its trust region is the quadratic one
-        params = GustoParameters(
-            scp=ScpParameters(trust_region="quadratic" if args.solver == "osqp" else "penalty"),
+        params = EscpParameters(
+            gusto=GustoParameters(trust_region="quadratic" if args.solver == "osqp" else "penalty"),
             convex=ConvexSolverParameters(name=args.solver),
             finishes=(ShootingParameters(),) if args.shooting else (NewtonParameters(),),
             verbose=args.verbose,
         )
-        from .scp.gusto import GustoSolver
+        from .scp.escp_solver import EscpSolver
 
-        GustoSolver(problem, params)  # every remaining input error (a solver that cannot take U) before the solve
+        EscpSolver(problem, params)  # every remaining input error (a solver that cannot take U) before the solve
     except (ValueError, RuntimeError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -331,10 +331,10 @@ def _plan(args: argparse.Namespace) -> int:
     except (ValueError, RuntimeError, OSError) as exc:
         print(f"error: {_as_flags(str(exc))}", file=sys.stderr)
         return 2
-    from . import GustoParameters
+    from . import EscpParameters
 
     try:
-        result = solve(problem, GustoParameters(verbose=args.verbose))
+        result = solve(problem, EscpParameters(verbose=args.verbose))
     except (ValueError, RuntimeError) as exc:  # the guess cannot start a solve (e.g. a Gauss step too long there)
         print(f"error: {exc}", file=sys.stderr)
         return 2

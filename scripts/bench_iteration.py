@@ -16,7 +16,7 @@ import dataclasses
 
 import numpy as np
 
-from escp_drake import ConvexSolverParameters, GustoParameters, ScpParameters, solve
+from escp_drake import ConvexSolverParameters, EscpParameters, GustoParameters, solve
 from escp_drake.examples import attitude_slew, torus_arm
 
 CONFIGS = [
@@ -42,7 +42,7 @@ def run(make, problem_kw, param_kw, seeds):
             problem.system = dataclasses.replace(problem.system, batch_jacobian=None, batch_dynamics=None)
         scp = {k: v for k, v in param_kw.items() if k != "solver"}
         convex = ConvexSolverParameters(name=param_kw["solver"]) if "solver" in param_kw else ConvexSolverParameters()
-        result = solve(problem, GustoParameters(scp=ScpParameters(**scp), convex=convex))
+        result = solve(problem, EscpParameters(gusto=GustoParameters(**scp), convex=convex))
         for rec in result.history:
             per_iter["linearize"].append(rec.time_linearize)
             per_iter["constraints"].append(rec.time_constraints)

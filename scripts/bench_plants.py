@@ -21,12 +21,12 @@ import numpy as np
 
 
 def swing_up(name: str, seed: int, time_limit: float) -> dict:
-    from escp_drake import GustoParameters, solve
+    from escp_drake import EscpParameters, solve
     from escp_drake.robots.drake_models import example_problem
     from escp_drake.sim.plant_validation import validate_on_plant
 
     problem, model = example_problem(name, seed=seed)
-    result = solve(problem, GustoParameters(time_limit=time_limit))
+    result = solve(problem, EscpParameters(time_limit=time_limit))
     report = validate_on_plant(problem, result, model, "torque") if result.converged else None
     return {
         "example": name,

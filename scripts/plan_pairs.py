@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from escp_drake import GustoParameters, solve
+from escp_drake import EscpParameters, solve
 from escp_drake.robots.plant_problem import plant_problem, straight_line_clear
 from escp_drake.robots.plant_system import load_plant
 from escp_drake.sim.plant_validation import validate_on_plant
@@ -61,7 +61,7 @@ def main() -> None:
         problem = plant_problem(
             model, "kinematic", a, b, args.horizon, args.knots, margin=args.margin, initialization=args.init, seed=i
         )
-        result = solve(problem, GustoParameters())
+        result = solve(problem, EscpParameters())
         report = validate_on_plant(problem, result, model, "kinematic")
         success = bool(result.converged and report.passed)
         ok += success

@@ -128,13 +128,13 @@ def main() -> int:
     )
     probe("7 a guess of all 5.0", last_line(r.stderr), "knot 0 is off the manifold" in r.stderr)
     r = api(
-        "import numpy as np\nfrom escp_drake import GustoSolver, solve\n"
+        "import numpy as np\nfrom escp_drake import EscpSolver, solve\n"
         "from escp_drake.benchmark.instances import make_instance\n"
-        "p = make_instance('spacecraft', 3).problem; free = solve(p); s = GustoSolver(p); k = p.num_knots // 2\n"
+        "p = make_instance('spacecraft', 3).problem; free = solve(p); s = EscpSolver(p); k = p.num_knots // 2\n"
         "b = free.states[k, 2] - 0.1; s.prog.AddBoundingBoxConstraint(-np.inf, b, s.builder.X[k, 2])\n"
         "r = s.solve(); print(r.status.value, r.states[k, 2] <= b + 1e-7, 'terms added by the user' in r.message)"
     )
-    probe("8 a constraint added to GustoSolver.prog", r.stdout.strip()[:120], r.stdout.strip() == "converged True True")
+    probe("8 a constraint added to EscpSolver.prog", r.stdout.strip()[:120], r.stdout.strip() == "converged True True")
 
     r = cli("demo", "torus", "--solver", "osqp")
     probe("9 demo torus --solver osqp", f"exit {r.returncode}", r.returncode == 0)
@@ -184,14 +184,14 @@ def main() -> int:
         probe(f"13 bench {' '.join(args)}", f"exit {r.returncode}: {last_line(r.stderr)}", r.returncode == 2)
 
     for group, kw in (
-        ("GustoParameters", "time_limit=True"),
-        ("ScpParameters", "trust_region_tolerance=True"),
-        ("GustoParameters", "verbose='yes'"),
-        ("ScpParameters", "rho0='a'"),
-        ("ScpParameters", "beta_fail='0.5'"),
-        ("GustoParameters", "time_limit='1'"),
+        ("EscpParameters", "time_limit=True"),
+        ("GustoParameters", "trust_region_tolerance=True"),
+        ("EscpParameters", "verbose='yes'"),
+        ("GustoParameters", "rho0='a'"),
+        ("GustoParameters", "beta_fail='0.5'"),
+        ("EscpParameters", "time_limit='1'"),
         ("ConvexSolverParameters", "loose_step='x'"),
-        ("GustoParameters", "finishes=3"),
+        ("EscpParameters", "finishes=3"),
     ):
         r = api(f"from escp_drake import {group}\n{group}({kw})")
         probe(f"14 {group}({kw})", last_line(r.stderr), "ValueError" in r.stderr and kw.split("=")[0] in r.stderr)
@@ -283,8 +283,8 @@ def main() -> int:
         r.returncode == 2 and "not writable" in r.stderr,
     )
     r = api(
-        "from escp_drake import GustoSolver\nfrom escp_drake.examples import point_mass\n"
-        "s = GustoSolver(point_mass(0, num_knots=10))\ns.replan(s.problem.x0, None, time_limit=0)"
+        "from escp_drake import EscpSolver\nfrom escp_drake.examples import point_mass\n"
+        "s = EscpSolver(point_mass(0, num_knots=10))\ns.replan(s.problem.x0, None, time_limit=0)"
     )
     probe("22 replan(time_limit=0)", last_line(r.stderr), "ValueError" in r.stderr and "time_limit" in r.stderr)
 

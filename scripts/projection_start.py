@@ -21,8 +21,8 @@ import time
 import numpy as np
 
 from escp_drake.robots.drake_models import example_problem
-from escp_drake.scp.gusto import GustoSolver
-from escp_drake.scp.parameters import GustoParameters, ScpParameters
+from escp_drake.scp.escp_solver import EscpSolver
+from escp_drake.scp.parameters import EscpParameters, GustoParameters
 from escp_drake.transcription import discretization
 
 
@@ -54,7 +54,7 @@ def run(
     name: str, seed: int, iterations: int, lam: float, q: float, terminal: float, verbose: bool, region: bool = True
 ) -> None:
     p, _ = example_problem(name, seed)
-    solver = GustoSolver(p, GustoParameters(coarse_start=None, finishes=(), scp=ScpParameters(trust_region="hard")))
+    solver = EscpSolver(p, EscpParameters(coarse_start=None, finishes=(), gusto=GustoParameters(trust_region="hard")))
     builder = solver.builder
     R = p.cost_R
     lower, upper = p.system.control_set.lower, p.system.control_set.upper
@@ -67,7 +67,7 @@ def run(
 
     start = time.perf_counter()
     X, U = p.default_guess()
-    lin = solver._evaluate(X, U)[0]
+    lin = solver.loop.linearize(X, U)[0]
     phi, goal = merit(X, U, lin)
     delta = 0.5 if region else 1e8  # without a region the line search alone globalises (as DDP's)
     alphas = (1.0, 0.5, 0.25, 0.125) if region else tuple(0.5**i for i in range(11))
@@ -86,7 +86,7 @@ def run(
         for alpha in alphas:
             try:
                 Xr, Ur = rollout(p, X + alpha * (sol.X - X), U + alpha * (sol.U - U), gains, lower, upper)
-                lr = solver._evaluate(Xr, Ur)[0]
+                lr = solver.loop.linearize(Xr, Ur)[0]
             except discretization.StageEquationsDiverged:
                 continue
             phr, gr = merit(Xr, Ur, lr)

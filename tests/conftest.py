@@ -10,25 +10,21 @@ def newton_jacobian_check(problem, result):
     """(J_F v, (F(w + eps v) - F(w - eps v)) / 2 eps, the active set) of the KKT Newton finish at the
     SCP iterate ``result``, with every candidate's multiplier raised by 1e-3 so that each
     candidate's Hessian term is in play; v is a seeded random direction."""
-    from escp_drake.finish.kkt_newton import KktNewton, NewtonParameters
+    from escp_drake.finish.newton import KktSystem, NewtonParameters
 
     r = result
-    kn = KktNewton(problem, r.omega, NewtonParameters())
-    act = kn.initial_active_set(r.states, r.controls, r.duals)
-    y, lam = kn._initial_multipliers(r.duals, act)
+    kkt = KktSystem(problem, r.omega, NewtonParameters())
+    act = kkt.initial_active_set(r.states, r.controls, r.duals)
+    y, lam = kkt.initial_multipliers(r.duals, act)
     lam = lam + 1e-3
-    sigma = kn._sigma(act)
-    z = np.concatenate([r.states[1:].reshape(-1), r.controls.reshape(-1)])
-    ev = kn._evaluate(r.states, r.controls, act)
-    F, dnu, dg = kn._F(ev, y, lam, sigma)
-    H = kn._hessian(r.states, r.controls, y, lam, act, kn._contact_hessians(r.states, act.candidates, lam, ev[5]))
-    J = kn._jacobian(ev, H, dnu, dg, sigma)
+    z = kkt.pack(r.states, r.controls)
+    J = kkt.jacobian(r.states, r.controls, y, lam, act)
     v = np.random.default_rng(0).standard_normal(J.shape[0])
-    n, ny = kn.n, y.size
+    n, ny = z.size, y.size
 
     def F_at(w):
-        X, U = kn._unpack(z + w[:n])
-        return kn._F(kn._evaluate(X, U, act), y + w[n : n + ny], lam + w[n + ny :], sigma)[0]
+        X, U = kkt.unpack(z + w[:n])
+        return kkt.residual(X, U, y + w[n : n + ny], lam + w[n + ny :], act)
 
     eps = 1e-6
     return J @ v, (F_at(eps * v) - F_at(-eps * v)) / (2 * eps), act

@@ -44,7 +44,8 @@ from .instances import (  # noqa: F401 (Instance, make_instance and the names re
     make_instance,
 )
 from ..model.cost import control_energy
-from ..scp.parameters import GustoParameters, ScpParameters
+from ..model.trajectory import Trajectory
+from ..scp.parameters import EscpParameters, GustoParameters
 
 RECORD_FIELDS = (
     "method",
@@ -182,7 +183,7 @@ def _run_trial(
         instance = make_instance(robot_kind, seed, scene, init)
         if robot_kind == "mbm":  # the model, the scene and the planned guess: part of MBM's time to answer
             record["build_time_s"] = time.perf_counter() - built
-        params = GustoParameters(scp=ScpParameters(max_iterations=max_iterations), time_limit=time_limit)
+        params = EscpParameters(gusto=GustoParameters(max_iterations=max_iterations), time_limit=time_limit)
         out = METHODS[method](instance, params)
         p = instance.problem
         record.update(
@@ -196,22 +197,8 @@ def _run_trial(
             finished_by=out.finished_by or None,
             dual_agreement=out.dual_agreement,
         )
-        from ..scp.result import ScpResult, Status
-
-        as_result = ScpResult(
-            Status(out.status) if out.status in Status._value2member_map_ else Status.SOLVER_FAILURE,
-            out.message,
-            out.times,
-            out.states,
-            out.controls,
-            out.iterations,
-            record["cost"],
-            0.0,
-            out.dynamics_error,
-            record["manifold_error"],
-            [],
-        )
-        report = validate_instance(instance, as_result, out.hold)
+        answer = Trajectory(out.times, out.states, out.controls, record["cost"])
+        report = validate_instance(instance, answer, out.hold)
         record.update(
             # a replay stopped at its collision has no cost and never reached the goal: None (strict JSON)
             sim_cost=_finite_or_none(report.sim_cost),

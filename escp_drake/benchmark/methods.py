@@ -1,7 +1,7 @@
 """The compared methods, each a function (instance) -> MethodOutput, all on the same LEOCP machinery.
 
 - ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained,
-  finished by Newton's method on the discrete KKT conditions, escp_drake/finish/kkt_newton.py).
+  finished by Newton's method on the discrete KKT conditions, escp_drake/finish/newton/).
 - ``escp-plain``: GuSTO alone, to its step tolerance (no finish): what the Newton finish buys.
 - ``escp-trapezoidal``: ``escp`` with the paper's trapezoidal rule.
 - ``escp-shooting``: GuSTO finished by the shooting method of Section IV instead of by Newton
@@ -28,9 +28,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..scp.gusto import solve
+from ..scp.escp_solver import solve
 from ..model.manifolds import mrp_to_quat, quat_to_mrp, torus_angles, torus_embed
-from ..scp.parameters import GustoParameters
+from ..scp.parameters import EscpParameters
 from ..model.penalty import LinearPenalty
 from ..model.pointwise import euclidean_rows, linear_constraint
 from ..model.problem import Problem
@@ -41,7 +41,7 @@ from .output import MethodOutput
 
 
 def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> MethodOutput:
-    accepted = [s for s in result.shooting if s.success]
+    accepted = [s for s in result.attempts("shooting") if s.success]
     return MethodOutput(
         result.status.value,
         result.converged,
@@ -57,19 +57,19 @@ def _from_result(result: ScpResult, states: Optional[np.ndarray] = None) -> Meth
     )
 
 
-def run_escp(instance, params: GustoParameters) -> MethodOutput:
+def run_escp(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, params))
 
 
-def run_escp_shooting(instance, params: GustoParameters) -> MethodOutput:
+def run_escp_shooting(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, dataclasses.replace(params, finishes=(ShootingParameters(),))))
 
 
-def run_escp_plain(instance, params: GustoParameters) -> MethodOutput:
+def run_escp_plain(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, dataclasses.replace(params, finishes=())))
 
 
-def run_escp_trapezoidal(instance, params: GustoParameters) -> MethodOutput:
+def run_escp_trapezoidal(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(dataclasses.replace(instance.problem, discretization="trapezoidal"), params))
 
 
@@ -115,7 +115,7 @@ def manifold_penalty_problem(p: Problem) -> Problem:
     return dataclasses.replace(p, penalties=list(p.penalties) + [pen], discretization="midpoint")
 
 
-def run_scp_penalty(instance, params: GustoParameters) -> MethodOutput:
+def run_scp_penalty(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(manifold_penalty_problem(instance.problem), params))
 
 
@@ -217,7 +217,7 @@ def _mrp_chart_problem(instance) -> Problem:
     )
 
 
-def run_scp_chart(instance, params: GustoParameters) -> MethodOutput:
+def run_scp_chart(instance, params: EscpParameters) -> MethodOutput:
     if instance.robot_kind == "manipulator":
         result = solve(_joint_chart_problem(instance), params)
         return _from_result(result, states=torus_embed(result.states))
@@ -240,7 +240,7 @@ METHODS: dict[str, Callable] = {
 }
 
 
-def _run_trajopt(instance, params: GustoParameters, manifold: bool) -> MethodOutput:
+def _run_trajopt(instance, params: EscpParameters, manifold: bool) -> MethodOutput:
     from .trajopt import TrajOpt, TrajOptParameters
 
     p = instance.problem
@@ -248,11 +248,11 @@ def _run_trajopt(instance, params: GustoParameters, manifold: bool) -> MethodOut
     return TrajOpt(p, groups, TrajOptParameters(time_limit=params.time_limit or 60.0)).solve()
 
 
-def run_trajopt(instance, params: GustoParameters) -> MethodOutput:
+def run_trajopt(instance, params: EscpParameters) -> MethodOutput:
     return _run_trajopt(instance, params, manifold=False)
 
 
-def run_trajopt_penalty(instance, params: GustoParameters) -> MethodOutput:
+def run_trajopt_penalty(instance, params: EscpParameters) -> MethodOutput:
     return _run_trajopt(instance, params, manifold=True)
 
 
@@ -260,7 +260,7 @@ METHODS["trajopt"] = run_trajopt
 METHODS["trajopt-penalty"] = run_trajopt_penalty
 
 
-def _run_nlp(instance, params: GustoParameters, solver: str) -> MethodOutput:
+def _run_nlp(instance, params: EscpParameters, solver: str) -> MethodOutput:
     from .drake_nlp import solve_nlp
 
     p = instance.problem
@@ -271,7 +271,7 @@ METHODS["drake-nlp-snopt"] = lambda instance, params: _run_nlp(instance, params,
 METHODS["drake-nlp-ipopt"] = lambda instance, params: _run_nlp(instance, params, "ipopt")
 
 
-def _run_kto(instance, params: GustoParameters, solver: str) -> MethodOutput:
+def _run_kto(instance, params: EscpParameters, solver: str) -> MethodOutput:
     from .drake_kto import solve_kto
 
     if instance.robot_kind != "manipulator":
@@ -285,7 +285,7 @@ METHODS["drake-kto-snopt"] = lambda instance, params: _run_kto(instance, params,
 METHODS["drake-kto-ipopt"] = lambda instance, params: _run_kto(instance, params, "ipopt")
 
 
-def _run_dircol(instance, params: GustoParameters, solver: str) -> MethodOutput:
+def _run_dircol(instance, params: EscpParameters, solver: str) -> MethodOutput:
     from .drake_dircol import solve_dircol
 
     return solve_dircol(instance, solver, time_limit=params.time_limit or 60.0)
@@ -295,7 +295,7 @@ METHODS["drake-dircol-snopt"] = lambda instance, params: _run_dircol(instance, p
 METHODS["drake-dircol-ipopt"] = lambda instance, params: _run_dircol(instance, params, "ipopt")
 
 
-def _run_crocoddyl(instance, params: GustoParameters) -> MethodOutput:
+def _run_crocoddyl(instance, params: EscpParameters) -> MethodOutput:
     from .crocoddyl_fddp import solve_crocoddyl_fddp
 
     return solve_crocoddyl_fddp(instance, time_limit=params.time_limit or 60.0)

@@ -133,7 +133,7 @@ def arm_closed_loop(
     """Instance ``seed`` of the arm with a ball crossing its first plan's hand path (the module's docstring)."""
     from ..model.manifolds import torus_angles
     from ..robots.arm import angles_jacobian, arm_problem
-    from ..scp.gusto import solve
+    from ..scp.escp_solver import solve
     from .planner import EscpPlanner, replan_parameters, replan_statistics
 
     start = time.perf_counter()

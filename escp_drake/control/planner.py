@@ -16,7 +16,7 @@ A periodic unrestricted update every ``period`` seconds (the first at t = 0) rep
   goal keeps its time; past ``end_time - min_horizon`` the horizon stays at ``min_horizon``
   (holding at the goal);
 - the warm start is the last plan from the current time on, resampled on the same knots over the
-  new horizon; the program is updated in place (``GustoSolver.replan``: nothing is rebuilt); a
+  new horizon; the program is updated in place (``EscpSolver.replan``: nothing is rebuilt); a
   replan in a context with no plan yet (its first, or after every one so far failed) is cold,
   with the coarse start;
 - a replan has ``budget`` seconds (the solve's time limit). When it fails or runs out, the
@@ -46,8 +46,8 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from ..model.guesses import project_to_manifold
 from ..model.problem import Problem
-from ..scp.gusto import GustoSolver
-from ..scp.parameters import GustoParameters
+from ..scp.escp_solver import EscpSolver
+from ..scp.parameters import EscpParameters
 
 FALLBACKS = ("last_plan", "brake")
 
@@ -108,7 +108,7 @@ class EscpPlanner(LeafSystem):
         first_budget: float = 30.0,
         fallback: str = "last_plan",
         brake: Optional[Callable[[np.ndarray], np.ndarray]] = None,
-        params: Optional[GustoParameters] = None,
+        params: Optional[EscpParameters] = None,
         obstacle_size: int = 0,
         on_replan: Optional[Callable[[float, float, np.ndarray], None]] = None,
     ):
@@ -131,7 +131,7 @@ class EscpPlanner(LeafSystem):
         # on (x0, the horizon, the guess) from the context's own PlanState, and a cold replan starts
         # from a new program (what the cache's history screened in cannot change its answer)
         self._params = params
-        self.solver = GustoSolver(problem, params)
+        self.solver = EscpSolver(problem, params)
         self._solver_used = False
         self.last_result = None
         self.DeclareVectorInputPort("state", BasicVector(state_size))
@@ -202,7 +202,7 @@ class EscpPlanner(LeafSystem):
                 # no plan in this context (its first replan, or every one so far failed): cold, with the
                 # coarse start, from the problem's own guess
                 if self._solver_used:
-                    self.solver = GustoSolver(self.problem, self._params)
+                    self.solver = EscpSolver(self.problem, self._params)
                 self._solver_used = True
                 result = self.solver.replan(
                     x0, self.problem.initial_guess, horizon=horizon, time_limit=self.first_budget, cold=True
@@ -238,13 +238,13 @@ class EscpPlanner(LeafSystem):
         return list(self._plan_state(self.GetMyContextFromRoot(root_context)).records)
 
 
-def replan_parameters(step_tolerance: float = 1e-3) -> GustoParameters:
+def replan_parameters(step_tolerance: float = 1e-3) -> EscpParameters:
     """The solver's parameters for replanning: a replan stops at a relative step of 1e-3, where the
     dynamics residual left is of the order of its square (the closed loop corrects it at the next
     replan, and a solve to 1e-6 costs several more iterations for nothing the plant would notice)."""
-    from ..scp.parameters import ScpParameters
+    from ..scp.parameters import GustoParameters
 
-    return GustoParameters(scp=ScpParameters(step_tolerance=step_tolerance))
+    return EscpParameters(gusto=GustoParameters(step_tolerance=step_tolerance))
 
 
 def replan_statistics(records: list[ReplanRecord]) -> dict:

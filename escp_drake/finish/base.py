@@ -16,12 +16,22 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Callable, Optional, Protocol
+from typing import Callable, NamedTuple, Optional, Protocol
 
 import numpy as np
 
 from ..model.problem import Problem
 from ..transcription.duals import Duals
+
+
+class HingeMultipliers(NamedTuple):
+    """The LEOCP's multipliers of the penalty hinges at an iterate: ``knots`` (K, P) of the knots'
+    rows (``Duals.penalties``), ``intervals`` (K-1, Q) of the rows between the knots, and the
+    penalty weight omega they were bound by: 0 <= lambda_kj <= weight * w_k (h_k between knots)."""
+
+    knots: np.ndarray
+    intervals: np.ndarray
+    weight: float
 
 
 @dataclass
@@ -33,14 +43,15 @@ class Iterate:
         iteration: the SCP iteration that was accepted.
         states, controls: the accepted iterate (K, N) and (K-1, M).
         step: its relative step, max|x - x^-| / max(1, max|x^-|) (and likewise for u).
-        omega: the penalty weight after the iteration's update; ``omega_used`` the weight its LEOCP had.
+        omega: the penalty weight after the iteration's update.
         rows_violated: the iterate violates a penalised row (beyond ``constraint_tolerance``).
-        elastic: the LEOCP had virtual controls (its dynamics were not hard).
-        coarse_started: the solve started from the coarse start's trajectory.
-        cost: the iterate's cost without the penalties (``GustoSolver.true_cost``).
+        hard_dynamics: its LEOCP held the linearised dynamics hard (no virtual controls), so the
+            iterate and its duals are those of the problem's own LEOCP.
+        near_start: the solve started near a solution (a coarse start's answer or a replan's
+            warm start), so an early attempt may pay.
+        cost: the iterate's cost without the penalties (``DiscreteProblem.cost``).
         duals: the iterate's LEOCP duals, read on demand (they cost a pass over the bindings).
-        penalty_multipliers: the LEOCP's hinge multipliers (``Duals.penalties``, and with rows
-            between the knots the pair (knots', intervals')), read on demand.
+        penalty_multipliers: the LEOCP's hinge multipliers (:class:`HingeMultipliers`), read on demand.
     """
 
     problem: Problem
@@ -49,13 +60,12 @@ class Iterate:
     controls: np.ndarray
     step: float
     omega: float
-    omega_used: float
     rows_violated: bool
-    elastic: bool
-    coarse_started: bool
+    hard_dynamics: bool
+    near_start: bool
     cost: float
     duals: Callable[[], Optional[Duals]]
-    penalty_multipliers: Callable[[], object]
+    penalty_multipliers: Callable[[], HingeMultipliers]
 
 
 class FinishReport(Protocol):
@@ -66,6 +76,7 @@ class FinishReport(Protocol):
     states: Optional[np.ndarray]
     controls: Optional[np.ndarray]
     wall_time: float
+    duals: Optional[Duals]  # the KKT multipliers of the answer, which replace the iterate's (None: keep them)
 
     @property
     def counted(self) -> bool:

@@ -37,15 +37,13 @@ from .pmp import (
     ShootingParameters,
     ShootingReport,
     contact_terms,
-    setup_shooter,
+    ShooterBase,
     waypoint_error,
 )
 
 
-class MultipleShooter:
+class MultipleShooter(ShooterBase):
     """Multiple shooting from (X, P, nu) with the contact candidates ``contacts``."""
-
-    max_rounds = 4
 
     def __init__(
         self,
@@ -54,7 +52,7 @@ class MultipleShooter:
         params: Optional[ShootingParameters] = None,
         contacts: Optional[list[Contact]] = None,
     ):
-        setup_shooter(self, problem, omega, params)
+        super().__init__(problem, omega, params)
         self.K, self.m = problem.num_knots, problem.system.control_dim
         self.held = self.params.control == "held"
         self.law = self.flow.control

@@ -257,10 +257,16 @@ def waypoint_error(waypoints: list, X: np.ndarray) -> float:
     return max((float(np.abs(c.evaluate(X[k])[0]).max()) for c, k in waypoints), default=0.0)
 
 
-def setup_shooter(shooter, problem: Problem, omega: float, params: Optional[ShootingParameters]) -> None:
-    """What every shooter keeps: the problem, omega, its parameters, the flow, the waypoints."""
-    shooter.problem, shooter.omega = problem, float(omega)
-    shooter.params = params if params is not None else ShootingParameters()
-    shooter.flow = StateCostateFlow(problem)
-    shooter.N = problem.system.state_dim
-    shooter.waypoints = list(zip(problem.constraints, problem.constraint_knots))
+class ShooterBase:
+    """What every shooter (single, multiple) keeps: the problem, omega, its parameters, the
+    state-costate flow, and the waypoints (pointwise constraints with their knots), the goal last.
+    ``max_rounds``: contact-set corrections per shot."""
+
+    max_rounds = 4
+
+    def __init__(self, problem: Problem, omega: float, params: Optional[ShootingParameters] = None):
+        self.problem, self.omega = problem, float(omega)
+        self.params = params if params is not None else ShootingParameters()
+        self.flow = StateCostateFlow(problem)
+        self.N = problem.system.state_dim
+        self.waypoints = list(zip(problem.constraints, problem.constraint_knots))

@@ -62,7 +62,7 @@ from .pmp import (  # noqa: F401 (ShootingParameters, ShootingReport and the PMP
     StateCostateFlow,
     contact_terms,
     costate_from_duals,
-    setup_shooter,
+    ShooterBase,
     waypoint_error,
 )
 from ..model.problem import Problem
@@ -81,7 +81,7 @@ class _Trajectory:
     jacobian: Optional[np.ndarray]
 
 
-class Shooter:
+class Shooter(ShooterBase):
     """Single shooting on the PMP of ``problem`` with penalty weight ``omega``, from an active set.
 
     The hinge is never differentiated through its kink: knots in ``contacts`` impose
@@ -92,8 +92,6 @@ class Shooter:
     wants to penetrate, and the attempt fails.
     """
 
-    max_rounds = 4
-
     def __init__(
         self,
         problem: Problem,
@@ -101,7 +99,7 @@ class Shooter:
         params: Optional[ShootingParameters] = None,
         contacts: Optional[list[Contact]] = None,
     ):
-        setup_shooter(self, problem, omega, params)
+        super().__init__(problem, omega, params)
         self._waypoint_at = {k: i for i, (_, k) in enumerate(self.waypoints)}
         self.nu_sizes = [c.evaluate(problem.x0)[0].size for c, _ in self.waypoints[:-1]]
         offs = np.cumsum([self.N] + self.nu_sizes)
@@ -371,7 +369,7 @@ class ShootingFinish(Finish):
         return (
             iterate.step <= sp.trigger_step
             and not iterate.rows_violated
-            and not iterate.elastic
+            and iterate.hard_dynamics
             and self.attempts < sp.max_attempts
         )
 

@@ -39,7 +39,7 @@ class StateConstraintPenalty(Protocol):
 
         A penalty may also have ``evaluate_within(X, within)``, the same where any row whose
         value at knot k is below -within[k] may read as unused (within[k] >= 0). The SCP calls
-        it with the depth its next LEOCP can use (GustoSolver._penalty_within); signed
+        it with the depth its next LEOCP can use (EscpSolver._penalty_within); signed
         distances use it to query fewer pairs.
         """
         ...
@@ -59,8 +59,10 @@ class PenaltyBase:
       finish follows its contacts by label;
     - ``evaluate_pairs(X, labels)``: the rows of the given labels, one per state, without a
       broad phase (``has_pair_queries``);
-    - ``pair_hessians(X, labels, eps)``: their second derivatives (``has_pair_hessians``),
-      else the finish differences the gradients of ``rows_by_label``;
+    - ``pair_hessians(X, labels, eps)``: their second derivatives (``has_pair_hessians``), used
+      by the KKT Newton finish where ``pair_hessians_cheaper(coordinates)`` says they cost less than
+      differences of the gradients of ``rows_by_label`` in the ``coordinates`` state coordinates
+      the rows read (the default: never);
     - ``positions_jacobian``: the map's Jacobian to the plant's positions, whose non-zero
       columns are the state coordinates the rows can depend on (None: all of them).
     """
@@ -85,6 +87,9 @@ class PenaltyBase:
 
     def pair_hessians(self, X: np.ndarray, labels: list, eps: float) -> np.ndarray:
         raise NotImplementedError(f"penalty {self.name!r} has no pair Hessians")
+
+    def pair_hessians_cheaper(self, coordinates: int) -> bool:
+        return False
 
 
 class _Defaults(PenaltyBase):

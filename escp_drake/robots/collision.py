@@ -268,6 +268,12 @@ class SignedDistancePenalty(PenaltyBase):
         ``pair_hessians`` may perturb them one by one."""
         return self.model.plant.num_positions() == self.model.plant.num_velocities()
 
+    def pair_hessians_cheaper(self, coordinates: int) -> bool:
+        """Differences in the plant's positions are cheaper than in the ``coordinates`` state
+        coordinates the rows read when there are fewer positions (the arm's 7 angles against 14)
+        and they can be perturbed one by one."""
+        return self.num_positions < coordinates and self.positions_are_coordinates
+
     def pair_hessians(self, X: np.ndarray, pairs: list, eps: float) -> np.ndarray:
         """d^2 g / dx^2 (n, N, N) of the geometry pair ``pairs[i]`` at each state X[i], through the
         plant's positions q = q(x):

@@ -7,7 +7,7 @@ the fine problem's own linear tail of its solution, and the fine SCP (with its N
 tried early after a coarse start: NewtonParameters.early_attempts) takes only the last few
 iterations (docs/design.md, "The coarse start").
 
-**What.** With ``GustoParameters.coarse_start = CoarseStartParameters()`` (the default), a
+**What.** With ``EscpParameters.coarse_start = CoarseStartParameters()`` (the default), a
 problem of at least ``min_ratio * knots`` knots is first solved on a grid of about ``knots``
 (25) knots (:func:`coarse_grid`: every pointwise constraint's time must be a knot time of it; if no
 nearby count qualifies, there is no coarse start):
@@ -44,7 +44,7 @@ from ..model.problem import DISCRETIZATIONS, Problem
 
 @dataclass
 class CoarseStartParameters:
-    """Settings of the coarse start (on by default in :class:`GustoParameters`).
+    """Settings of the coarse start (on by default in :class:`EscpParameters`).
 
     Args:
         knots: the coarse grid's number of knots, or the nearest one that has every pointwise

@@ -1,6 +1,6 @@
-"""The parameters of a solve, grouped by what they configure, in one :class:`GustoParameters`.
+"""The parameters of a solve, grouped by what they configure, in one :class:`EscpParameters`.
 
-GuSTO's own settings (:class:`ScpParameters`; Bonalli et al. 2019, as run by the E-SCP paper):
+GuSTO's own settings (:class:`GustoParameters`; Bonalli et al. 2019, as run by the E-SCP paper):
 
 - trust region, per knot, in squared state units (``trust_region``):
   ``"penalty"`` (default, the paper's ref:Cost_k): omega_tr * h(||x - x_k||^2 - Delta) with
@@ -54,7 +54,7 @@ from typing import Optional
 import numpy as np
 
 from ..finish.base import FinishParameters
-from ..finish.kkt_newton import NewtonParameters
+from ..finish.newton import NewtonParameters
 from ..model.checks import finite_positive, integer_at_least
 from .coarse_start import CoarseStartParameters
 
@@ -78,7 +78,7 @@ def _flag(prefix: str, obj, name: str) -> None:
 
 
 @dataclass
-class ScpParameters:
+class GustoParameters:
     """GuSTO's own settings: the trust region, the penalty weight, acceptance, termination and the
     virtual controls (see this module's docstring for each)."""
 
@@ -100,7 +100,7 @@ class ScpParameters:
     slack_tolerance: float = 1e-8
 
     def __post_init__(self) -> None:
-        f = "parameters.scp"
+        f = "parameters.gusto"
         _numbers(
             f,
             self,
@@ -147,12 +147,17 @@ class ScpParameters:
 @dataclass
 class ConvexSolverParameters:
     """The convex solver of the LEOCPs: its name ("clarabel", "osqp", ...; transcription/solvers.py),
-    its options, and the loose tolerance far from a solution (this module's docstring)."""
+    its options, the loose tolerance far from a solution (this module's docstring), and what the
+    LEOCP leaves out of the program until it can bind: the bounds and balls of U
+    (``screen_controls``) and the trust region's cones (``screen_trust_region``). Screening is exact
+    (a left-out term that binds is added and the LEOCP solved again); off, every term is in."""
 
     name: str = "clarabel"
     options: dict = field(default_factory=dict)
     loose_tolerance: Optional[float] = 1e-6
     loose_step: float = 0.05
+    screen_controls: bool = True
+    screen_trust_region: bool = True
 
     def __post_init__(self) -> None:
         f = "parameters.convex"
@@ -164,6 +169,8 @@ class ConvexSolverParameters:
         if self.loose_tolerance is not None:
             finite_positive(f"{f}.loose_tolerance", self.loose_tolerance)
         finite_positive(f"{f}.loose_step", self.loose_step)
+        _flag(f, self, "screen_controls")
+        _flag(f, self, "screen_trust_region")
 
 
 def _default_finishes() -> tuple:
@@ -171,12 +178,12 @@ def _default_finishes() -> tuple:
 
 
 @dataclass
-class GustoParameters:
+class EscpParameters:
     """Every setting of a solve, grouped by what it configures; change one with
-    ``dataclasses.replace``, e.g. ``replace(p, scp=replace(p.scp, max_iterations=20))``.
+    ``dataclasses.replace``, e.g. ``replace(p, gusto=replace(p.gusto, max_iterations=20))``.
 
     Args:
-        scp: GuSTO's own settings (:class:`ScpParameters`).
+        gusto: GuSTO's own settings (:class:`GustoParameters`).
         convex: the LEOCPs' convex solver (:class:`ConvexSolverParameters`).
         coarse_start: the coarse start (:class:`CoarseStartParameters`), or None to start from
             the problem's guess.
@@ -187,7 +194,7 @@ class GustoParameters:
         verbose: print a line per iteration.
     """
 
-    scp: ScpParameters = field(default_factory=ScpParameters)
+    gusto: GustoParameters = field(default_factory=GustoParameters)
     convex: ConvexSolverParameters = field(default_factory=ConvexSolverParameters)
     coarse_start: Optional[CoarseStartParameters] = field(default_factory=CoarseStartParameters)
     finishes: tuple = field(default_factory=_default_finishes)
@@ -195,7 +202,7 @@ class GustoParameters:
     verbose: bool = False
 
     def __post_init__(self) -> None:
-        for name, kind in (("scp", ScpParameters), ("convex", ConvexSolverParameters)):
+        for name, kind in (("gusto", GustoParameters), ("convex", ConvexSolverParameters)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"parameters.{name} must be {kind.__name__}, got {type(getattr(self, name)).__name__}")
         if self.coarse_start is not None and not isinstance(self.coarse_start, CoarseStartParameters):

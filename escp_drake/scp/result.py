@@ -90,6 +90,12 @@ class ScpResult:
     def converged(self) -> bool:
         return self.status is Status.CONVERGED
 
+    def trajectory(self):
+        """The answer as a :class:`escp_drake.model.trajectory.Trajectory` (times, states, controls, cost)."""
+        from ..model.trajectory import Trajectory
+
+        return Trajectory(self.times, self.states, self.controls, self.cost)
+
     def state_trajectory(self):
         """The knot states as a Drake ``PiecewisePolynomial``, linear between the knots (a
         first-order hold, as Drake's ``ReconstructStateTrajectory`` of a transcription without
@@ -110,16 +116,6 @@ class ScpResult:
     def attempts(self, finish: str) -> list:
         """The reports of the finish named ``finish``, in order."""
         return [a.report for a in self.finishes if a.finish == finish]
-
-    @property
-    def newton(self) -> list:
-        """The KKT Newton finish's reports (``NewtonReport``)."""
-        return self.attempts("newton")
-
-    @property
-    def shooting(self) -> list:
-        """The shooting finish's reports (``ShootingReport``)."""
-        return self.attempts("shooting")
 
     def phase_times(self) -> dict[str, float]:
         """Total seconds per phase over all iterations, and each finish's attempts' when there were any."""

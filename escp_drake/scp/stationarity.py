@@ -23,7 +23,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..model.problem import Problem
-from ..transcription.leocp import DynamicsRows, Linearized
+from ..transcription.discrete_problem import Linearized
+from ..transcription.leocp import DynamicsRows
 
 FEASIBILITY = 1e-10  # the rows a stationary guess must meet, absolute (they are hard at convergence)
 TOLERANCE = 1e-9  # the scaled stationarity residual

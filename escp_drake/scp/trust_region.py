@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .parameters import ScpParameters
+from .parameters import GustoParameters
 
 
 def acceptance_ratio(
@@ -57,7 +57,7 @@ class TrustRegionState:
 
     def decide(
         self,
-        params: ScpParameters,
+        params: GustoParameters,
         rho: float,
         trust_region_violated: bool,
         constraints_violated: bool,

@@ -21,9 +21,8 @@ distance from the plant's SceneGraph at every sample.
 
 from __future__ import annotations
 
-from typing import Optional
-
 import time
+from typing import Optional, Union
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -32,10 +31,11 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from ..model.cost import HOLDS
 from ..model.drake_lock import DRAKE_LOCK
 from ..model.problem import Problem
+from ..model.trajectory import Trajectory
 from ..robots.plant_system import PlantModel
 from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, advance_held, configure_integrator
-from .validation import ValidationReport, check, knot_tolerance
+from .validation import ValidationReport, check, claimed, knot_tolerance
 
 
 class _KinematicPositions(LeafSystem):
@@ -209,16 +209,18 @@ def simulate_plant(
 
 def validate_on_plant(
     problem: Problem,
-    result: ScpResult,
+    trajectory: Union[Trajectory, ScpResult],
     model: PlantModel,
     mode: str,
     substeps: int = 4,
     hold: str = "zoh",
     wrench_body: Optional[str] = None,
 ) -> ValidationReport:
-    """Replay ``result.controls`` on the plant itself (the module's docstring), held as ``hold``
+    """Replay the trajectory's controls (``trajectory``: a :class:`Trajectory`, or an answer with its
+    fields, such as an ``ScpResult``) on the plant itself (the module's docstring), held as ``hold``
     says, and check the figures and tolerances of sim/validation.py; the replay stops at its first
     collision, a failure whatever follows. ``wrench_body``: wrench mode's body (``simulate_plant``)."""
+    result = claimed(problem, trajectory)
     with DRAKE_LOCK:  # model/drake_lock.py
         return _validate_on_plant(problem, result, model, mode, substeps, hold, wrench_body)
 

@@ -30,15 +30,17 @@ well it replays.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Optional
+from dataclasses import dataclass, field, replace
+from typing import Optional, Union
 
 import numpy as np
 
 from ..model.cost import control_energy, interval_means
 from ..model.drake_lock import DRAKE_LOCK
 from ..model.problem import Problem
+from ..model.trajectory import Trajectory, as_trajectory
 from ..scp.result import ScpResult
+from ..transcription.discrete_problem import DiscreteProblem
 from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
 
 
@@ -117,14 +119,30 @@ def simulated_cost(problem: Problem, traj: SimulatedTrajectory, controls: np.nda
 
 
 def validate(
-    problem: Problem, result: ScpResult, robot=None, substeps: int = 4, meshcat=None, record: bool = False
+    problem: Problem,
+    trajectory: Union[Trajectory, ScpResult],
+    robot=None,
+    substeps: int = 4,
+    meshcat=None,
+    record: bool = False,
 ) -> ValidationReport:
-    """Replay ``result.controls`` from x0 in the Simulator diagram and check the figures above."""
+    """Replay the trajectory's controls from x0 in the Simulator diagram and check the figures
+    above. ``trajectory``: a :class:`Trajectory`, or any answer with its fields (an ``ScpResult``)."""
+    result = claimed(problem, trajectory)
     with DRAKE_LOCK:  # model/drake_lock.py
         return _validate(problem, result, robot, substeps, meshcat, record)
 
 
-def _validate(problem, result, robot, substeps, meshcat, record) -> ValidationReport:
+def claimed(problem: Problem, trajectory) -> Trajectory:
+    """``trajectory`` as a :class:`Trajectory` with its claimed cost: its own, or (none claimed)
+    the problem's discrete cost at it."""
+    traj = as_trajectory(trajectory)
+    if traj.cost is None:
+        traj = replace(traj, cost=DiscreteProblem(problem).cost(traj.states, traj.controls))
+    return traj
+
+
+def _validate(problem, result: Trajectory, robot, substeps, meshcat, record) -> ValidationReport:
     start = time.perf_counter()
     sim = build_simulation_diagram(problem.system, robot, meshcat)
     traj = simulate(sim, result.times, result.controls, problem.x0, substeps=substeps, record=record)
@@ -134,11 +152,12 @@ def _validate(problem, result, robot, substeps, meshcat, record) -> ValidationRe
 
 
 def check(
-    problem: Problem, result: ScpResult, traj: SimulatedTrajectory, tol: float, hold: str = "zoh"
+    problem: Problem, trajectory: Union[Trajectory, ScpResult], traj: SimulatedTrajectory, tol: float, hold: str = "zoh"
 ) -> ValidationReport:
-    """The figures of a simulated trajectory against the solution, with the knot tolerance ``tol``
+    """The figures of a simulated trajectory against the solution ``trajectory``, with the knot tolerance ``tol``
     (the module's docstring), and the failures among them; ``hold``: how ``result.controls`` were
     held in the replay (model/cost.py)."""
+    result = claimed(problem, trajectory)
     if problem.goal_tolerance is not None:
         tol = min(tol, problem.goal_tolerance)
     reached = len(traj.knot_states)  # fewer than K when the replay was stopped

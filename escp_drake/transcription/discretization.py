@@ -29,12 +29,14 @@ Why the midpoint rule is the default: if the flow keeps a quadratic Q(x) = x' S 
 symmetric, x' S F(x, u) = 0 for every u, as circles and unit quaternions), the midpoint
 step keeps it exactly, since Q(x_{k+1}) - Q(x_k) = (x_{k+1} - x_k)' S (x_{k+1} + x_k)
 = 2 h F(x_m, u)' S x_m = 0, where the trapezoidal rule drifts by O(h^2 |w|^2)
-(tests/solves/test_attitude.py checks both).
+(tests/systems/test_attitude.py checks both).
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Optional, Union
 
 import numpy as np
 
@@ -76,48 +78,152 @@ def gauss2_flow(
     return Y, Dx, Du
 
 
+class Scheme(ABC):
+    """One discretisation scheme: its residual r_k(x_k, x_{k+1}, u_k), the residual's Jacobians, and
+    where its second derivative reads F (:meth:`hessian_points`), for every interval at once."""
+
+    name: str
+
+    @abstractmethod
+    def residual(self, system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """r (K-1, N)."""
+
+    @abstractmethod
+    def linearize(self, system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray) -> Linearization:
+        """r and its Jacobians."""
+
+    @abstractmethod
+    def hessian_points(
+        self, system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The triples (Z, T, c) of :func:`hessian_points`."""
+
+    def residual_hessian(
+        self, system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray
+    ) -> Optional[np.ndarray]:
+        """d^2 (y_k' r_k) in closed form, where the system gives one for this scheme (None: through F)."""
+        return None
+
+
+def _T_of(K1: int, N: int, m: int, dz_dx0, dz_dx1, dz_du) -> np.ndarray:
+    """d(z, u) / d(x_k, x_{k+1}, u_k) (K-1, N + m, 2N + m) of an evaluation point z of F."""
+    T = np.zeros((K1, N + m, 2 * N + m))
+    T[:, :N, :N], T[:, :N, N : 2 * N], T[:, :N, 2 * N :] = dz_dx0, dz_dx1, dz_du
+    T[:, N:, 2 * N :] = np.eye(m)
+    return T
+
+
+class Midpoint(Scheme):
+    """r_k = x_{k+1} - x_k - h_k F((x_k + x_{k+1}) / 2, u_k): keeps quadratic invariants exactly."""
+
+    name = "midpoint"
+
+    def residual(self, system, X, U, h):
+        return X[1:] - X[:-1] - h[:, None] * system.f(0.5 * (X[:-1] + X[1:]), U)
+
+    def linearize(self, system, X, U, h):
+        eye, hh = np.eye(system.state_dim)[None, :, :], h[:, None, None]
+        F, A, B = system.f_and_jacobians(0.5 * (X[:-1] + X[1:]), U)
+        r = X[1:] - X[:-1] - h[:, None] * F
+        return Linearization(r, -eye - 0.5 * hh * A, eye - 0.5 * hh * A, -hh * B)
+
+    def hessian_points(self, system, X, U, h, y):
+        K1, N, m = X.shape[0] - 1, X.shape[1], U.shape[1]
+        eye, zu = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, m))
+        return [(0.5 * (X[:-1] + X[1:]), _T_of(K1, N, m, 0.5 * eye, 0.5 * eye, zu), h[:, None] * y)]
+
+
+class Trapezoidal(Scheme):
+    """r_k = x_{k+1} - x_k - h_k/2 (F(x_k, u_k) + F(x_{k+1}, u_k)), the control held (ZOH)."""
+
+    name = "trapezoidal"
+
+    def residual(self, system, X, U, h):
+        return X[1:] - X[:-1] - 0.5 * h[:, None] * (system.f(X[:-1], U) + system.f(X[1:], U))
+
+    def linearize(self, system, X, U, h):
+        eye, hh = np.eye(system.state_dim)[None, :, :], h[:, None, None]
+        F0, A0, B0 = system.f_and_jacobians(X[:-1], U)
+        F1, A1, B1 = system.f_and_jacobians(X[1:], U)
+        r = X[1:] - X[:-1] - 0.5 * h[:, None] * (F0 + F1)
+        return Linearization(r, -eye - 0.5 * hh * A0, eye - 0.5 * hh * A1, -0.5 * hh * (B0 + B1))
+
+    def hessian_points(self, system, X, U, h, y):
+        K1, N, m = X.shape[0] - 1, X.shape[1], U.shape[1]
+        eye, zx, zu = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, N)), np.zeros((K1, N, m))
+        hy = h[:, None] * y
+        return [(X[:-1], _T_of(K1, N, m, eye, zx, zu), 0.5 * hy), (X[1:], _T_of(K1, N, m, zx, eye, zu), 0.5 * hy)]
+
+
+class Gauss2(Scheme):
+    """The two-stage Gauss-Legendre step (this module's docstring), or the system's closed form of it."""
+
+    name = "gauss2"
+
+    def residual(self, system, X, U, h):
+        if system.gauss2_residual is not None:
+            return system.gauss2_residual(X[:-1], X[1:], U, h)[0]
+        return X[1:] - X[:-1] - 0.5 * h[:, None] * gauss2_stages(system, X[:-1], U, h).slopes.sum(axis=1)
+
+    def linearize(self, system, X, U, h):
+        if system.gauss2_residual is not None:
+            return Linearization(*system.gauss2_residual(X[:-1], X[1:], U, h))
+        eye, hh = np.eye(system.state_dim)[None, :, :], h[:, None, None]
+        st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
+        r = X[1:] - X[:-1] - 0.5 * h[:, None] * st.slopes.sum(axis=1)
+        Kx, Ku = st.dK_dx.sum(axis=1), st.dK_du.sum(axis=1)  # (K-1, N, N), (K-1, N, m)
+        return Linearization(r, -eye - 0.5 * hh * Kx, np.broadcast_to(eye, Kx.shape).copy(), -0.5 * hh * Ku)
+
+    def hessian_points(self, system, X, U, h, y):
+        K1, N, m = X.shape[0] - 1, X.shape[1], U.shape[1]
+        eye, zx = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, N))
+        hy = h[:, None] * y
+        st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
+        mu = st.stage_inverse.solve(np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None], transpose=True)[:, :, 0]
+        out = []
+        for i in range(2):
+            dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)
+            dz_du = h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_du)
+            out.append((st.points[:, i], _T_of(K1, N, m, dz_dx, zx, dz_du), mu[:, i * N : (i + 1) * N]))
+        return out
+
+    def residual_hessian(self, system, X, U, h, y):
+        if system.gauss2_residual_hessian is None:
+            return None
+        return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
+
+
+_SCHEMES: dict[str, Scheme] = {s.name: s for s in (Midpoint(), Trapezoidal(), Gauss2())}
+
+
+def scheme_of(scheme: Union[str, Scheme]) -> Scheme:
+    """The :class:`Scheme` named ``scheme`` (one of model/schemes.py's SCHEMES), or ``scheme`` itself."""
+    if isinstance(scheme, Scheme):
+        return scheme
+    try:
+        return _SCHEMES[scheme]
+    except KeyError:
+        raise ValueError(f"discretization must be one of {tuple(_SCHEMES)}, got {scheme!r}") from None
+
+
 def residual(
-    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
+    system: EmbeddedSystem, scheme: Union[str, Scheme], X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
 ) -> np.ndarray:
     """The nonlinear discrete dynamics residual r_k for every interval, (K-1, N)."""
     if substeps > 1:
         return X[1:] - gauss2_flow(system, X[:-1], U, h, substeps)[0]
-    dX = X[1:] - X[:-1]
-    if scheme == "midpoint":
-        return dX - h[:, None] * system.f(0.5 * (X[:-1] + X[1:]), U)
-    if scheme == "gauss2":
-        if system.gauss2_residual is not None:
-            return system.gauss2_residual(X[:-1], X[1:], U, h)[0]
-        return dX - 0.5 * h[:, None] * gauss2_stages(system, X[:-1], U, h).slopes.sum(axis=1)
-    return dX - 0.5 * h[:, None] * (system.f(X[:-1], U) + system.f(X[1:], U))
+    return scheme_of(scheme).residual(system, X, U, h)
 
 
 def linearize(
-    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
+    system: EmbeddedSystem, scheme: Union[str, Scheme], X: np.ndarray, U: np.ndarray, h: np.ndarray, substeps: int = 1
 ) -> Linearization:
     """Residuals and their Jacobians at (X, U)."""
-    N = system.state_dim
-    eye = np.eye(N)[None, :, :]
     if substeps > 1:
+        eye = np.eye(system.state_dim)[None, :, :]
         Y, Dx, Du = gauss2_flow(system, X[:-1], U, h, substeps, jacobians=True)
         return Linearization(X[1:] - Y, -Dx, np.broadcast_to(eye, Dx.shape).copy(), -Du)
-    hh = h[:, None, None]
-    dX = X[1:] - X[:-1]
-    if scheme == "midpoint":
-        F, A, B = system.f_and_jacobians(0.5 * (X[:-1] + X[1:]), U)
-        r = dX - h[:, None] * F
-        return Linearization(r, -eye - 0.5 * hh * A, eye - 0.5 * hh * A, -hh * B)
-    if scheme == "gauss2" and system.gauss2_residual is not None:
-        return Linearization(*system.gauss2_residual(X[:-1], X[1:], U, h))
-    if scheme == "gauss2":
-        st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
-        r = dX - 0.5 * h[:, None] * st.slopes.sum(axis=1)
-        Kx, Ku = st.dK_dx.sum(axis=1), st.dK_du.sum(axis=1)  # (K-1, N, N), (K-1, N, m)
-        return Linearization(r, -eye - 0.5 * hh * Kx, np.broadcast_to(eye, Kx.shape).copy(), -0.5 * hh * Ku)
-    F0, A0, B0 = system.f_and_jacobians(X[:-1], U)
-    F1, A1, B1 = system.f_and_jacobians(X[1:], U)
-    r = dX - 0.5 * h[:, None] * (F0 + F1)
-    return Linearization(r, -eye - 0.5 * hh * A0, eye - 0.5 * hh * A1, -0.5 * hh * (B0 + B1))
+    return scheme_of(scheme).linearize(system, X, U, h)
 
 
 @dataclass
@@ -318,7 +424,7 @@ def _substep_hessian(
 
 def dynamics_hessian(
     system: EmbeddedSystem,
-    scheme: str,
+    scheme: Union[str, Scheme],
     X: np.ndarray,
     U: np.ndarray,
     h: np.ndarray,
@@ -337,8 +443,9 @@ def dynamics_hessian(
     """
     if substeps > 1:
         return _substep_hessian(system, X, U, h, y, substeps, eps)
-    if scheme == "gauss2" and system.gauss2_residual_hessian is not None:
-        return np.asarray(system.gauss2_residual_hessian(X[:-1], X[1:], U, h, y), dtype=float)
+    closed = scheme_of(scheme).residual_hessian(system, X, U, h, y)
+    if closed is not None:
+        return closed
     K1, N = X.shape[0] - 1, X.shape[1]
     m = U.shape[1]
     out = np.zeros((K1, 2 * N + m, 2 * N + m))
@@ -354,7 +461,7 @@ def dynamics_hessian(
 
 
 def hessian_points(
-    system: EmbeddedSystem, scheme: str, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray
+    system: EmbeddedSystem, scheme: Union[str, Scheme], X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray
 ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Where the second derivative of sum_k y_k' r_k(x_k, x_{k+1}, u_k) reads F.
 
@@ -367,26 +474,4 @@ def hessian_points(
     is the second-order adjoint: the terms in d^2 K vanish because the Lagrangian is stationary
     in K at mu.
     """
-    K1, N = X.shape[0] - 1, X.shape[1]
-    m = U.shape[1]
-    hy = h[:, None] * y
-
-    def T_of(dz_dx0, dz_dx1, dz_du):
-        T = np.zeros((K1, N + m, 2 * N + m))
-        T[:, :N, :N], T[:, :N, N : 2 * N], T[:, :N, 2 * N :] = dz_dx0, dz_dx1, dz_du
-        T[:, N:, 2 * N :] = np.eye(m)
-        return T
-
-    eye, zx, zu = np.broadcast_to(np.eye(N), (K1, N, N)), np.zeros((K1, N, N)), np.zeros((K1, N, m))
-    if scheme == "midpoint":
-        return [(0.5 * (X[:-1] + X[1:]), T_of(0.5 * eye, 0.5 * eye, zu), hy)]
-    if scheme == "trapezoidal":
-        return [(X[:-1], T_of(eye, zx, zu), 0.5 * hy), (X[1:], T_of(zx, eye, zu), 0.5 * hy)]
-    st = gauss2_stages(system, X[:-1], U, h, jacobians=True)
-    mu = st.stage_inverse.solve(np.concatenate([0.5 * hy, 0.5 * hy], axis=1)[:, :, None], transpose=True)[:, :, 0]
-    out = []
-    for i in range(2):
-        dz_dx = eye + h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_dx)
-        dz_du = h[:, None, None] * np.einsum("j,kjab->kab", GAUSS2_A[i], st.dK_du)
-        out.append((st.points[:, i], T_of(dz_dx, zx, dz_du), mu[:, i * N : (i + 1) * N]))
-    return out
+    return scheme_of(scheme).hessian_points(system, X, U, h, y)

@@ -17,7 +17,7 @@ knot k >= 1 whose cone has been in the program (``LeocpBuilder.T``, made with th
                S_kj >= 0,  S_kj >= g_j(x_k^-) + dg_j/dx (x_k - x_k^-)
                u_k in U (box bounds; Lorentz cones for balls)
 
-The trust-region term (parameters.scp.trust_region) is
+The trust-region term (parameters.gusto.trust_region) is
 - "penalty": omega_tr sum_k w_k T_k with T_k >= 0 and ||x_k - x_k^-||^2 <= Delta + T_k (a rotated
   Lorentz cone): exactly omega h(||x - x_k^-||^2 - Delta) with h = max(0, .);
 - "hard": ||x_k - x_k^-||^2 <= Delta;
@@ -42,29 +42,12 @@ import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
 from ..model.control_set import add_screened_control_set
+from .discrete_problem import Linearized
 from .discretization import Linearization
 from .between_knots import IntervalRows
 from .penalty_rows import PenaltyRowPool, row_states
 from ..model.problem import Problem
 from .solvers import ConvexSolver, failure_message
-
-
-@dataclass
-class Linearized:
-    """Everything the LEOCP needs from the nonlinear problem at one reference (X, U)."""
-
-    X: np.ndarray
-    U: np.ndarray
-    dynamics: Linearization
-    constraint_values: list[np.ndarray]  # G^i at their knots
-    constraint_jacobians: list[np.ndarray]
-    penalty_values: np.ndarray  # (K, P)
-    penalty_jacobians: np.ndarray  # (K, P, N)
-    state_cost_grad: np.ndarray  # (K, N)
-    f0u: np.ndarray  # (K, m)
-    f0u_jac: np.ndarray  # (K, m, N)
-    interval_values: Optional[np.ndarray] = None  # (K-1, Q): the rows between the knots (between_knots.py)
-    interval_jacobians: Optional[np.ndarray] = None  # (K-1, Q, 2N), over (x_k, x_{k+1})
 
 
 @dataclass
@@ -164,13 +147,21 @@ class DynamicsRows:
 class LeocpBuilder:
     """Builds (LEOCP)_k once for ``problem`` and updates it in place around each new reference."""
 
-    def __init__(self, problem: Problem, trust_region: str, solver: ConvexSolver):
+    def __init__(
+        self,
+        problem: Problem,
+        trust_region: str,
+        solver: ConvexSolver,
+        intervals: Optional[IntervalRows] = None,
+        screen_controls: bool = True,
+        screen_trust_region: bool = True,
+    ):
         if not solver.supports_cones:
             if trust_region != "quadratic":
                 raise ValueError(
-                    f"parameters.scp.trust_region = {trust_region!r} needs a conic solver; "
+                    f"parameters.gusto.trust_region = {trust_region!r} needs a conic solver; "
                     f"parameters.convex.name = {solver.name!r} solves QPs only "
-                    "(use ScpParameters(trust_region='quadratic') or ConvexSolverParameters(name='clarabel'))"
+                    "(use GustoParameters(trust_region='quadratic') or ConvexSolverParameters(name='clarabel'))"
                 )
             if problem.system.control_set.needs_conic_solver:
                 raise ValueError(
@@ -194,7 +185,8 @@ class LeocpBuilder:
         self.h = problem.steps
         self.w = problem.knot_weights
         self.P = int(sum(int(p.num_rows) for p in problem.penalties))
-        self.intervals = IntervalRows(problem.penalties, N)
+        # the rows between the knots, shared with the DiscreteProblem that evaluates them
+        self.intervals = intervals if intervals is not None else IntervalRows(problem.penalties, N)
         self.Q = self.intervals.num_rows
 
         prog = MathematicalProgram()
@@ -225,10 +217,16 @@ class LeocpBuilder:
             self._constraint_rows.append(g.size)
             self.constraints.append(prog.AddLinearEqualityConstraint(J, J @ problem.x0 - g, self.X[k]))
         self.control_box, self.control_balls = add_screened_control_set(prog, self.U, problem.system.control_set)
-        self.screen_controls = True  # False keeps every bound and ball of U in (the tests compare the two)
+        self.screen_controls = screen_controls  # False keeps every bound and ball of U in
         self._add_costs()
         self._add_penalty_rows()
-        self._add_trust_region()
+        self._add_trust_region(screen_trust_region)
+
+    @property
+    def row_screen(self) -> Optional[float]:
+        """How far below its kink a knot's penalty row is kept in the LEOCP (PenaltyRowPool.screen);
+        None without penalty rows."""
+        return None if self.penalty_rows is None else self.penalty_rows.screen
 
     def retime(self, problem: Problem) -> None:
         """Take ``problem``, the same one but for its horizon, start and guess (a replan's), in place:
@@ -261,13 +259,13 @@ class LeocpBuilder:
         # the rows between the knots, weighted h_k in the penalty integral (between_knots.py)
         self.interval_rows = PenaltyRowPool(self.prog, self.X, self.Q, self.h, pairs=True) if self.Q else None
 
-    def _add_trust_region(self) -> None:
+    def _add_trust_region(self, screen: bool) -> None:
         """The trust region's cones, one per knot after the first, each added only while its knot
         can reach the region's edge (see ``solve``): a cone costs Clarabel as much where it
         cannot bind as where it does."""
         N = self.N
         self.tr_bindings: dict = {}
-        self.screen_trust_region = True  # False keeps every cone in (the tests compare the two)
+        self.screen_trust_region = screen  # False keeps every cone in
         self._tr_delta = 1.0
         if self.trust_region in ("penalty", "hard"):
             penalty = self.trust_region == "penalty"

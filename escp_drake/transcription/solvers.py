@@ -3,7 +3,7 @@
 The converged iterate satisfies the linearised dynamics only to the solver's feasibility
 tolerance, and that error becomes manifold error, so the defaults are tight. Far from a
 solution, where the next linearisation replaces the answer anyway, the SCP loosens them
-(``GustoParameters.loose_tolerance``, ``ConvexSolver.loosen_tolerances``).
+(``EscpParameters.loose_tolerance``, ``ConvexSolver.loosen_tolerances``).
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
-"""The finish interface: a finish written outside the engine plugs in through GustoParameters.finishes."""
+"""The finish interface: a finish written outside the engine plugs in through EscpParameters.finishes."""
 
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from escp_drake import Finish, FinishParameters, GustoParameters, Iterate, NewtonParameters, solve
+from escp_drake import Finish, FinishParameters, EscpParameters, Iterate, NewtonParameters, solve
 from escp_drake.examples import attitude_slew
-from escp_drake.finish.kkt_newton import kkt_newton
+from escp_drake.finish.newton import kkt_newton
 
 
 @dataclass
@@ -43,7 +43,7 @@ class NewtonByHand(Finish):
     name = "by-hand"
 
     def ready(self, iterate: Iterate) -> bool:
-        return iterate.step <= 1e-2 and not iterate.rows_violated and not iterate.elastic
+        return iterate.step <= 1e-2 and not iterate.rows_violated and iterate.hard_dynamics
 
     def attempt(self, iterate: Iterate):
         return kkt_newton(
@@ -63,7 +63,7 @@ class Make(FinishParameters):
 
 def test_a_finish_of_ones_own_needs_no_change_to_the_engine():
     problem = attitude_slew(seed=0)
-    base = GustoParameters(coarse_start=None)
+    base = EscpParameters(coarse_start=None)
     plain = solve(problem, replace(base, finishes=()))
     make = Make(Refuses)
     refused = solve(problem, replace(base, finishes=(make,)))
@@ -81,4 +81,4 @@ def test_a_finish_of_ones_own_needs_no_change_to_the_engine():
     assert by_hand.iterations < plain.iterations
     assert abs(by_hand.cost - plain.cost) <= 1e-6 * plain.cost and by_hand.dynamics_error < 1e-12
     assert by_hand.finishes[-1].finish == "by-hand" and by_hand.finishes[-1].report.success
-    assert by_hand.attempts("refuses") and by_hand.newton == []
+    assert by_hand.attempts("refuses") and by_hand.attempts("newton") == []

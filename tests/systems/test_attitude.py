@@ -25,11 +25,12 @@ def test_midpoint_keeps_the_unit_quaternion_exactly():
     assert np.max(np.abs(w[-1])) < 1e-9
     # nothing in the program constrains |q|: besides the trust region (on the step x - x_k),
     # every conic binding is on controls only
-    from escp_drake import GustoSolver
+    from escp_drake import ConvexSolverParameters, EscpParameters, EscpSolver
 
-    solver = GustoSolver(problem)
     # every screened term in (the cones are added by the first update), then the program as solved
-    solver.builder.screen_trust_region = solver.builder.screen_controls = False
+    solver = EscpSolver(
+        problem, EscpParameters(convex=ConvexSolverParameters(screen_controls=False, screen_trust_region=False))
+    )
     assert solver.solve().status is Status.CONVERGED
     prog = solver.prog
     q_vars = {v.get_id() for v in solver.builder.X[:, :4].reshape(-1)}

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from escp_drake import GustoParameters, GustoSolver
+from escp_drake import EscpParameters, EscpSolver
 from escp_drake.robots.spacecraft import spacecraft_problem
 
 
@@ -19,7 +19,7 @@ def _shifted(result, k, x0, horizon, num_knots):
 
 def test_a_warm_replan_reuses_the_program_and_takes_fewer_iterations_than_a_cold_solve():
     problem, _ = spacecraft_problem(seed=4)
-    solver = GustoSolver(problem)
+    solver = EscpSolver(problem)
     first = solver.solve()
     assert first.converged
     prog, variables = solver.prog, solver.prog.num_vars()
@@ -33,12 +33,12 @@ def test_a_warm_replan_reuses_the_program_and_takes_fewer_iterations_than_a_cold
     assert np.allclose(warm.states[0], x0) and abs(warm.times[-1] - horizon) < 1e-12
     cold_problem = problem.retimed(horizon, x0=x0, initial_guess=None)
     assert cold_problem.constraints[0].time == horizon and cold_problem.horizon == horizon
-    cold = GustoSolver(cold_problem).solve()
+    cold = EscpSolver(cold_problem).solve()
     assert cold.converged
     cold_iterations = cold.iterations + (cold.coarse.iterations if cold.coarse is not None else 0)
     assert warm.iterations < cold_iterations
     assert abs(warm.cost - cold.cost) <= 1e-8 * cold.cost  # the same answer
-    # and a second solve of one GustoSolver keeps its finishes: the cones a solve adds are its own
-    again = GustoSolver(problem, GustoParameters(coarse_start=None))
+    # and a second solve of one EscpSolver keeps its finishes: the cones a solve adds are its own
+    again = EscpSolver(problem, EscpParameters(coarse_start=None))
     again.solve()
     assert again.user_terms() == 0 and again.solve().finished_by == "newton"

@@ -1,13 +1,13 @@
 """Answers off the tuned instances: rows between the knots, virtual controls, default guesses, statuses."""
 
 from dataclasses import replace
-from escp_drake import ScpParameters
+from escp_drake import GustoParameters
 import numpy as np
 import pytest
 
 import escp_drake as ed
 from conftest import newton_jacobian_check, torus_problem
-from escp_drake import GustoParameters, Status, solve
+from escp_drake import EscpParameters, Status, solve
 from escp_drake.benchmark.instances import make_instance
 from escp_drake.transcription.between_knots import IntervalRows
 from escp_drake.systems.torus import torus_kinematics
@@ -130,7 +130,7 @@ def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_
     """From the unicycle's straight line with zero speed the hard rows force the first steps out
     of the trust region; the elastic rows carry it off, and their slack is gone at the end."""
     problem = unicycle_problem(pose(0, 0, 0.0), pose(5, 1.0, 0.0), horizon=10.0, num_knots=30)
-    params = GustoParameters(coarse_start=None)
+    params = EscpParameters(coarse_start=None)
     elastic = solve(problem, params)
     assert elastic.converged, elastic.message
     assert max(r.slack for r in elastic.history) > 1e-3  # the rows were elastic for a while
@@ -145,7 +145,7 @@ def test_virtual_controls_are_zero_at_convergence_and_change_nothing_where_both_
             problem.constraints,
             initial_guess=(elastic.states, elastic.controls),
         ),
-        replace(params, scp=replace(params.scp, virtual_control=False)),
+        replace(params, gusto=replace(params.gusto, virtual_control=False)),
     )
     assert hard.converged and hard.cost == pytest.approx(elastic.cost, rel=1e-8)
 
@@ -155,7 +155,7 @@ def test_a_solve_where_no_step_is_ever_accepted_is_reported_stalled():
     problem, _, _ = torus_problem(seed=3)
     result = solve(
         problem,
-        GustoParameters(scp=ScpParameters(rho0=0.0, rho1=0.0, max_iterations=5), finishes=(), coarse_start=None),
+        EscpParameters(gusto=GustoParameters(rho0=0.0, rho1=0.0, max_iterations=5), finishes=(), coarse_start=None),
     )
     assert result.status is Status.STALLED
     assert "no step accepted" in result.message and "dynamics residual" in result.message
@@ -187,10 +187,10 @@ def test_rows_between_the_knots_have_the_chain_rule_jacobian():
 
 def test_the_newton_matrix_with_contacts_between_the_knots_matches_central_differences():
     """J_F v against differences of F on the arm instance whose answer rides a shelf between knots."""
-    from escp_drake.finish.kkt_newton import _is_between
+    from escp_drake.finish.newton.active_set import is_between as _is_between
 
     problem = make_instance("manipulator", 199007).problem
-    r = solve(problem, GustoParameters(scp=ScpParameters(max_iterations=8), finishes=()))
+    r = solve(problem, EscpParameters(gusto=GustoParameters(max_iterations=8), finishes=()))
     Jv, fd, act = newton_jacobian_check(problem, r)
     assert any(_is_between(c[1]) for c in act.candidates)
     assert np.abs(fd - Jv).max() < 1e-5 * np.abs(Jv).max()

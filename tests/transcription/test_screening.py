@@ -4,30 +4,34 @@ The solution with them screened is the one with every term in the program, itera
 iteration, so the solves here keep the solver's tight tolerances throughout and start from the
 problems' own guesses."""
 
-from escp_drake import ScpParameters, ConvexSolverParameters
+from escp_drake import GustoParameters, ConvexSolverParameters
 import numpy as np
 import pytest
 
-from escp_drake import GustoParameters
-from escp_drake.scp.gusto import GustoSolver
+from escp_drake import EscpParameters
+from escp_drake.scp.escp_solver import EscpSolver
 from escp_drake.robots.spacecraft import spacecraft_problem
 
 
-def _scp_only(**scp) -> GustoParameters:
+def _scp_only(screen_controls=True, screen_trust_region=True, **scp) -> EscpParameters:
     """GuSTO alone, its LEOCPs solved to the solver's own tolerances, from the problem's guess."""
-    return GustoParameters(
-        scp=ScpParameters(**scp), convex=ConvexSolverParameters(loose_tolerance=None), finishes=(), coarse_start=None
+    return EscpParameters(
+        gusto=GustoParameters(**scp),
+        convex=ConvexSolverParameters(
+            loose_tolerance=None, screen_controls=screen_controls, screen_trust_region=screen_trust_region
+        ),
+        finishes=(),
+        coarse_start=None,
     )
 
 
 def _run(problem, screen, iterations=4, cones=True):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
-    solver = GustoSolver(
+    solver = EscpSolver(
         problem,
-        _scp_only(max_iterations=iterations, virtual_control=False),
+        _scp_only(max_iterations=iterations, virtual_control=False, screen_trust_region=cones),
     )
     solver.builder.penalty_rows.screen = screen
-    solver.builder.screen_trust_region = cones
     return solver.solve(), solver.builder.penalty_rows
 
 
@@ -52,7 +56,7 @@ def test_screened_rows_give_the_solution_with_every_row(problem, screen):
 
 def test_screened_trust_region_cones_give_the_solution_with_every_cone(problem):
     full, _ = _run(problem, np.inf, iterations=8, cones=False)
-    solver = GustoSolver(
+    solver = EscpSolver(
         problem,
         _scp_only(max_iterations=8),
     )
@@ -71,7 +75,7 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
     from escp_drake.benchmark.methods import manifold_penalty_problem
 
     q = manifold_penalty_problem(spacecraft_problem(seed=0)[0])
-    solver = GustoSolver(
+    solver = EscpSolver(
         q,
         _scp_only(max_iterations=4),
     )
@@ -82,12 +86,11 @@ def test_a_screened_leocp_the_solver_fails_on_is_solved_again_with_every_term():
 
 def _box_run(problem, screen, iterations=6):
     # hard rows throughout: the screening of U is what is compared (virtual controls are tested elsewhere)
-    solver = GustoSolver(
+    solver = EscpSolver(
         problem,
-        _scp_only(max_iterations=iterations, virtual_control=False),
+        _scp_only(max_iterations=iterations, virtual_control=False, screen_controls=screen),
     )
     builder = solver.builder
-    builder.screen_controls = screen
     left_out, peaks, solve = [], [], builder.solve
 
     def recorded():
@@ -135,11 +138,10 @@ def test_assumed_steps_screen_the_first_leocp_and_give_the_solution_with_every_t
     only the rows within the pool's screen; the exact re-solves still give the full solution."""
     problem = spacecraft_problem(seed=1)[0]
     X, U = problem.default_guess()
-    full = GustoSolver(problem, _scp_only())
-    full.builder.screen_trust_region = False
-    assumed = GustoSolver(problem, _scp_only())
+    full = EscpSolver(problem, _scp_only(screen_trust_region=False))
+    assumed = EscpSolver(problem, _scp_only())
     assumed.builder.assume_steps(np.zeros(problem.num_knots))
-    lin, _, _ = full._evaluate(X, U)
+    lin, _, _ = full.loop.linearize(X, U)
     for solver in (full, assumed):
         solver.builder.update(lin, 0.5, 10.0, 10.0)
     assert len(assumed.builder.tr_bindings) == 0 and len(full.builder.tr_bindings) == problem.num_knots - 1
@@ -161,11 +163,7 @@ def test_screened_control_balls_give_the_solution_with_every_ball(horizon, binds
     ball = problem.system.control_set.balls[0]
     runs = []
     for screen in (False, True):
-        solver = GustoSolver(
-            problem,
-            _scp_only(max_iterations=8),
-        )
-        solver.builder.screen_controls = screen
+        solver = EscpSolver(problem, _scp_only(max_iterations=8, screen_controls=screen))
         runs.append((solver.solve(), solver.builder))
     (full, full_builder), (screened, builder) = runs
     use = np.linalg.norm(full.controls[:, list(ball.indices)], axis=1).max() / ball.radius

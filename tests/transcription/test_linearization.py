@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from escp_drake import GustoSolver
+from escp_drake import EscpSolver
 from escp_drake.transcription import discretization
 from escp_drake.examples import attitude_slew, point_mass, torus_arm
 from escp_drake.systems import double_integrator, rigid_body_attitude, torus, torus_kinematics
@@ -61,8 +61,8 @@ def test_leocp_dynamics_rows_match_finite_differences(make, scheme):
     K, N, m = problem.num_knots, problem.system.state_dim, problem.system.control_dim
     X = problem.default_guess()[0] + 0.1 * rng.standard_normal((K, N))
     U = 0.1 * rng.standard_normal((K - 1, m))
-    solver = GustoSolver(problem)
-    lin, _, _ = solver._evaluate(X, U)
+    solver = EscpSolver(problem)
+    lin, _, _ = solver.loop.linearize(X, U)
     solver.builder.update(lin, 1.0, 10.0, 10.0)
     evaluator = solver.builder.dynamics.evaluator()
     A = evaluator.get_sparse_A().toarray()

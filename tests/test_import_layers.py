@@ -6,7 +6,7 @@ import ast
 import importlib.util
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parents[2] / "escp_drake"
+PACKAGE = Path(__file__).resolve().parents[1] / "escp_drake"
 # each layer may import the ones before it (the README's layout, in the order of the data flow)
 LAYERS = [
     "model",

@@ -62,6 +62,23 @@ def test_spacecraft_validates_in_the_simulator(spacecraft_solution):
     assert report.min_signed_distance >= 0.0
 
 
+def test_a_trajectory_validates_as_the_result_it_came_from(spacecraft_solution):
+    """validate takes any trajectory: the result's own, and one without a claimed cost (the
+    problem's discrete cost at it is taken), give the result's figures; a malformed one is refused."""
+    from escp_drake import Trajectory
+
+    problem, flyer, result = spacecraft_solution
+    direct = validate(problem, result, flyer)
+    traj = result.trajectory()
+    assert isinstance(traj, Trajectory) and traj.cost == result.cost
+    via = validate(problem, traj, flyer)
+    unclaimed = validate(problem, Trajectory(result.times, result.states, result.controls), flyer)
+    assert via.knot_deviation == direct.knot_deviation and via.sim_cost == direct.sim_cost
+    assert abs(unclaimed.cost - result.cost) <= 1e-12 * max(1.0, abs(result.cost)) and unclaimed.passed
+    with pytest.raises(ValueError, match=r"trajectory: 2 times need 2 states and 1 controls"):
+        Trajectory(result.times[:2], result.states, result.controls)
+
+
 def test_knot_deviation_shrinks_as_h_squared():
     """The tolerance is tied to the scheme's order: halving h quarters the gap to the flow."""
     devs = []

@@ -1,10 +1,10 @@
 """Torus T^n without obstacles: the optimum is the geodesic (constant joint speeds)."""
 
-from escp_drake import ScpParameters, ConvexSolverParameters
+from escp_drake import GustoParameters, ConvexSolverParameters
 import numpy as np
 import pytest
 
-from escp_drake import GustoParameters, Status, solve
+from escp_drake import EscpParameters, Status, solve
 from escp_drake.model.manifolds import torus_angles, wrap_angle
 
 from conftest import torus_problem
@@ -33,10 +33,10 @@ def test_geodesic_cost_and_manifold(scheme):
 
 def test_history_is_recorded(torus):
     problem, _, _ = torus
-    result = solve(problem, GustoParameters(finishes=()))  # SCP's own history, to its step tolerance
+    result = solve(problem, EscpParameters(finishes=()))  # SCP's own history, to its step tolerance
     assert result.iterations == len(result.history) >= 2
     accepted = [r for r in result.history if r.accepted]
-    assert accepted and accepted[-1].step <= GustoParameters().scp.step_tolerance
+    assert accepted and accepted[-1].step <= EscpParameters().gusto.step_tolerance
     for rec in result.history:
         assert rec.time_solve > 0 and rec.time_update > 0 and rec.time_linearize > 0
         assert rec.delta > 0 and rec.omega >= 1
@@ -53,8 +53,8 @@ def test_trust_region_modes_agree(trust_region):
     # the quadratic region's Delta is a proximal weight 1/Delta, not a radius: it wants a larger delta0
     res = solve(
         problem,
-        GustoParameters(
-            scp=ScpParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5)
+        EscpParameters(
+            gusto=GustoParameters(trust_region=trust_region, delta0=10.0 if trust_region == "quadratic" else 0.5)
         ),
     )
     assert res.status is Status.CONVERGED
@@ -65,14 +65,14 @@ def test_osqp_and_clarabel_give_the_same_solution():
     problem, _, _ = torus_problem(seed=7)
     a = solve(
         problem,
-        GustoParameters(
-            scp=ScpParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="clarabel")
+        EscpParameters(
+            gusto=GustoParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="clarabel")
         ),
     )
     b = solve(
         problem,
-        GustoParameters(
-            scp=ScpParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="osqp")
+        EscpParameters(
+            gusto=GustoParameters(trust_region="quadratic", delta0=10.0), convex=ConvexSolverParameters(name="osqp")
         ),
     )
     assert a.status is b.status is Status.CONVERGED
@@ -83,12 +83,12 @@ def test_osqp_and_clarabel_give_the_same_solution():
 
 def test_user_can_extend_the_program():
     """Constraints added to solver.prog are honoured: joint 0 waits for the first quarter."""
-    from escp_drake import GustoSolver
+    from escp_drake import EscpSolver
 
     problem, q0, qf = torus_problem(seed=1)
     free = solve(problem)
     quarter = (problem.num_knots - 1) // 4
-    solver = GustoSolver(problem)
+    solver = EscpSolver(problem)
     solver.prog.AddBoundingBoxConstraint(0.0, 0.0, solver.builder.U[:quarter, 0])
     waited = solver.solve()
     assert waited.status is Status.CONVERGED

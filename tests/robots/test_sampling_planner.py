@@ -4,14 +4,12 @@ along, one route per seed, and a model file whose straight line runs through a w
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit"))
-from small_models import POINT  # noqa: E402
+from small_models import POINT
 
 from escp_drake import Status, solve  # noqa: E402
 from escp_drake.robots.sampling_planner import rrt_connect  # noqa: E402

@@ -108,14 +108,14 @@ TORQUE_ONLY = ("drake-dircol", "crocoddyl")
 @pytest.mark.slow
 @pytest.mark.parametrize("method", sorted(m for m in METHODS if not m.startswith(TORQUE_ONLY)))
 def test_each_method_solves_an_easy_instance(method, easy_instance):
-    from escp_drake import GustoParameters
+    from escp_drake import EscpParameters
     from escp_drake.robots.arm import NUM_JOINTS
 
     if method == "drake-nlp-ipopt":
         # IPOPT (quasi-Newton Hessian) stopped at a tiny step after 120 s on the Gauss form of this
         # instance, with the dynamics met to 1e-16 (measured); it solves the midpoint form in 35 s
         easy_instance = _easy_instance("midpoint")
-    out = METHODS[method](easy_instance, GustoParameters(time_limit=120.0))
+    out = METHODS[method](easy_instance, EscpParameters(time_limit=120.0))
     assert out.converged, out.message
     p = easy_instance.problem
     # TrajOpt stops once its penalised dynamics are within its constraint tolerance (1e-4,
@@ -229,11 +229,11 @@ def test_drakes_kinematic_trajectory_optimization_resampled_validates(method, ea
     trajectory of the embedded arm: the Simulator's replay of those controls passes."""
     from types import SimpleNamespace
 
-    from escp_drake import GustoParameters
+    from escp_drake import EscpParameters
     from escp_drake.sim.validation import validate
 
     p = easy_instance.problem
-    out = METHODS[method](easy_instance, GustoParameters(time_limit=120.0))
+    out = METHODS[method](easy_instance, EscpParameters(time_limit=120.0))
     assert out.converged, out.message
     cost = float(np.einsum("k,ki,ij,kj->", p.steps, out.controls, p.cost_R, out.controls))
     report = validate(

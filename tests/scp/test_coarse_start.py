@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from escp_drake import GustoParameters, solve
+from escp_drake import EscpParameters, solve
 from escp_drake.benchmark.instances import make_instance
 from escp_drake.scp.coarse_start import CoarseStartParameters, coarse_grid, coarse_problem, refine, restrict
 from escp_drake.examples import torus_arm
-from escp_drake.finish.kkt_newton import NewtonParameters
+from escp_drake.finish.newton import NewtonParameters
 from escp_drake.model.pointwise import linear_constraint, torus_rows
 
 
@@ -58,12 +58,12 @@ def test_bad_coarse_start_parameters_name_the_field():
     with pytest.raises(ValueError, match="coarse_start.min_ratio"):
         CoarseStartParameters(min_ratio=0.5)
     with pytest.raises(ValueError, match="parameters.coarse_start"):
-        GustoParameters(coarse_start="yes")
+        EscpParameters(coarse_start="yes")
 
 
 def test_the_arm_among_obstacles_lands_on_the_same_solution_from_the_coarse_start():
     problem = make_instance("manipulator", 0).problem
-    direct = solve(problem, GustoParameters(coarse_start=None))
+    direct = solve(problem, EscpParameters(coarse_start=None))
     coarse = solve(problem)
     assert direct.converged and coarse.converged
     assert coarse.coarse is not None and coarse.coarse.converged and coarse.coarse.times.size == 25
@@ -79,8 +79,8 @@ def test_the_arm_among_obstacles_lands_on_the_same_solution_from_the_coarse_star
 
 def test_a_coarse_solve_that_does_not_converge_leaves_the_fine_solve_as_it_was():
     problem = make_instance("manipulator", 1).problem
-    direct = solve(problem, GustoParameters(coarse_start=None))
-    stopped = solve(problem, GustoParameters(coarse_start=CoarseStartParameters(max_iterations=1)))
+    direct = solve(problem, EscpParameters(coarse_start=None))
+    stopped = solve(problem, EscpParameters(coarse_start=CoarseStartParameters(max_iterations=1)))
     assert stopped.coarse is not None and not stopped.coarse.converged
     assert stopped.iterations == direct.iterations and stopped.cost == direct.cost
     assert np.array_equal(stopped.states, direct.states)
@@ -92,12 +92,12 @@ def test_an_early_newton_attempt_after_the_coarse_start_finishes_without_a_settl
     problem.penalties[0].between_knots = 0
     result = solve(problem)
     assert result.converged and result.finished_by == "newton"
-    first = next(r for r in result.newton if not r.screened)
+    first = next(r for r in result.attempts("newton") if not r.screened)
     assert first.early and first.success and first.scp_iteration < 1 + NewtonParameters().settled
     # without early attempts the same solve waits for the contact set to settle
-    waited = solve(problem, GustoParameters(finishes=(NewtonParameters(early_attempts=0),)))
+    waited = solve(problem, EscpParameters(finishes=(NewtonParameters(early_attempts=0),)))
     assert waited.converged and waited.iterations > result.iterations
-    assert not any(r.early for r in waited.newton)
+    assert not any(r.early for r in waited.attempts("newton"))
     assert abs(waited.cost - result.cost) <= 1e-9 * result.cost
 
 
@@ -115,6 +115,6 @@ def test_the_loose_tolerances_switch_clarabels_options_and_leave_the_users_own()
     opts = cs.options.options[ClarabelSolver.id().name()]
     assert opts["tol_feas"] == 1e-11 and opts["tol_gap_rel"] == 1e-11
     with pytest.raises(ValueError, match="parameters.convex.loose_tolerance"):
-        GustoParameters(convex=ConvexSolverParameters(loose_tolerance=-1.0))
+        EscpParameters(convex=ConvexSolverParameters(loose_tolerance=-1.0))
     with pytest.raises(ValueError, match="newton.early_attempts"):
         NewtonParameters(early_attempts=-1)

@@ -1,7 +1,7 @@
 """Every documented bad input gives a ValueError naming the field, before any work starts;
 a failing subproblem or an exhausted budget ends the solve with a status and the last good iterate."""
 
-from escp_drake import ConvexSolverParameters, NewtonParameters, ScpParameters
+from escp_drake import ConvexSolverParameters, NewtonParameters, GustoParameters
 import numpy as np
 import pytest
 
@@ -9,8 +9,8 @@ from escp_drake import (
     Ball,
     ControlSet,
     Cost,
-    GustoParameters,
-    GustoSolver,
+    EscpParameters,
+    EscpSolver,
     PointwiseConstraint,
     Problem,
     Status,
@@ -127,27 +127,33 @@ def test_control_set_errors(kwargs, match):
             r"parameters\.convex\.name = 'gurobi' is not available here",
         ),
         (
-            dict(convex=ConvexSolverParameters(name="osqp"), scp=ScpParameters(trust_region="penalty")),
+            dict(convex=ConvexSolverParameters(name="osqp"), gusto=GustoParameters(trust_region="penalty")),
             r"trust_region = 'penalty' needs a conic solver",
         ),
-        (dict(scp=lambda: ScpParameters(trust_region="box")), r"parameters\.scp\.trust_region must be one of"),
-        (dict(scp=lambda: ScpParameters(delta0=-1.0)), r"parameters\.scp\.delta0 must be finite and > 0, got -1\.0"),
-        (dict(scp=lambda: ScpParameters(rho0=0.9, rho1=0.1)), r"parameters\.scp\.rho0 = 0\.9 and rho1 = 0\.1"),
-        (dict(scp=lambda: ScpParameters(beta_fail=1.5)), r"parameters\.scp\.beta_fail must be in \(0, 1\)"),
+        (dict(gusto=lambda: GustoParameters(trust_region="box")), r"parameters\.gusto\.trust_region must be one of"),
         (
-            dict(scp=lambda: ScpParameters(max_iterations=0)),
-            r"parameters\.scp\.max_iterations must be a positive integer",
+            dict(gusto=lambda: GustoParameters(delta0=-1.0)),
+            r"parameters\.gusto\.delta0 must be finite and > 0, got -1\.0",
+        ),
+        (dict(gusto=lambda: GustoParameters(rho0=0.9, rho1=0.1)), r"parameters\.gusto\.rho0 = 0\.9 and rho1 = 0\.1"),
+        (dict(gusto=lambda: GustoParameters(beta_fail=1.5)), r"parameters\.gusto\.beta_fail must be in \(0, 1\)"),
+        (
+            dict(gusto=lambda: GustoParameters(max_iterations=0)),
+            r"parameters\.gusto\.max_iterations must be a positive integer",
         ),
         (dict(time_limit=-1.0), r"parameters\.time_limit must be > 0"),
         (dict(finishes=lambda: (NewtonParameters(), 3)), r"parameters\.finishes\[1\] must be finish parameters"),
-        (dict(scp=ConvexSolverParameters()), r"parameters\.scp must be ScpParameters, got ConvexSolverParameters"),
+        (
+            dict(gusto=ConvexSolverParameters()),
+            r"parameters\.gusto must be GustoParameters, got ConvexSolverParameters",
+        ),
     ],
 )
 def test_parameter_and_solver_errors(kwargs, match):
     """Each error names its field; a group's own checks run when the group is made (the lambdas)."""
     problem = make()
     with pytest.raises(ValueError, match=match):
-        GustoSolver(problem, GustoParameters(**{k: v() if callable(v) else v for k, v in kwargs.items()}))
+        EscpSolver(problem, EscpParameters(**{k: v() if callable(v) else v for k, v in kwargs.items()}))
 
 
 def test_ball_control_set_with_a_qp_solver_is_refused():
@@ -155,9 +161,9 @@ def test_ball_control_set_with_a_qp_solver_is_refused():
 
     problem = attitude_slew(seed=0, num_knots=10)
     with pytest.raises(ValueError, match=r"system\.control_set has Euclidean balls.*'osqp'"):
-        GustoSolver(
+        EscpSolver(
             problem,
-            GustoParameters(scp=ScpParameters(trust_region="quadratic"), convex=ConvexSolverParameters(name="osqp")),
+            EscpParameters(gusto=GustoParameters(trust_region="quadratic"), convex=ConvexSolverParameters(name="osqp")),
         )
 
 
@@ -165,7 +171,7 @@ def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
     # joints limited to 1e-3 rad/s cannot travel 1 rad in 10 s: the first LEOCP is infeasible
     problem = make(system=torus_kinematics(N_J, 1e-3))
     X_guess, U_guess = problem.default_guess()
-    result = solve(problem, GustoParameters(scp=ScpParameters(virtual_control=False)))
+    result = solve(problem, EscpParameters(gusto=GustoParameters(virtual_control=False)))
     assert result.status is Status.SOLVER_FAILURE
     assert "Infeasible" in result.message or "infeasible" in result.message
     assert np.array_equal(result.states, X_guess) and np.array_equal(result.controls, U_guess)
@@ -179,7 +185,7 @@ def test_infeasible_subproblem_ends_with_a_status_and_the_last_good_iterate():
 
 def test_iteration_limit_returns_the_last_accepted_iterate():
     problem, _, _ = torus_problem(seed=3)
-    ok = solve(problem, GustoParameters(scp=ScpParameters(max_iterations=7), finishes=()))
+    ok = solve(problem, EscpParameters(gusto=GustoParameters(max_iterations=7), finishes=()))
     assert ok.status is Status.ITERATION_LIMIT
     accepted = [r for r in ok.history if r.accepted]
     assert accepted
@@ -188,7 +194,7 @@ def test_iteration_limit_returns_the_last_accepted_iterate():
 
 def test_time_limit_status():
     problem, _, _ = torus_problem(seed=3)
-    result = solve(problem, GustoParameters(time_limit=1e-9))
+    result = solve(problem, EscpParameters(time_limit=1e-9))
     assert result.status is Status.TIME_LIMIT
     assert np.array_equal(result.states, problem.default_guess()[0])
 

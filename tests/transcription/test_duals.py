@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from escp_drake import GustoSolver, Status
+from escp_drake import EscpSolver, Status
 
 from conftest import torus_problem
 
@@ -11,10 +11,10 @@ def _converged_leocp(problem=None):
     """The LEOCP at a converged answer of ``problem`` (a torus instance by default), solved again."""
     if problem is None:
         problem, _, _ = torus_problem(n=2, K=20, T=5.0, seed=11)
-    solver = GustoSolver(problem)
+    solver = EscpSolver(problem)
     result = solver.solve()
     assert result.status is Status.CONVERGED
-    lin, _, _ = solver._evaluate(result.states, result.controls)
+    lin, _, _ = solver.loop.linearize(result.states, result.controls)
     b = solver.builder
     b.update(lin, result.delta, result.omega, result.omega)
     sol = b.solve()

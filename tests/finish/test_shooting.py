@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from escp_drake import NewtonParameters
-from escp_drake import GustoParameters, Problem, Status, euclidean_rows, linear_constraint, solve
+from escp_drake import EscpParameters, Problem, Status, euclidean_rows, linear_constraint, solve
 from escp_drake.finish.shooting import ControlLaw, Shooter, ShootingParameters, StateCostateFlow, shoot
 from escp_drake.systems import double_integrator
 from escp_drake.robots.spacecraft import spacecraft_problem
@@ -114,15 +114,15 @@ def test_held_controls_match_the_exact_sampled_data_optimum():
 def spacecraft_shooting(request):
     problem, flyer = spacecraft_problem(seed=1)
     sp = ShootingParameters(method=request.param[0], control=request.param[1])
-    result = solve(problem, GustoParameters(finishes=(sp,)))
+    result = solve(problem, EscpParameters(finishes=(sp,)))
     return problem, flyer, result, sp.control
 
 
 def test_spacecraft_shooting_finishes_the_solve_and_validates(spacecraft_shooting):
     problem, flyer, result, _ = spacecraft_shooting
     assert result.status is Status.CONVERGED and result.finished_by == "shooting", result.message
-    rep = [s for s in result.shooting if s.success][0]
-    scp = solve(problem, GustoParameters(finishes=()))
+    rep = [s for s in result.attempts("shooting") if s.success][0]
+    scp = solve(problem, EscpParameters(finishes=()))
     assert result.iterations < scp.iterations
     assert result.cost <= scp.cost * (1 + 1e-7)  # the paper's observation: shooting lands at least as low
     assert rep.contacts and all(
@@ -143,7 +143,7 @@ def test_spacecraft_shooting_satisfies_the_pmp(spacecraft_shooting):
     interval-mean Hamiltonian); transversality to the Gauss-Newton tolerance.
     """
     problem, _, result, control = spacecraft_shooting
-    rep = [s for s in result.shooting if s.success][0]
+    rep = [s for s in result.attempts("shooting") if s.success][0]
     held = control == "held"
     flow = StateCostateFlow(problem)
     law = ControlLaw(problem)
@@ -202,10 +202,10 @@ def test_a_failing_shooting_falls_back_to_scp():
     # tried at the first accepted iteration, far from the solution, with one Gauss-Newton step
     problem, _ = spacecraft_problem(seed=1)
     sp = ShootingParameters(trigger_step=1.0, max_newton=1, max_attempts=2)
-    result = solve(problem, GustoParameters(finishes=(sp,)))
+    result = solve(problem, EscpParameters(finishes=(sp,)))
     assert result.status is Status.CONVERGED and result.finished_by == "scp"
-    assert len(result.shooting) == 2 and not any(s.success for s in result.shooting)
-    scp = solve(problem, GustoParameters(finishes=()))
+    assert len(result.attempts("shooting")) == 2 and not any(s.success for s in result.attempts("shooting"))
+    scp = solve(problem, EscpParameters(finishes=()))
     assert abs(result.cost - scp.cost) < 1e-9 * scp.cost
 
 
@@ -219,7 +219,7 @@ def test_shooting_bad_input_is_rejected_before_any_work():
     with pytest.raises(ValueError, match="needs shooting.method = 'multiple'"):
         ShootingParameters(method="single", control="held")
     with pytest.raises(ValueError, match=r"parameters.finishes\[1\]"):
-        GustoParameters(finishes=(NewtonParameters(), "yes"))
+        EscpParameters(finishes=(NewtonParameters(), "yes"))
     problem = Problem(
         double_integrator(3, mass=M),
         T,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import escp_drake as ed
-from escp_drake import GustoParameters, GustoSolver, solve
+from escp_drake import EscpParameters, EscpSolver, solve
 from escp_drake.cli import main
 
 CLI = [sys.executable, "-m", "escp_drake"]
@@ -187,21 +187,22 @@ def test_a_guess_off_the_manifold_is_refused_naming_its_first_knot():
     "group, kwargs, field",
     [
         (None, {"time_limit": True}, "time_limit"),
-        ("scp", {"trust_region_tolerance": True}, "scp.trust_region_tolerance"),
+        ("gusto", {"trust_region_tolerance": True}, "gusto.trust_region_tolerance"),
         (None, {"verbose": "yes"}, "verbose"),
-        ("scp", {"rho0": "0.1"}, "scp.rho0"),
-        ("scp", {"rho1": "a"}, "scp.rho1"),
-        ("scp", {"beta_fail": "0.5"}, "scp.beta_fail"),
+        ("gusto", {"rho0": "0.1"}, "gusto.rho0"),
+        ("gusto", {"rho1": "a"}, "gusto.rho1"),
+        ("gusto", {"beta_fail": "0.5"}, "gusto.beta_fail"),
         (None, {"time_limit": "1"}, "time_limit"),
-        ("scp", {"step_tolerance": "1e-6"}, "scp.step_tolerance"),
+        ("gusto", {"step_tolerance": "1e-6"}, "gusto.step_tolerance"),
         ("convex", {"loose_step": "0.05"}, "convex.loose_step"),
         ("convex", {"options": [1]}, "convex.options"),
+        ("convex", {"screen_controls": 0}, "convex.screen_controls"),
     ],
 )
 def test_parameter_types_are_named(group, kwargs, field):
-    from escp_drake import ConvexSolverParameters, ScpParameters
+    from escp_drake import ConvexSolverParameters, GustoParameters
 
-    make = {None: GustoParameters, "scp": ScpParameters, "convex": ConvexSolverParameters}[group]
+    make = {None: EscpParameters, "gusto": GustoParameters, "convex": ConvexSolverParameters}[group]
     with pytest.raises(ValueError, match=rf"parameters\.{field}"):
         make(**kwargs)
 
@@ -211,10 +212,12 @@ def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are
 
     problem = make_instance("spacecraft", 3).problem
     free = solve(problem)
-    solver = GustoSolver(problem)
+    solver = EscpSolver(problem)
     k = problem.num_knots // 2
     bound = free.states[k, 2] - 0.1  # the free answer violates it
-    solver.prog.AddBoundingBoxConstraint(-np.inf, bound, solver.builder.X[k, 2])
+    # one term through the solver, which returns its binding, and one on the program directly
+    binding = solver.AddConstraint(solver.builder.X[k, 2] <= bound)
+    assert [v.get_id() for v in binding.variables()] == [solver.builder.X[k, 2].get_id()]
     solver.prog.AddLinearCost(np.full(3, 1e-3), 0.0, solver.builder.U[0, :3])
     assert solver.user_terms() == 2
     result = solver.solve()
@@ -377,11 +380,11 @@ def test_html_on_a_read_only_file_system_is_refused_before_the_run_even_for_root
 def test_replan_refuses_a_time_limit_that_solve_would_refuse(limit):
     from escp_drake.examples import point_mass
 
-    solver = GustoSolver(point_mass(0, num_knots=10))
+    solver = EscpSolver(point_mass(0, num_knots=10))
     with pytest.raises(ValueError, match="time_limit"):
         solver.replan(solver.problem.x0, None, time_limit=limit)
     with pytest.raises(ValueError, match="time_limit"):
-        GustoParameters(time_limit=limit)
+        EscpParameters(time_limit=limit)
 
 
 class _BadPenalty:
@@ -473,9 +476,9 @@ def test_solves_in_two_threads_on_one_cached_model_get_the_answers_they_get_alon
     import threading
 
     from escp_drake.robots.drake_models import example_problem
-    from escp_drake.scp.parameters import ScpParameters
+    from escp_drake.scp.parameters import GustoParameters
 
-    params = GustoParameters(scp=ScpParameters(max_iterations=8), coarse_start=None, finishes=())
+    params = EscpParameters(gusto=GustoParameters(max_iterations=8), coarse_start=None, finishes=())
     problems = [example_problem("pendulum", seed)[0] for seed in (5, 6)]
     alone = [solve(p, params) for p in problems]
     together: list = [None, None]
@@ -504,7 +507,7 @@ def test_a_budget_the_coarse_start_spends_ends_the_solve_without_the_fine_linear
     from escp_drake.robots.drake_models import example_problem
 
     problem, _ = example_problem("pendulum", 3)
-    result = solve(problem, GustoParameters(time_limit=1e-3))
+    result = solve(problem, EscpParameters(time_limit=1e-3))
     assert result.status is ed.Status.TIME_LIMIT and result.iterations == 0
     assert result.coarse is not None and "used by the coarse start" in result.message
     X, U = problem.default_guess()

@@ -7,7 +7,7 @@ import pytest
 
 from escp_drake.robots.scene import SCENES_DIR, load_scene, scene_names
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 # spelled in two parts so that this file does not name it itself
 OUTSIDE = ".." + "/shared"
 

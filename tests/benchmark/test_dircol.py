@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from escp_drake import GustoParameters
+from escp_drake import EscpParameters
 from escp_drake.benchmark import METHODS, run_benchmark
 from escp_drake.benchmark.harness import validate_instance
 from escp_drake.model.cost import control_energy, interval_means
@@ -30,7 +30,7 @@ def easy():
 
 @pytest.fixture(scope="module", params=["drake-dircol-snopt", "drake-dircol-ipopt"])
 def solved(request, easy):
-    return request.param, METHODS[request.param](easy, GustoParameters(time_limit=60.0))
+    return request.param, METHODS[request.param](easy, EscpParameters(time_limit=60.0))
 
 
 def _as_result(problem, out):
@@ -127,7 +127,7 @@ def test_dircol_keeps_the_acrobots_lower_link_off_its_base_at_the_knots():
     MinimumDistance constraints at the knots, and its answer keeps it there."""
     inst = make_instance("acrobot", 82001)
     margin = inst.problem.penalties[0].margin
-    out = METHODS["drake-dircol-ipopt"](inst, GustoParameters(time_limit=60.0))
+    out = METHODS["drake-dircol-ipopt"](inst, EscpParameters(time_limit=60.0))
     assert out.converged, out.message
     q = inst.robot.positions(out.states)
     distances = [inst.robot.collision.min_distance(qk, 1.0) for qk in q]
@@ -174,10 +174,10 @@ def test_stage_iterations_stalled_at_rounding_are_not_divergences():
     """On the torque-driven arm (light wrist links, h = 0.17 s) the Gauss stage iteration stalls a
     little above its 1e-14 tolerance at the rounding of the plant's accelerations: such a candidate
     is evaluated, not rejected as diverged, and the solve ends with a status."""
-    from escp_drake import ScpParameters, Status, solve
+    from escp_drake import GustoParameters, Status, solve
 
     inst = make_instance("manipulator-torque", 39000)
-    result = solve(inst.problem, GustoParameters(scp=ScpParameters(max_iterations=10)))
+    result = solve(inst.problem, EscpParameters(gusto=GustoParameters(max_iterations=10)))
     assert result.status is Status.ITERATION_LIMIT
     assert not [h for h in result.history if "stage equations diverged" in h.note]
     assert all(np.isfinite(h.rho) for h in result.history if h.accepted)

@@ -7,7 +7,7 @@ import numpy as np
 
 from escp_drake import Status
 
-README = pathlib.Path(__file__).resolve().parents[2] / "README.md"
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
 def test_readme_example_runs_and_converges():

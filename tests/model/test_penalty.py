@@ -1,9 +1,9 @@
 """Penalised state constraints (the G_b hook obstacles use): avoided when possible, omega_max otherwise."""
 
-from escp_drake import ScpParameters
+from escp_drake import GustoParameters
 import numpy as np
 
-from escp_drake import FunctionPenalty, GustoParameters, Status, solve
+from escp_drake import FunctionPenalty, EscpParameters, Status, solve
 from escp_drake.model.manifolds import torus_angles, torus_embed
 
 from conftest import torus_problem
@@ -32,7 +32,7 @@ def test_ball_in_the_embedding_is_avoided():
 def test_unsatisfiable_penalty_ends_with_omega_max():
     pen = FunctionPenalty(lambda x: np.array([1.0 + 0.0 * x[0]]), num_rows=1, name="always violated")
     problem, _, _ = torus_problem(seed=4, penalties=[pen])
-    result = solve(problem, GustoParameters(scp=ScpParameters(omega_max=1e3)))
+    result = solve(problem, EscpParameters(gusto=GustoParameters(omega_max=1e3)))
     assert result.status is Status.OMEGA_MAX_EXCEEDED
     assert result.omega > 1e3
     assert result.penalty > 0

@@ -1,0 +1,106 @@
+"""The results section of docs/benchmarks.md: one table per robot and method, made from bench runs.
+
+    python scripts/results_tables.py --seed S [--trials N] [--jobs J] [--robots r1,r2] [--methods m1,m2]
+                                     [--out DIR] [--write docs/benchmarks.md]
+
+Runs ``escp-drake bench ROBOT --trials N --seed S --methods M`` for every robot, reads each run's
+summary.json, and prints (or, with ``--write``, puts between the file's ``<!-- results:begin -->``
+and ``<!-- results:end -->`` lines) a table per robot and method with its command and one
+"measured at" line: the commit, the date and the machine. Nothing in the tables is typed by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+ROBOTS = ("manipulator", "spacecraft", "unicycle")
+
+
+def _fmt(x, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _commit() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True)
+        return rev.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _table(robot: str, method: str, command: str, summary: dict, trials: int) -> list[str]:
+    v = summary["methods"][method]
+    return [
+        f"#### {robot}, {method}",
+        "",
+        f"`{command}`",
+        "",
+        "| trials | success | false successes | manifold error (median) | wall time median / p90 (s) "
+        "| fine iterations (mean) |",
+        "|---|---|---|---|---|---|",
+        f"| {v['trials']} | {v['successes']}/{v['trials']} | {v.get('false_successes', 0)} | "
+        f"{_fmt(v['manifold_error']['median'], '.1e')} | {_fmt(v['solve_time_s']['median'], '.3f')} / "
+        f"{_fmt(v['solve_time_s']['p90'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} |",
+        "",
+    ]
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seed", type=int, required=True)
+    ap.add_argument("--trials", type=int, default=30)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--robots", default=",".join(ROBOTS))
+    ap.add_argument("--methods", default="escp")
+    ap.add_argument("--out", default="out/results_tables")
+    ap.add_argument("--write", default=None, help="the markdown file whose results section to replace")
+    args = ap.parse_args(argv)
+    exe = Path(sys.executable).with_name("escp-drake")
+    lines = [
+        f"Measured at {_commit()} on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores "
+        f"({platform.machine()}, Python {platform.python_version()}), seed {args.seed}, "
+        f"by `python scripts/results_tables.py --seed {args.seed} --trials {args.trials}`.",
+        "",
+    ]
+    for robot in args.robots.split(","):
+        out = Path(args.out) / f"{robot}_{args.seed}"
+        command = (
+            f"escp-drake bench {robot} --trials {args.trials} --seed {args.seed} --methods {args.methods} "
+            f"--jobs {args.jobs} --out DIR"
+        )
+        run = [str(exe), "bench", robot, "--trials", str(args.trials), "--seed", str(args.seed)]
+        run += ["--methods", args.methods, "--jobs", str(args.jobs), "--out", str(out), "--overwrite"]
+        done = subprocess.run(run, capture_output=True, text=True)
+        if done.returncode != 0:
+            print(f"error: {' '.join(run)} exited {done.returncode}:\n{done.stderr[-2000:]}", file=sys.stderr)
+            return 1
+        summary = json.loads((out / "summary.json").read_text())
+        for method in args.methods.split(","):
+            lines += _table(robot, method, command, summary, args.trials)
+    text = "\n".join(lines).rstrip() + "\n"
+    if args.write is None:
+        print(text)
+        return 0
+    path = Path(args.write)
+    doc = path.read_text()
+    if BEGIN not in doc or END not in doc:
+        print(f"error: {path} has no {BEGIN} ... {END} section", file=sys.stderr)
+        return 2
+    head, rest = doc.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    path.write_text(head + BEGIN + "\n" + text + END + tail)
+    print(f"wrote the results section of {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
