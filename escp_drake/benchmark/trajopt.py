@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from pydrake.solvers import MathematicalProgram
 
-from ..transcription import discretization
+from ..transcription.discrete_problem import DiscreteProblem
 from ..model.control_set import add_control_set
 from ..model.cost import control_energy
 from ..transcription.leocp import DynamicsRows
@@ -49,6 +49,7 @@ class TrajOptParameters:
 class TrajOpt:
     def __init__(self, problem: Problem, manifold_groups=None, params: TrajOptParameters | None = None):
         self.p = problem
+        self.discrete = DiscreteProblem(problem)
         self.params = params or TrajOptParameters()
         self.groups = list(manifold_groups or [])
         sys = problem.system
@@ -83,10 +84,9 @@ class TrajOpt:
     # -- the nonlinear problem -------------------------------------------------------------
     def violations(self, X, U):
         """(dynamics |r|_1, goal |G|_1, hinge sum, manifold |E|_1) at (X, U)."""
-        p = self.p
-        r = discretization.residual(p.system, p.discretization, X, U, p.steps, p.substeps)
-        g = sum(float(np.abs(c.value(X[k])).sum()) for c, k in zip(p.constraints, p.constraint_knots))
-        h = sum(float(np.maximum(q.evaluate(X)[0], 0.0).sum()) for q in p.penalties)
+        r = self.discrete.residual(X, U)
+        g = sum(float(np.abs(v).sum()) for v in self.discrete.constraint_values(X))
+        h = self.discrete.hinge_sum(X)
         e = sum(float(np.abs(np.sum(X[:, gi] ** 2, axis=1) - 1.0).sum()) for gi in self.groups)
         return float(np.abs(r).sum()), g, h, e
 
@@ -102,7 +102,7 @@ class TrajOpt:
         for b in self.bindings:
             self.prog.RemoveConstraint(b)
         self.bindings = []
-        lin = discretization.linearize(p.system, p.discretization, X, U, p.steps, p.substeps)
+        lin = self.discrete.linearize_dynamics(X, U)
         A, b = self.dyn_rows.rows(lin, X, U)
         nd = A.shape[0]
         I = sp.identity(nd, format="csc")
@@ -206,7 +206,7 @@ class TrajOpt:
         return self._out(status, status == "converged", it, X, U, start, message)
 
     def _out(self, status, ok, it, X, U, start, message):
-        r = discretization.residual(self.p.system, self.p.discretization, X, U, self.p.steps, self.p.substeps)
+        r = self.discrete.residual(X, U)
         return MethodOutput(
             status, ok, it, self.p.times, X, U, time.perf_counter() - start, float(np.max(np.abs(r))), message
         )

@@ -78,6 +78,29 @@ class Candidate:
     note: str = ""  # what the assessment found that the decision's note does not say
 
 
+def _diverged(step: float, step_sq: float, tr_violated: bool) -> Candidate:
+    """The candidate where the Gauss stage equations diverged: rejected, as a non-finite one is."""
+    return Candidate(
+        lin=None,
+        finite=False,
+        rho=np.inf,
+        step=step,
+        step_sq=step_sq,
+        # a step out of the penalty trust region raises its weight here too: otherwise Delta
+        # shrinks below a step the soft region never holds back, and the same candidate returns
+        tr_violated=tr_violated,
+        tr_binding=True,
+        linear_rows_violated=False,
+        rows_violated=False,
+        stationary=False,
+        cycling=False,
+        dynamics_error=np.inf,
+        time_linearize=0.0,
+        time_constraints=0.0,
+        note="; the Gauss stage equations diverged at the candidate",
+    )
+
+
 class LazyDuals:
     """The accepted iterate's LEOCP duals, read from the solve only when asked for (a pass over
     the bindings), or set by a finish."""
@@ -334,25 +357,7 @@ class Gusto:
             cand, t_lin, t_con = self.linearize(sol.X, sol.U, within)
         except discretization.StageEquationsDiverged:
             # the discrete dynamics cannot be evaluated there: a candidate as bad as a non-finite one
-            return Candidate(
-                lin=None,
-                finite=False,
-                rho=np.inf,
-                step=step,
-                step_sq=step_sq,
-                # a step out of the penalty trust region raises its weight here too: otherwise Delta
-                # shrinks below a step the soft region never holds back, and the same candidate returns
-                tr_violated=tr_violated,
-                tr_binding=True,
-                linear_rows_violated=False,
-                rows_violated=False,
-                stationary=False,
-                cycling=False,
-                dynamics_error=np.inf,
-                time_linearize=0.0,
-                time_constraints=0.0,
-                note="; the Gauss stage equations diverged at the candidate",
-            )
+            return _diverged(step, step_sq, tr_violated)
         finite = cand.finite()
         pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
         if lin.interval_values is not None:
@@ -412,11 +417,9 @@ class Gusto:
         # with the step held back by the trust region, omega is not what keeps the rows violated
         return state.decide(g, c.rho, c.tr_violated, c.linear_rows_violated and not c.tr_binding, c.cycling, c.step_sq)
 
-    def _advance(self, ws: Workspace, it: int, solved: _Solved, c: Candidate, accepted: bool, note: str) -> bool:
-        """The iteration's record; on acceptance the new iterate, shown to the finishes. True when
-        the run ends here (omega past its bound, convergence, or a finish's success)."""
-        g, builder, sol, state = self.params.gusto, self.builder, solved.sol, ws.state
-        slack_left = sol.slack > g.slack_tolerance
+    def _record(self, ws: Workspace, it: int, solved: _Solved, c: Candidate, accepted: bool, note: str):
+        """The iteration's :class:`IterationRecord`, in the history, printed and handed to the callback."""
+        sol = solved.sol
         rec = IterationRecord(
             iteration=it,
             accepted=accepted,
@@ -433,7 +436,7 @@ class Gusto:
             time_constraints=c.time_constraints,
             time_update=solved.time_update,
             time_solve=solved.time_solve,
-            note=note + c.note + (f"; elastic, slack {sol.slack:.1e}" if builder.elastic else ""),
+            note=note + c.note + (f"; elastic, slack {sol.slack:.1e}" if self.builder.elastic else ""),
             slack=sol.slack,
         )
         ws.history.append(rec)
@@ -447,6 +450,14 @@ class Gusto:
             )
         if ws.callback is not None:
             ws.callback(rec)
+        return rec
+
+    def _advance(self, ws: Workspace, it: int, solved: _Solved, c: Candidate, accepted: bool, note: str) -> bool:
+        """The iteration's record; on acceptance the new iterate, shown to the finishes. True when
+        the run ends here (omega past its bound, convergence, or a finish's success)."""
+        g, builder, sol, state = self.params.gusto, self.builder, solved.sol, ws.state
+        slack_left = sol.slack > g.slack_tolerance
+        rec = self._record(ws, it, solved, c, accepted, note)
         if not accepted and c.tr_violated and g.virtual_control and not builder.elastic:
             # the hard rows force a step out of the trust region (a guess far from the dynamics):
             # twice in a row, and the rows go elastic, so that a step may stay inside it

@@ -146,8 +146,9 @@ class DiscreteProblem:
         return [g for g, _ in rows], [J for _, J in rows]
 
     def constraint_values(self, X: np.ndarray) -> list[np.ndarray]:
+        """G^i(x(t_i)) without their Jacobians."""
         p = self.problem
-        return [c.evaluate(X[k])[0] for c, k in zip(p.constraints, p.constraint_knots)]
+        return [c.value(X[k]) for c, k in zip(p.constraints, p.constraint_knots)]
 
     # -- the penalised rows -------------------------------------------------------------------
     def penalty_rows(self, X: np.ndarray, within: Optional[np.ndarray] = None) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +193,7 @@ class DiscreteProblem:
 
     def hinge_sum(self, X: np.ndarray) -> float:
         """sum over the knots' rows of h(g) = max(0, g), unweighted (TrajOpt's l1 merit)."""
-        return float(np.maximum(self.penalty_values(X), 0.0).sum())
+        return sum(float(np.maximum(as_penalty(q).evaluate(X)[0], 0.0).sum()) for q in self.problem.penalties)
 
     # -- everything at once -----------------------------------------------------------------
     def linearize(

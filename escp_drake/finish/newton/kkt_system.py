@@ -12,7 +12,7 @@ import scipy.sparse as sp
 from ...model.penalty import LinearPenalty, as_penalty, rows_by_label
 from ...model.problem import Problem
 from ...transcription import discretization
-from ...transcription.between_knots import IntervalRows
+from ...transcription.discrete_problem import DiscreteProblem
 from ...transcription.duals import Duals
 from ..complementarity import fischer_burmeister
 from .active_set import ActiveSet, Between, is_between
@@ -79,7 +79,8 @@ class KktSystem:
         self.xi = np.vstack([np.full((1, N), -1), np.arange(self.nx).reshape(K - 1, N)])
         self.ui = self.nx + np.arange(self.nu).reshape(K - 1, m)
         self.n_con = sum(c.num_rows(problem.x0) for c in problem.constraints)
-        self.intervals = IntervalRows(problem.penalties, N)
+        self.discrete = DiscreteProblem(problem)  # the residuals, rows and cost it is written from
+        self.intervals = self.discrete.intervals
         self._start_rows: dict = {}
 
     def unsupported(self) -> str:
@@ -179,7 +180,7 @@ class KktSystem:
     def _evaluate(self, X, U, active: ActiveSet):
         """Equality rows c and A = dc/dz, candidate rows g_c and Gc = dg_c/dz (and its dense rows), grad J."""
         p, N = self.p, self.N
-        lin = discretization.linearize(p.system, p.discretization, X, U, self.h, p.substeps)
+        lin = self.discrete.linearize_dynamics(X, U)
         K1 = self.K - 1
         drow = np.arange(K1 * N).reshape(K1, N)
         blocks = [
@@ -189,8 +190,7 @@ class KktSystem:
         ]
         c = [lin.residual.reshape(-1)]
         row = K1 * N
-        for con, k in zip(p.constraints, p.constraint_knots):
-            g, J = con.evaluate(X[k])
+        for k, g, J in zip(p.constraint_knots, *self.discrete.constraint_rows(X)):
             blocks.append(_scatter(row + np.arange(g.size)[None, :], self.xi[k][None, :], J[None]))
             c.append(g)
             row += g.size

@@ -239,7 +239,7 @@ class KktNewton(KktSystem):
     def _duals(self, X, U, y, lam, active, labels, ilabels) -> Duals:
         """The KKT multipliers in the LEOCP's convention (Drake's dual of an equality row is -y)."""
         y_dyn, y_con, _, _ = self._split(y, active)
-        lin = discretization.linearize(self.p.system, self.p.discretization, X, U, self.h, self.p.substeps)
+        lin = self.discrete.linearize_dynamics(X, U)
         initial = lin.jac_x0[0].T @ y_dyn[0]  # dJ*/dx0 = -(multiplier of x_0 - x0), from stationarity in x_0
         pen = np.zeros((self.K, int(sum(int(p.num_rows) for p in self.p.penalties))))
         ints = np.zeros((self.K - 1, self.intervals.num_rows))
