@@ -1,9 +1,10 @@
 """The results section of docs/benchmarks.md: one table per robot and method, made from bench runs.
 
-    python scripts/results_tables.py --seed S [--trials N] [--jobs J] [--robots r1,r2] [--methods m1,m2]
+    python scripts/results_tables.py --seed S [--trials N] [--jobs J] [--runs ROBOTS=METHODS ...]
                                      [--out DIR] [--write docs/benchmarks.md]
 
-Runs ``escp-drake bench ROBOT --trials N --seed S --methods M`` for every robot, reads each run's
+``--runs r1,r2=m1,m2`` (repeatable; the default below) runs ``escp-drake bench ROBOT --trials N
+--seed S --methods m1,m2`` for each robot of the group, reads each run's
 summary.json, and prints (or, with ``--write``, puts between the file's ``<!-- results:begin -->``
 and ``<!-- results:end -->`` lines) a table per robot and method with its command and one
 "measured at" line: the commit, the date and the machine. Nothing in the tables is typed by hand.
@@ -21,7 +22,13 @@ import time
 from pathlib import Path
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
-ROBOTS = ("manipulator", "spacecraft", "unicycle")
+# the robots with the methods that suit them (the unicycle's instances suit the escp variants only;
+# the torque-driven plants are validated on the MultibodyPlant, crocoddyl-fddp needs .[crocoddyl])
+RUNS = (
+    "manipulator,spacecraft=escp,escp-plain,trajopt",
+    "unicycle=escp,escp-plain",
+    "pendulum,cart-pole,acrobot=escp,drake-dircol-snopt,crocoddyl-fddp",
+)
 
 
 def _fmt(x, spec: str) -> str:
@@ -59,8 +66,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--trials", type=int, default=30)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--robots", default=",".join(ROBOTS))
-    ap.add_argument("--methods", default="escp")
+    ap.add_argument("--runs", action="append", default=None, help="ROBOTS=METHODS, comma-separated lists")
     ap.add_argument("--out", default="out/results_tables")
     ap.add_argument("--write", default=None, help="the markdown file whose results section to replace")
     args = ap.parse_args(argv)
@@ -71,20 +77,27 @@ def main(argv: list[str]) -> int:
         f"by `python scripts/results_tables.py --seed {args.seed} --trials {args.trials}`.",
         "",
     ]
-    for robot in args.robots.split(","):
+    groups = []
+    for spec in args.runs or RUNS:
+        robots, sep, methods = spec.partition("=")
+        if not sep or not robots or not methods:
+            print(f"error: --runs {spec!r}: expected ROBOTS=METHODS, e.g. manipulator=escp,trajopt", file=sys.stderr)
+            return 2
+        groups += [(robot, methods) for robot in robots.split(",")]
+    for robot, methods in groups:
         out = Path(args.out) / f"{robot}_{args.seed}"
         command = (
-            f"escp-drake bench {robot} --trials {args.trials} --seed {args.seed} --methods {args.methods} "
+            f"escp-drake bench {robot} --trials {args.trials} --seed {args.seed} --methods {methods} "
             f"--jobs {args.jobs} --out DIR"
         )
         run = [str(exe), "bench", robot, "--trials", str(args.trials), "--seed", str(args.seed)]
-        run += ["--methods", args.methods, "--jobs", str(args.jobs), "--out", str(out), "--overwrite"]
+        run += ["--methods", methods, "--jobs", str(args.jobs), "--out", str(out), "--overwrite"]
         done = subprocess.run(run, capture_output=True, text=True)
         if done.returncode != 0:
             print(f"error: {' '.join(run)} exited {done.returncode}:\n{done.stderr[-2000:]}", file=sys.stderr)
             return 1
         summary = json.loads((out / "summary.json").read_text())
-        for method in args.methods.split(","):
+        for method in methods.split(","):
             lines += _table(robot, method, command, summary, args.trials)
     text = "\n".join(lines).rstrip() + "\n"
     if args.write is None:

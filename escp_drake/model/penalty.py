@@ -39,7 +39,7 @@ class StateConstraintPenalty(Protocol):
 
         A penalty may also have ``evaluate_within(X, within)``, the same where any row whose
         value at knot k is below -within[k] may read as unused (within[k] >= 0). The SCP calls
-        it with the depth its next LEOCP can use (EscpSolver._penalty_within); signed
+        it with the depth its next LEOCP can use (Gusto._penalty_within); signed
         distances use it to query fewer pairs.
         """
         ...

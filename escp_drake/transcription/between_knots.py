@@ -9,7 +9,7 @@ its own evaluation at the n sub-knot states
 
 so that its rows hold on a grid n + 1 times finer than the knots. A stationary answer is then
 checked on a grid of 8 points per interval (twice the Simulator's validation); where a row
-fails there, the SCP goes on from it with n raised to 2n + 1 (EscpSolver.solve), and reports
+fails there, the SCP goes on from it with n raised to 2n + 1 (EscpSolver._refined), and reports
 UNSAFE if that fails too. A row g(x_{k,s}) reads two knots, and its gradient is the convex
 combination of TrajOpt's swept-volume rows:
 
