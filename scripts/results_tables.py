@@ -3,8 +3,9 @@
     python scripts/results_tables.py --seed S [--trials N] [--jobs J] [--runs ROBOTS=METHODS ...]
                                      [--out DIR] [--write docs/benchmarks.md]
 
-``--runs r1,r2=m1,m2`` (repeatable; the default below) runs ``escp-drake bench ROBOT --trials N
---seed S --methods m1,m2`` for each robot of the group, reads each run's
+``--runs r1,r2=m1,m2[@N]`` (repeatable; the default below) runs ``escp-drake bench ROBOT --trials N
+--seed S --methods m1,m2`` for each robot of the group (N: the group's own trials, else
+``--trials``), reads each run's
 summary.json, and prints (or, with ``--write``, puts between the file's ``<!-- results:begin -->``
 and ``<!-- results:end -->`` lines) a table per robot and method with its command and one
 "measured at" line: the commit, the date and the machine. Nothing in the tables is typed by hand.
@@ -27,7 +28,8 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 RUNS = (
     "manipulator,spacecraft=escp,escp-plain,trajopt",
     "unicycle=escp,escp-plain",
-    "pendulum,cart-pole,acrobot=escp,drake-dircol-snopt,crocoddyl-fddp",
+    # (crocoddyl-fddp's Python port runs to its 60 s limit on most swing-ups: fewer trials there)
+    "pendulum,cart-pole,acrobot=escp,drake-dircol-snopt,crocoddyl-fddp@6",
 )
 
 
@@ -61,6 +63,15 @@ def _table(robot: str, method: str, command: str, summary: dict, trials: int) ->
     ]
 
 
+def _has(out: Path, methods: list[str], trials: int) -> bool:
+    """``out`` holds a finished run of these methods with ``trials`` trials each."""
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return all(summary.get("methods", {}).get(m, {}).get("trials") == trials for m in methods)
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, required=True)
@@ -69,12 +80,16 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--runs", action="append", default=None, help="ROBOTS=METHODS, comma-separated lists")
     ap.add_argument("--out", default="out/results_tables")
     ap.add_argument("--write", default=None, help="the markdown file whose results section to replace")
+    ap.add_argument(
+        "--reuse", action="store_true", help="keep a run in --out whose summary has these methods and trials"
+    )
     args = ap.parse_args(argv)
     exe = Path(sys.executable).with_name("escp-drake")
     lines = [
         f"Measured at {_commit()} on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores "
         f"({platform.machine()}, Python {platform.python_version()}), seed {args.seed}, "
-        f"by `python scripts/results_tables.py --seed {args.seed} --trials {args.trials}`.",
+        f"by `python scripts/results_tables.py --seed {args.seed} --trials {args.trials}` (each table's "
+        "command is its run's).",
         "",
     ]
     groups = []
@@ -83,22 +98,25 @@ def main(argv: list[str]) -> int:
         if not sep or not robots or not methods:
             print(f"error: --runs {spec!r}: expected ROBOTS=METHODS, e.g. manipulator=escp,trajopt", file=sys.stderr)
             return 2
-        groups += [(robot, methods) for robot in robots.split(",")]
-    for robot, methods in groups:
+        methods, _, count = methods.partition("@")
+        trials = int(count) if count else args.trials
+        groups += [(robot, methods, trials) for robot in robots.split(",")]
+    for robot, methods, trials in groups:
         out = Path(args.out) / f"{robot}_{args.seed}"
         command = (
-            f"escp-drake bench {robot} --trials {args.trials} --seed {args.seed} --methods {methods} "
+            f"escp-drake bench {robot} --trials {trials} --seed {args.seed} --methods {methods} "
             f"--jobs {args.jobs} --out DIR"
         )
-        run = [str(exe), "bench", robot, "--trials", str(args.trials), "--seed", str(args.seed)]
-        run += ["--methods", methods, "--jobs", str(args.jobs), "--out", str(out), "--overwrite"]
-        done = subprocess.run(run, capture_output=True, text=True)
-        if done.returncode != 0:
-            print(f"error: {' '.join(run)} exited {done.returncode}:\n{done.stderr[-2000:]}", file=sys.stderr)
-            return 1
+        if not (args.reuse and _has(out, methods.split(","), trials)):
+            run = [str(exe), "bench", robot, "--trials", str(trials), "--seed", str(args.seed)]
+            run += ["--methods", methods, "--jobs", str(args.jobs), "--out", str(out), "--overwrite"]
+            done = subprocess.run(run, capture_output=True, text=True)
+            if done.returncode != 0:
+                print(f"error: {' '.join(run)} exited {done.returncode}:\n{done.stderr[-2000:]}", file=sys.stderr)
+                return 1
         summary = json.loads((out / "summary.json").read_text())
         for method in methods.split(","):
-            lines += _table(robot, method, command, summary, args.trials)
+            lines += _table(robot, method, command, summary, trials)
     text = "\n".join(lines).rstrip() + "\n"
     if args.write is None:
         print(text)

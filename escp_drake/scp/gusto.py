@@ -605,7 +605,6 @@ class Gusto:
         figures from the residual and the rows alone, without the dynamics' Jacobians."""
         p, g, d = self.problem, self.params.gusto, self.discrete
         dyn_err = d.dynamics_error(X, U)
-        penalty = d.penalty_total(d.penalty_values(X)) if p.penalties else 0.0
         return ScpResult(
             status=Status.TIME_LIMIT,
             message=(
@@ -618,7 +617,7 @@ class Gusto:
             controls=U,
             iterations=0,
             cost=d.cost(X, U),
-            penalty=penalty,
+            penalty=d.penalty_integral(X),
             dynamics_error=dyn_err,
             manifold_error=p.system.manifold_error(X),
             constraint_errors=[float(np.max(np.abs(v))) for v in d.constraint_values(X)],

@@ -118,7 +118,7 @@ class IntervalRows:
 
     def labelled(self, X: np.ndarray, within: Optional[np.ndarray] = None) -> tuple[np.ndarray, list]:
         """Values (K-1, Q) and each row's label per interval: (penalty index, sample index, the
-        penalty's own label of the row), None for an unused row (see kkt_newton)."""
+        penalty's own label of the row), None for an unused row (see finish/newton/)."""
         K, N = X.shape
         G = np.full((K - 1, self.num_rows), -1.0)
         labels = [[None] * self.num_rows for _ in range(K - 1)]

@@ -191,6 +191,13 @@ class DiscreteProblem:
             total += hinge_total(interval_values, self.problem.steps)
         return total
 
+    def penalty_integral(self, X: np.ndarray) -> float:
+        """The integral of G_b at X, its rows between the knots included, without any gradient."""
+        if not self.problem.penalties:
+            return 0.0
+        between = self.intervals.evaluate(X, with_gradient=False)[0] if self.intervals.num_rows else None
+        return self.penalty_total(self.penalty_values(X), between)
+
     def hinge_sum(self, X: np.ndarray) -> float:
         """sum over the knots' rows of h(g) = max(0, g), unweighted (TrajOpt's l1 merit)."""
         return sum(float(np.maximum(as_penalty(q).evaluate(X)[0], 0.0).sum()) for q in self.problem.penalties)

@@ -515,6 +515,24 @@ def test_a_budget_the_coarse_start_spends_ends_the_solve_without_the_fine_linear
     assert result.dynamics_error == pytest.approx(float(np.max(np.abs(problem_residual(problem, X, U)))))
 
 
+def test_a_budget_spent_by_the_coarse_start_reports_the_whole_penalty_integral():
+    """Stopped at the first iterate, the result's penalty is the integral of G_b there with the
+    rows between the knots in it, as every other result's is: here a straight line through the
+    ISS module, whose rows between the knots are violated as well as the knots'."""
+    import dataclasses
+
+    from escp_drake.robots.spacecraft import spacecraft_problem
+    from escp_drake.transcription.discrete_problem import DiscreteProblem
+
+    problem = dataclasses.replace(spacecraft_problem(seed=0)[0], initial_guess=None)
+    result = solve(problem, EscpParameters(time_limit=1e-3))
+    assert result.status is ed.Status.TIME_LIMIT and result.iterations == 0
+    d = DiscreteProblem(problem)
+    knots_only = d.penalty_total(d.penalty_values(result.states))
+    assert result.penalty == pytest.approx(d.penalty_integral(result.states), rel=1e-12)
+    assert result.penalty > knots_only > 0.0
+
+
 def problem_residual(problem, X, U):
     from escp_drake.transcription.discretization import residual
 

@@ -25,7 +25,7 @@ from .parameters import NewtonParameters
 # the two multipliers is determined: without it the LU splits them arbitrarily or finds the matrix
 # singular, and the attempts fail.
 _DUAL_REGULARIZATION = 1e-9
-_ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (KktNewton._penalties)
+_ROWS_WITHIN = 0.05  # how far below its kink a penalty row is still evaluated (KktSystem._labelled_rows)
 
 
 def _scatter(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
@@ -92,11 +92,11 @@ class KktSystem:
         return ""
 
     # -- evaluations ------------------------------------------------------------------------
-    def _penalties(self, X: np.ndarray, labelled: bool = False):
-        """Values (K', P) and gradients (K', P, N) of every penalty row at the states X (K', N);
-        with ``labelled``, also each row's label per state: (penalty index, the penalty's own label
-        of the row, e.g. the geometry pair of a signed distance; None for an unused row), and the
-        gradients of a labelled penalty are left at zero (the active-set checks read only values).
+    def _labelled_rows(self, X: np.ndarray):
+        """Values (K', P) of every penalty row at the states X (K', N), their gradients (left at
+        zero: the active-set checks read only values), and each row's label per state: (penalty
+        index, the penalty's own label of the row, e.g. the geometry pair of a signed distance;
+        None for an unused row).
 
         A signed-distance penalty orders its rows by distance, so row j is not the same pair
         from one state to the next: two pairs at the margin at one knot swap rows, and the row's
@@ -109,16 +109,11 @@ class KktSystem:
         # the LEOCP's contacts (g ~ 0 at the iterate): the deeper ones may read as unused
         within = np.full(K, max(_ROWS_WITHIN, 2.0 * self.params.contact_band))
         for i, pen in enumerate(map(as_penalty, self.p.penalties)):
-            if labelled:
-                g, J, lab = pen.evaluate_labelled(X, within, with_gradient=False)
-                Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
-            else:
-                g, J = pen.evaluate(X)
+            g, J, lab = pen.evaluate_labelled(X, within, with_gradient=False)
+            Ls.append([[None if a is None else (i, a) for a in row] for row in lab])
             Gs.append(g)
             Js.append(J)
         G, J = np.concatenate(Gs, axis=1), np.concatenate(Js, axis=1)
-        if not labelled:
-            return G, J
         return G, J, [sum((L[k] for L in Ls), []) for k in range(K)]
 
     def _interval_labels(self, X: np.ndarray) -> tuple[np.ndarray, list]:
@@ -360,7 +355,7 @@ class KktSystem:
 
     def initial_active_set(self, X, U, duals: Optional[Duals]) -> ActiveSet:
         p, tol = self.p, self.params
-        G, _, labels = self._penalties(X, labelled=True)
+        G, _, labels = self._labelled_rows(X)
         near = G > -tol.contact_band
         if duals is not None and duals.penalties.size:
             near |= duals.penalties > tol.contact_tolerance * self.omega * self.w[:, None]

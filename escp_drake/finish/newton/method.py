@@ -197,7 +197,7 @@ class KktNewton(KktSystem):
             if not ok:
                 report.message = f"round {rnd + 1}: {msg}"
                 break
-            G, _, labels = self._penalties(X, labelled=True)
+            G, _, labels = self._labelled_rows(X)
             Gi, ilabels = self._interval_labels(X)
             new_active, note = self._corrections(X, U, y, lam, G, labels, active, Gi, ilabels)
             if note.startswith("FAIL:"):
