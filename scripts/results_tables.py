@@ -37,6 +37,11 @@ def _fmt(x, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
+def _iterations(x) -> str:
+    """A mean of iterations; a method that reports none records -1 (an NLP solver's own count)."""
+    return "-" if x is None or x < 0 else format(x, ".1f")
+
+
 def _commit() -> str:
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
@@ -58,7 +63,7 @@ def _table(robot: str, method: str, command: str, summary: dict, trials: int) ->
         "|---|---|---|---|---|---|",
         f"| {v['trials']} | {v['successes']}/{v['trials']} | {v.get('false_successes', 0)} | "
         f"{_fmt(v['manifold_error']['median'], '.1e')} | {_fmt(v['solve_time_s']['median'], '.3f')} / "
-        f"{_fmt(v['solve_time_s']['p90'], '.3f')} | {_fmt(v['iterations']['mean'], '.1f')} |",
+        f"{_fmt(v['solve_time_s']['p90'], '.3f')} | {_iterations(v['iterations']['mean'])} |",
         "",
     ]
 
@@ -80,16 +85,18 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--runs", action="append", default=None, help="ROBOTS=METHODS, comma-separated lists")
     ap.add_argument("--out", default="out/results_tables")
     ap.add_argument("--write", default=None, help="the markdown file whose results section to replace")
+    ap.add_argument("--commit", default=None, help="the commit the reused runs were measured at (default: HEAD)")
     ap.add_argument(
         "--reuse", action="store_true", help="keep a run in --out whose summary has these methods and trials"
     )
     args = ap.parse_args(argv)
     exe = Path(sys.executable).with_name("escp-drake")
     lines = [
-        f"Measured at {_commit()} on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores "
+        f"Measured at {args.commit or _commit()} on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores "
         f"({platform.machine()}, Python {platform.python_version()}), seed {args.seed}, "
         f"by `python scripts/results_tables.py --seed {args.seed} --trials {args.trials}` (each table's "
-        "command is its run's).",
+        "command is its run's). Success counts the answers the Simulator validated; a false success is "
+        "one its method reported converged and the Simulator rejected; the medians are over all trials.",
         "",
     ]
     groups = []
