@@ -78,6 +78,18 @@ class Candidate:
     note: str = ""  # what the assessment found that the decision's note does not say
 
 
+def _cycling(X_prev: Optional[np.ndarray], X: np.ndarray, X_new: np.ndarray) -> bool:
+    """The candidate X_new returns next to the iterate before the current one, X_prev, with a step
+    as long as the last: a cycle. GuSTO's rho alone accepted steps that went back and forth between
+    two iterates for ever; an oscillation that contracts is left alone."""
+    if X_prev is None:
+        return False
+    step_abs = float(np.max(np.abs(X_new - X)))
+    return float(np.max(np.abs(X_new - X_prev))) < 0.1 * step_abs and step_abs >= 0.9 * float(
+        np.max(np.abs(X - X_prev))
+    )
+
+
 def _diverged(step: float, step_sq: float, tr_violated: bool) -> Candidate:
     """The candidate where the Gauss stage equations diverged: rejected, as a non-finite one is."""
     return Candidate(
@@ -374,14 +386,6 @@ class Gusto:
         # with zero slacks is linearisation error, which the next iterations remove.
         lin_violated = bool(pen_lin.size) and float(np.max(pen_lin)) > g.constraint_tolerance
         pen_violated = bool(pen_new.size) and float(np.max(pen_new)) > g.constraint_tolerance
-        # GuSTO's rho alone accepted steps that went back and forth between two iterates for ever:
-        # a candidate that returns next to the iterate before the current one, with a step as long
-        # as the last, is a cycle and is rejected; an oscillation that contracts is left alone.
-        step_abs = float(np.max(np.abs(dX)))
-        cycling = ws.X_prev is not None and (
-            float(np.max(np.abs(sol.X - ws.X_prev))) < 0.1 * step_abs
-            and step_abs >= 0.9 * float(np.max(np.abs(X - ws.X_prev)))
-        )
         return Candidate(
             lin=cand,
             finite=finite,
@@ -394,7 +398,7 @@ class Gusto:
             rows_violated=pen_violated,
             # (a loosely solved LEOCP holds the linearised dynamics only to its tolerance: not an end)
             stationary=finite and step <= g.step_tolerance and not tr_violated and self.convex_solver.loose is None,
-            cycling=cycling,
+            cycling=_cycling(ws.X_prev, X, sol.X),
             dynamics_error=float(np.max(np.abs(cand.dynamics.residual), initial=0.0)) if finite else np.inf,
             time_linearize=t_lin,
             time_constraints=t_con,
