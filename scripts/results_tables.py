@@ -51,7 +51,7 @@ def _commit() -> str:
         return "unknown"
 
 
-def _table(robot: str, method: str, command: str, summary: dict, trials: int) -> list[str]:
+def _table(robot: str, method: str, command: str, summary: dict) -> list[str]:
     v = summary["methods"][method]
     return [
         f"#### {robot}, {method}",
@@ -123,7 +123,7 @@ def main(argv: list[str]) -> int:
                 return 1
         summary = json.loads((out / "summary.json").read_text())
         for method in methods.split(","):
-            lines += _table(robot, method, command, summary, trials)
+            lines += _table(robot, method, command, summary)
     text = "\n".join(lines).rstrip() + "\n"
     if args.write is None:
         print(text)

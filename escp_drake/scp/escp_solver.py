@@ -85,17 +85,21 @@ class EscpSolver:
 
         The coarse start and the finishes are built from the ``Problem`` alone and cannot see it:
         a solve with terms of the user's runs without them, and its message says so."""
-        binding = self.prog.AddCost(*args, **kwargs)
-        self._user_bindings.append(binding)
-        self._own_terms += 1
-        return binding
+        return self._users(self.prog.AddCost, args, kwargs)
 
     def AddConstraint(self, *args, **kwargs):
         """``prog.AddConstraint(...)``: a Drake constraint in every LEOCP of the solve; returns its
         binding (see AddCost for what cannot see it)."""
-        binding = self.prog.AddConstraint(*args, **kwargs)
+        return self._users(self.prog.AddConstraint, args, kwargs)
+
+    def _users(self, add: Callable, args: tuple, kwargs: dict):
+        """``add(*args, **kwargs)`` on the program, its binding recorded as the user's; whatever it
+        put in the program (a term, any variables Drake made for it) is not counted again as a
+        direct addition to ``prog``."""
+        before = self._term_count()
+        binding = add(*args, **kwargs)
+        self._own_terms += self._term_count() - before
         self._user_bindings.append(binding)
-        self._own_terms += 1
         return binding
 
     def _term_count(self) -> int:
@@ -128,7 +132,6 @@ class EscpSolver:
         if added and (params.coarse_start is not None or params.finishes):
             # the phases built from the Problem alone would drop the user's terms: off for this solve
             self.params = replace(params, coarse_start=None, finishes=())
-            self.loop.params = self.params
             result = self._run(self.loop, self.params, self._warm_start, callback)
             result.message += (
                 f"; the program has {added} terms added by the user, which the coarse start and the "

@@ -138,6 +138,11 @@ def claimed(problem: Problem, trajectory) -> Trajectory:
     the problem's discrete cost at it."""
     traj = as_trajectory(trajectory)
     if traj.cost is None:
+        if traj.controls.shape[0] == traj.times.size:
+            raise ValueError(
+                "trajectory.cost: a first-order hold's trajectory (a control at every knot) must claim its "
+                "cost; the problem's discrete cost is of held controls"
+            )
         traj = replace(traj, cost=DiscreteProblem(problem).cost(traj.states, traj.controls))
     return traj
 

@@ -77,6 +77,9 @@ def test_a_trajectory_validates_as_the_result_it_came_from(spacecraft_solution):
     assert abs(unclaimed.cost - result.cost) <= 1e-12 * max(1.0, abs(result.cost)) and unclaimed.passed
     with pytest.raises(ValueError, match=r"trajectory: 2 times need 2 states and 1 controls"):
         Trajectory(result.times[:2], result.states, result.controls)
+    knot_values = np.vstack([result.controls, result.controls[-1:]])  # a first-order hold's K controls
+    with pytest.raises(ValueError, match=r"trajectory\.cost: a first-order hold's trajectory .* must claim its cost"):
+        validate(problem, Trajectory(result.times, result.states, knot_values), flyer)
 
 
 def test_knot_deviation_shrinks_as_h_squared():
