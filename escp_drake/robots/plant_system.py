@@ -35,6 +35,7 @@ import numpy as np
 from ..model.control_set import ControlSet
 from ..model.system import EmbeddedSystem
 from .collision import CollisionModel
+from .plant_closed_form import ClosedFormDynamics
 from .plant_embedding import PlantEmbedding
 
 MODES = ("kinematic", "torque", "wrench")
@@ -243,6 +244,22 @@ class PlantDynamics:
             self._ad_frames = (ad_body.body_frame(), self.ad_plant.world_frame())
             self.B = None
             self.nu = 6
+        self.use_closed_form = True  # False: the AutoDiffXd route even where a closed form exists
+        self._closed: Optional[ClosedFormDynamics] = None
+        self._closed_tried = False
+
+    @property
+    def closed_form(self) -> Optional[ClosedFormDynamics]:
+        """The plant's dynamics in closed form (robots/plant_closed_form.py), built at the first use;
+        None (the AutoDiffXd route) in wrench mode, where the plant cannot take it, or with
+        ``use_closed_form`` off."""
+        if not self.use_closed_form:
+            return None
+        if not self._closed_tried:
+            self._closed_tried = True
+            if self.B is not None:
+                self._closed = ClosedFormDynamics.build(self.plant, self.B)
+        return self._closed
 
     def input_map(self, plant=None, ctx=None):
         """The generalized forces per unit of u at the context's state (nv, nu): B, or J_B' (wrench mode)."""
@@ -262,6 +279,8 @@ class PlantDynamics:
 
     def accelerations(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray) -> np.ndarray:
         """a(q, v, u) (K, nv)."""
+        if self.closed_form is not None:
+            return self.closed_form.accelerations(Q, V, U)
         plant, ctx = self.plant, self.context
         out = np.empty((Q.shape[0], self.nv))
         for k in range(Q.shape[0]):
@@ -299,7 +318,14 @@ class PlantDynamics:
         return a, da[:, :nq], da[:, nq:], M, G
 
     def jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):
-        """(a (K, nv), da/dq (K, nv, nq), da/dv (K, nv, nv), da/du (K, nv, nu))."""
+        """(a (K, nv), da/dq (K, nv, nq), da/dv (K, nv, nv), da/du (K, nv, nu)): in closed form where
+        the plant has one, else from the AutoDiffXd plant point by point."""
+        if self.closed_form is not None:
+            return self.closed_form.jacobians(Q, V, U)
+        return self.autodiff_jacobians(Q, V, U)
+
+    def autodiff_jacobians(self, Q: np.ndarray, V: np.ndarray, U: np.ndarray):
+        """``jacobians`` from the AutoDiffXd plant's inverse dynamics, point by point."""
         K = Q.shape[0]
         a = np.empty((K, self.nv))
         dq, dv = np.empty((K, self.nv, self.nq)), np.empty((K, self.nv, self.nv))
@@ -311,6 +337,8 @@ class PlantDynamics:
 
     def input_matrices(self, Q: np.ndarray) -> np.ndarray:
         """M(q)^-1 B (K, nv, nu)."""
+        if self.closed_form is not None:
+            return self.closed_form.input_matrices(Q)
         out = np.empty((Q.shape[0], self.nv, self.nu))
         for k in range(Q.shape[0]):
             self.plant.SetPositions(self.context, Q[k])

@@ -30,9 +30,11 @@ from ..model.penalty import as_penalty
 from ..transcription import discretization
 from ..transcription.between_knots import declared_samples
 from ..transcription.discrete_problem import DiscreteProblem, Linearized
+from ..transcription.lagrangian_hessian import BandedTest, Convexified, convexify, hard_rows_gram, point_rows
 from ..transcription.leocp import LeocpBuilder, LeocpSolution
 from ..transcription.penalty_rows import row_states
 from ..transcription.solvers import make_solver
+from . import merit
 from .parameters import EscpParameters
 from .result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
 from .trust_region import TrustRegionState, acceptance_ratio
@@ -76,6 +78,7 @@ class Candidate:
     time_linearize: float
     time_constraints: float
     note: str = ""  # what the assessment found that the decision's note does not say
+    merit: float = np.nan  # the second-order step's actual / predicted decrease of the l1 merit (merit.py)
 
 
 def _cycling(X_prev: Optional[np.ndarray], X: np.ndarray, X_new: np.ndarray) -> bool:
@@ -162,6 +165,10 @@ class Workspace:
     finished_by: str = "scp"
     iterate: Optional[Iterate] = None  # the last accepted iterate as the finishes saw it
     callback: Optional[Callable[[IterationRecord], None]] = None  # called with each iteration's record
+    curvature: Optional[Convexified] = None  # the second-order term of the LEOCPs about X (None: first order)
+    curvature_for: Optional[np.ndarray] = None  # the iterate it was made at
+    time_curvature: float = 0.0  # its making's wall time, charged to the iteration that made it
+    nu: float = 0.0  # the l1 merit's weight on the rows' residuals (merit.py), never lowered in a run
 
 
 @dataclasses.dataclass
@@ -198,6 +205,10 @@ class Gusto:
             screen_trust_region=params.convex.screen_trust_region,
         )
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this run
+        p = discrete.problem
+        self._banded = (
+            BandedTest(p.num_knots, p.system.state_dim, p.system.control_dim) if params.second_order else None
+        )
 
     @property
     def problem(self):
@@ -304,6 +315,8 @@ class Gusto:
             if solved is None:
                 break
             c = self._assess(ws, solved.sol)
+            if ws.curvature is not None and c.finite:
+                c.merit = self._merit(ws, solved, c.lin)
             accepted, note = self._decide(ws, solved.sol, c)
             if self._advance(ws, it, solved, c, accepted, note):
                 break
@@ -317,6 +330,7 @@ class Gusto:
         # far from a solution the answer only sets the next linearisation point
         if convex.loose_tolerance is not None:
             self.convex_solver.loosen_tolerances(convex.loose_tolerance if ws.last_step > convex.loose_step else None)
+        self._curvature(ws)
         t0 = time.perf_counter()
         builder.update(ws.lin, state.delta, state.omega, state.tr_weight)
         t1 = time.perf_counter()
@@ -354,6 +368,33 @@ class Gusto:
             return None
         # the duals' bindings are this solve's: read before any change of mode rebinds the rows
         return _Solved(sol, builder.deferred_duals(sol.result), state.delta, state.omega, t1 - t0, t2 - t1)
+
+    def _curvature(self, ws: Workspace) -> None:
+        """The LEOCP's second-order term about the iterate (transcription/lagrangian_hessian.py), made
+        once per iterate from the multipliers of the LEOCP that produced it; none before any
+        multipliers (the first iteration is GuSTO's) or with ``params.second_order`` None."""
+        so = self.params.second_order
+        if so is None or ws.curvature_for is ws.X:
+            ws.time_curvature = 0.0
+            return
+        t0 = time.perf_counter()
+        ws.curvature_for, ws.curvature = ws.X, None
+        duals = ws.duals.get()
+        if duals is not None:
+            p, lin = self.problem, ws.lin
+            N, m = p.system.state_dim, p.system.control_dim
+            H = self.discrete.dynamics_hessian(ws.X, ws.U, -np.asarray(duals.dynamics), so.fd_step)
+            cost, gram, gram_linear = hard_rows_gram(lin.dynamics, p.steps, p.cost_R, N, m)
+            rows = [(0, np.eye(N), ws.X[0] - p.x0)] + [
+                (k, J, g) for k, g, J in zip(p.constraint_knots, lin.constraint_values, lin.constraint_jacobians)
+            ]
+            G, g = point_rows(p.num_knots, N, m, rows)
+            ws.curvature = convexify(H, cost, gram + G, gram_linear + g, self._banded, N)
+        if ws.curvature is None:
+            self.builder.set_curvature(None, None, ws.lin)
+        else:
+            self.builder.set_curvature(ws.curvature.blocks, ws.curvature.linear, ws.lin)
+        ws.time_curvature = time.perf_counter() - t0
 
     def _assess(self, ws: Workspace, sol: LeocpSolution) -> Candidate:
         """The LEOCP's answer ``sol`` as a candidate against the iterate: its linearisation,
@@ -404,6 +445,42 @@ class Gusto:
             time_constraints=t_con,
         )
 
+    def _merit(self, ws: Workspace, solved: _Solved, cand: Linearized) -> float:
+        """The second-order step's ratio of actual to predicted decrease of the l1 merit (merit.py),
+        nu raised to 2x the largest multiplier of the iterate's and the candidate's LEOCPs."""
+        sol, lin, d, omega = solved.sol, ws.lin, self.discrete, solved.omega
+        ws.nu = max(ws.nu, 2.0 * merit.multiplier_bound(ws.duals.get(), Duals(*solved.duals())), 1.0)
+        before = merit.l1_merit(
+            d.cost(ws.X, ws.U),
+            omega,
+            d.linearized_penalty_total(lin),
+            merit.infeasibility(lin.dynamics.residual, lin.constraint_values),
+            ws.nu,
+        )
+        after_cost = d.cost(sol.X, sol.U)
+        after = merit.l1_merit(
+            after_cost,
+            omega,
+            d.linearized_penalty_total(cand),
+            merit.infeasibility(cand.dynamics.residual, cand.constraint_values),
+            ws.nu,
+        )
+        dX, dU = sol.X - ws.X, sol.U - ws.U
+        pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
+        int_lin = None
+        if lin.interval_values is not None:
+            int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
+        slack = 0.0
+        if sol.dynamics_slack is not None:
+            slack = float(np.abs(sol.dynamics_slack).sum() + sum(float(np.abs(v).sum()) for v in sol.constraint_slack))
+        model = (
+            after_cost
+            + merit.curvature_value(ws.curvature.hessian, merit.interval_steps(dX, dU))
+            + omega * d.penalty_total(pen_lin, int_lin)
+            + ws.nu * slack
+        )
+        return merit.merit_ratio(before - after, before - model, before)
+
     def _decide(self, ws: Workspace, sol: LeocpSolution, c: Candidate) -> tuple[bool, str]:
         """Accept or reject the candidate, updating (Delta, omega, omega_tr): a stationary
         candidate is accepted, with omega raised if it violates the rows or needs virtual controls;
@@ -418,8 +495,19 @@ class Gusto:
                 state.omega *= g.gamma_fail
                 note += ", virtual controls non-zero: omega raised"
             return True, note
+        rho = c.rho
+        if not np.isnan(c.merit):
+            # the second-order step is judged on the merit too: below ACCEPT rejected, above GROW the
+            # region may grow (as GuSTO's rho above rho1, below rho0 and in between)
+            # the step must also pass GuSTO's own test, that the linearisation still holds there
+            rho = np.inf if c.merit < merit.ACCEPT else (c.rho if c.merit >= merit.GROW else max(c.rho, g.rho0))
         # with the step held back by the trust region, omega is not what keeps the rows violated
-        return state.decide(g, c.rho, c.tr_violated, c.linear_rows_violated and not c.tr_binding, c.cycling, c.step_sq)
+        accepted, note = state.decide(
+            g, rho, c.tr_violated, c.linear_rows_violated and not c.tr_binding, c.cycling, c.step_sq
+        )
+        if not np.isnan(c.merit):
+            note = f"merit ratio {c.merit:.3g}: " + note.replace(f"rho {rho:.3g} > rho1: ", "")
+        return accepted, note
 
     def _record(self, ws: Workspace, it: int, solved: _Solved, c: Candidate, accepted: bool, note: str):
         """The iteration's :class:`IterationRecord`, in the history, printed and handed to the callback."""
@@ -442,6 +530,9 @@ class Gusto:
             time_solve=solved.time_solve,
             note=note + c.note + (f"; elastic, slack {sol.slack:.1e}" if self.builder.elastic else ""),
             slack=sol.slack,
+            hessian_rho=np.nan if ws.curvature is None else ws.curvature.rho,
+            hessian_shift=np.nan if ws.curvature is None else ws.curvature.delta,
+            time_curvature=ws.time_curvature,
         )
         ws.history.append(rec)
         if self.params.verbose:
@@ -449,7 +540,9 @@ class Gusto:
                 f"[escp] it {it:3d} {'acc' if accepted else 'rej'} cost {rec.cost:.6g} pen {rec.penalty:.2e} "
                 f"Delta {rec.delta:.2e} omega {rec.omega:.1e} rho {rec.rho:.2e} step {rec.step:.2e} "
                 f"dyn {rec.dynamics_error:.1e} man {rec.manifold_error:.1e} "
-                f"solve {rec.time_solve * 1e3:.0f} ms  {note}",
+                f"solve {rec.time_solve * 1e3:.0f} ms"
+                + (f" H rho {rec.hessian_rho:.1e} shift {rec.hessian_shift:.1e}" if ws.curvature is not None else "")
+                + f"  {note}",
                 flush=True,
             )
         if ws.callback is not None:

@@ -178,6 +178,21 @@ def _default_finishes() -> tuple:
 
 
 @dataclass
+class SecondOrderParameters:
+    """The LEOCP with the Lagrangian's curvature, convexified only where it must be
+    (transcription/lagrangian_hessian.py): an SQP step inside GuSTO's trust region.
+
+    ``fd_step``: the step of the central differences of the Jacobians that give the dynamics'
+    second derivatives where the system has no closed form of them."""
+
+    fd_step: float = 1e-6
+
+    def __post_init__(self) -> None:
+        _numbers("parameters.second_order", self, ("fd_step",))
+        finite_positive("parameters.second_order.fd_step", self.fd_step)
+
+
+@dataclass
 class EscpParameters:
     """Every setting of a solve, grouped by what it configures; change one with
     ``dataclasses.replace``, e.g. ``replace(p, gusto=replace(p.gusto, max_iterations=20))``.
@@ -192,6 +207,8 @@ class EscpParameters:
             GuSTO alone.
         time_limit: wall-time budget of the whole solve in seconds (the coarse start's included), or None.
         verbose: print a line per iteration.
+        second_order: the LEOCP's second-order term (:class:`SecondOrderParameters`), or None for
+            the paper's first-order LEOCP.
     """
 
     gusto: GustoParameters = field(default_factory=GustoParameters)
@@ -200,8 +217,13 @@ class EscpParameters:
     finishes: tuple = field(default_factory=_default_finishes)
     time_limit: Optional[float] = None
     verbose: bool = False
+    second_order: Optional[SecondOrderParameters] = None
 
     def __post_init__(self) -> None:
+        if self.second_order is not None and not isinstance(self.second_order, SecondOrderParameters):
+            raise ValueError(
+                f"parameters.second_order must be SecondOrderParameters or None, got {type(self.second_order).__name__}"
+            )
         for name, kind in (("gusto", GustoParameters), ("convex", ConvexSolverParameters)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"parameters.{name} must be {kind.__name__}, got {type(getattr(self, name)).__name__}")

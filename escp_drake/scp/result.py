@@ -48,6 +48,11 @@ class IterationRecord:
     time_solve: float
     note: str = ""
     slack: float = 0.0  # max |v| of the LEOCP's virtual controls (elastic mode, leocp.py); 0 when hard
+    # the second-order LEOCP (transcription/lagrangian_hessian.py): the Finsler weight rho and the shift
+    # delta its curvature needed to be convex (0, 0: the Lagrangian's Hessian as it is; nan: first order)
+    hessian_rho: float = float("nan")
+    hessian_shift: float = float("nan")
+    time_curvature: float = 0.0
 
     @property
     def time_total(self) -> float:

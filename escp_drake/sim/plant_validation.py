@@ -35,7 +35,7 @@ from ..model.trajectory import Trajectory
 from ..robots.plant_system import PlantModel
 from ..scp.result import ScpResult
 from .simulation import SimulatedTrajectory, advance_held, configure_integrator
-from .validation import ValidationReport, check, claimed, knot_tolerance
+from .validation import ValidationReport, check, claimed, knot_tolerance, non_finite_entry, refused
 
 
 class _KinematicPositions(LeafSystem):
@@ -194,7 +194,9 @@ def simulate_plant(
 
     has_geometry = len(model.collision.query().inspector().GetCollisionCandidates()) > 0
     stop = (lambda s: s[1] < 0.0) if stop_on_collision and has_geometry else None
-    fine_t, samples, knot_samples = advance_held(simulator, times, controls, set_input, sample, substeps, stop)
+    fine_t, samples, knot_samples, diverged = advance_held(
+        simulator, times, controls, set_input, sample, substeps, stop
+    )
     fine_x, dists = [x for x, _ in samples], [d for _, d in samples]
     knots = [x for x, _ in knot_samples]
     return SimulatedTrajectory(
@@ -204,6 +206,7 @@ def simulate_plant(
         float(min(dists)) if has_geometry else None,
         time.perf_counter() - start,
         stopped_at=fine_t[-1] if len(knots) < len(times) else None,
+        stop_reason=diverged,
     )
 
 
@@ -221,6 +224,9 @@ def validate_on_plant(
     says, and check the figures and tolerances of sim/validation.py; the replay stops at its first
     collision, a failure whatever follows. ``wrench_body``: wrench mode's body (``simulate_plant``)."""
     result = claimed(problem, trajectory)
+    bad = non_finite_entry(result)
+    if bad is not None:
+        return refused(problem, result, bad)
     with DRAKE_LOCK:  # model/drake_lock.py
         return _validate_on_plant(problem, result, model, mode, substeps, hold, wrench_body)
 

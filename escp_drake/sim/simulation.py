@@ -104,7 +104,8 @@ class SimulatedTrajectory:
     knot_states: np.ndarray  # (K, N)
     min_signed_distance: Optional[float]  # along the fine grid, from the diagram's SceneGraph
     wall_time: float
-    stopped_at: Optional[float] = None  # the time the replay was stopped (in collision), if it was
+    stopped_at: Optional[float] = None  # the time the replay was stopped (in collision, or diverged), if it was
+    stop_reason: Optional[str] = None  # why it was stopped where that was not a collision: the divergence
 
 
 def configure_integrator(simulator, times: np.ndarray, accuracy: float) -> None:
@@ -113,26 +114,72 @@ def configure_integrator(simulator, times: np.ndarray, accuracy: float) -> None:
     integrator = ResetIntegratorFromFlags(simulator, "runge_kutta5", h)
     integrator.set_target_accuracy(accuracy)
     integrator.set_maximum_step_size(h)
+    # a diverging replay drives the error control to ever smaller steps: it raises instead of hanging
+    integrator.set_requested_minimum_step_size(MIN_STEP_FRACTION * h)
+    integrator.set_throw_on_minimum_step_size_violation(True)
+
+
+MIN_STEP_FRACTION = 1e-10  # of the shortest interval: the integrator's smallest step before it gives up
+DIVERGED = 1e8  # a replayed state beyond this (or non-finite) has diverged, and the replay stops there
+MAX_STEPS_PER_INTERVAL = 20000  # integrator steps in one interval beyond which a replay has diverged
+
+
+def divergence(x: np.ndarray) -> Optional[str]:
+    """Why the replayed state x has diverged (non-finite, or beyond DIVERGED), or None."""
+    x = np.asarray(x, dtype=float)
+    if not np.isfinite(x).all():
+        i = int(np.flatnonzero(~np.isfinite(x))[0])
+        return f"state[{i}] = {x[i]}"
+    if x.size and float(np.max(np.abs(x))) > DIVERGED:
+        i = int(np.argmax(np.abs(x)))
+        return f"|state[{i}]| = {abs(x[i]):.3g} > {DIVERGED:.0e}"
+    return None
 
 
 def advance_held(simulator, times: np.ndarray, controls: np.ndarray, hold, sample, substeps: int, stop=None):
     """From an initialised simulator at times[0]: u_k held (``hold(u_k)``) over each interval, the
     simulator advanced to ``substeps`` points of it, ``sample()`` taken at t_0 and at each point,
-    and the replay ended at the first sample for which ``stop(sample)`` is true, if given.
-    Returns (the sample times, the samples, the samples at the knots reached)."""
+    and the replay ended at the first sample for which ``stop(sample)`` is true, if given, or where
+    it diverges: a state that ``divergence`` flags after any integrator step, more than
+    MAX_STEPS_PER_INTERVAL steps in one interval, or the integrator or the sample raising. Returns
+    (the sample times, the samples, the samples at the knots reached, why it diverged: None if it
+    did not)."""
+    from pydrake.systems.framework import EventStatus
+
+    watch = {"steps": 0, "reason": None}
+
+    def monitor(root_context):
+        watch["steps"] += 1
+        reason = divergence(root_context.get_continuous_state_vector().CopyToVector())
+        if reason is None and watch["steps"] > MAX_STEPS_PER_INTERVAL:
+            reason = f"more than {MAX_STEPS_PER_INTERVAL} integrator steps in one interval"
+        if reason is None:
+            return EventStatus.Succeeded()
+        watch["reason"] = f"at t = {root_context.get_time():.4g} s {reason}"
+        return EventStatus.ReachedTermination(simulator.get_system(), reason)
+
+    simulator.set_monitor(monitor)
     fine_t, samples = [float(times[0])], [sample()]
     knots = [samples[0]]
     for k in range(len(times) - 1):
         hold(controls[k])
+        watch["steps"] = 0
         for j in range(1, substeps + 1):
             t = times[k] + (times[k + 1] - times[k]) * j / substeps
-            simulator.AdvanceTo(float(t))
+            try:
+                simulator.AdvanceTo(float(t))
+                if watch["reason"] is not None:
+                    return fine_t, samples, knots, watch["reason"]
+                current = sample()
+            except RuntimeError as exc:
+                now = simulator.get_context().get_time()
+                return fine_t, samples, knots, f"at t = {now:.4g} s the replay failed: {str(exc).splitlines()[0][:160]}"
             fine_t.append(float(t))
-            samples.append(sample())
+            samples.append(current)
             if stop is not None and stop(samples[-1]):
-                return fine_t, samples, knots
+                return fine_t, samples, knots, None
         knots.append(samples[-1])
-    return fine_t, samples, knots
+    return fine_t, samples, knots, None
 
 
 def simulate(
@@ -172,7 +219,7 @@ def simulate(
             d = min((p.distance for p in pairs), default=distance_cutoff)
         return x, d
 
-    fine_t, samples, knot_samples = advance_held(
+    fine_t, samples, knot_samples, diverged = advance_held(
         simulator, times, controls, lambda u: u_port.FixValue(context, u), sample, substeps
     )
     fine_x, dists = [x for x, _ in samples], [d for _, d in samples]
@@ -181,4 +228,12 @@ def simulate(
         sim.visualizer.StopRecording()
         sim.visualizer.PublishRecording()
     min_d = None if sg_context is None else float(min(dists))
-    return SimulatedTrajectory(np.array(fine_t), np.array(fine_x), np.array(knots), min_d, time.perf_counter() - start)
+    return SimulatedTrajectory(
+        np.array(fine_t),
+        np.array(fine_x),
+        np.array(knots),
+        min_d,
+        time.perf_counter() - start,
+        stopped_at=fine_t[-1] if len(knots) < len(times) else None,
+        stop_reason=diverged,
+    )

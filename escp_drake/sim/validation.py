@@ -129,8 +129,50 @@ def validate(
     """Replay the trajectory's controls from x0 in the Simulator diagram and check the figures
     above. ``trajectory``: a :class:`Trajectory`, or any answer with its fields (an ``ScpResult``)."""
     result = claimed(problem, trajectory)
+    bad = non_finite_entry(result)
+    if bad is not None:
+        return refused(problem, result, bad)
     with DRAKE_LOCK:  # model/drake_lock.py
         return _validate(problem, result, robot, substeps, meshcat, record)
+
+
+def non_finite_entry(trajectory: Trajectory) -> Optional[str]:
+    """The first non-finite entry of the trajectory, named ("states[10, 0] = nan"), or None."""
+    for name in ("times", "states", "controls"):
+        a = getattr(trajectory, name)
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            where = ", ".join(str(int(i)) for i in bad[0])
+            return f"{name}[{where}] = {a[tuple(bad[0])]}"
+    if trajectory.cost is not None and not np.isfinite(trajectory.cost):
+        return f"cost = {trajectory.cost}"
+    return None
+
+
+def refused(problem: Problem, trajectory: Trajectory, entry: str) -> ValidationReport:
+    """The failed report of a trajectory with a non-finite entry, which is not replayed at all (a
+    non-finite control would hold the error-controlled integrator for ever)."""
+    nan = float("nan")
+    x0 = np.asarray(problem.x0, dtype=float)[None]
+    traj = SimulatedTrajectory(trajectory.times[:1], x0, x0, None, 0.0, stopped_at=float(problem.times[0]))
+    return ValidationReport(
+        knot_deviation=nan,
+        final_deviation=nan,
+        goal_error=nan,
+        sim_manifold_error=nan,
+        min_signed_distance=None,
+        cost=nan if trajectory.cost is None else float(trajectory.cost),
+        sim_cost=nan,
+        knot_tolerance=nan,
+        goal_tolerance=nan,
+        manifold_tolerance=1e-8,
+        cost_tolerance=1e-3,
+        wall_time=0.0,
+        trajectory=traj,
+        failures=[f"non-finite input, not replayed: {entry}"],
+        control_violation=nan,
+        control_tolerance=control_tolerance(problem),
+    )
 
 
 def claimed(problem: Problem, trajectory) -> Trajectory:
@@ -201,17 +243,22 @@ def check(
         report.failures.append(
             f"controls outside the control set by {report.control_violation:.2e} > {report.control_tolerance:.1e}"
         )
-    if report.knot_deviation > report.knot_tolerance:
+    if traj.stop_reason is not None:
+        report.failures.append(f"the replay diverged: {traj.stop_reason}")
+    # every test is written so that a non-finite figure fails it (nan compares False)
+    if not report.knot_deviation <= report.knot_tolerance:
         report.failures.append(f"knot deviation {report.knot_deviation:.2e} > {report.knot_tolerance:.1e}")
-    if report.goal_error > report.goal_tolerance:
+    if not report.goal_error <= report.goal_tolerance:
         report.failures.append(f"goal error {report.goal_error:.2e} > {report.goal_tolerance:.1e}")
     if not report.sim_manifold_error <= report.manifold_tolerance:
         report.failures.append(
             f"simulated manifold error {report.sim_manifold_error:.2e} > {report.manifold_tolerance:.0e}"
         )
-    if report.min_signed_distance is not None and report.min_signed_distance < 0.0:
+    if report.min_signed_distance is not None and not report.min_signed_distance >= 0.0:
         where = "" if traj.stopped_at is None else f" (the replay stopped there, at t = {traj.stopped_at:.3f} s)"
         report.failures.append(f"collision: minimum signed distance {report.min_signed_distance:.4f} m < 0{where}")
-    if abs(sim_cost - result.cost) > report.cost_tolerance * max(1.0, abs(result.cost)):
+    if traj.stopped_at is None and not abs(sim_cost - result.cost) <= report.cost_tolerance * max(
+        1.0, abs(result.cost)
+    ):
         report.failures.append(f"simulated cost {sim_cost:.6g} differs from {result.cost:.6g}")
     return report

@@ -139,6 +139,12 @@ class DiscreteProblem:
         p = self.problem
         return discretization.linearize(p.system, p.discretization, X, U, p.steps, p.substeps)
 
+    def dynamics_hessian(self, X: np.ndarray, U: np.ndarray, y: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+        """d^2 (y_k' r_k) / d(x_k, x_{k+1}, u_k)^2 of every interval (K-1, 2N + m, 2N + m)
+        (``discretization.dynamics_hessian``)."""
+        p = self.problem
+        return discretization.dynamics_hessian(p.system, p.discretization, X, U, p.steps, y, eps, p.substeps)
+
     def constraint_rows(self, X: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """G^i(x(t_i)) and their Jacobians, one per pointwise constraint."""
         p = self.problem

@@ -396,6 +396,11 @@ def gauss2_stages(
 _STAGES: list = []  # the last two (system, key, Gauss2Stages) of gauss2_stages
 
 
+def clear_stage_cache() -> None:
+    """Forget the stages ``gauss2_stages`` remembers (after a system's evaluation route changed)."""
+    _STAGES.clear()
+
+
 def _substep_hessian(
     system: EmbeddedSystem, X: np.ndarray, U: np.ndarray, h: np.ndarray, y: np.ndarray, substeps: int, eps: float
 ) -> np.ndarray:

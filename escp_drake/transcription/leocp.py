@@ -219,6 +219,7 @@ class LeocpBuilder:
         self.control_box, self.control_balls = add_screened_control_set(prog, self.U, problem.system.control_set)
         self.screen_controls = screen_controls  # False keeps every bound and ball of U in
         self._add_costs()
+        self.curvature_costs: list = []  # the second-order term's, one per interval (set_curvature)
         self._add_penalty_rows()
         self._add_trust_region(screen_trust_region)
 
@@ -421,6 +422,30 @@ class LeocpBuilder:
                     part.select(Ur, self._last_U)  # a rejected step's bounds stay for the retry
                 else:
                     part.everything()
+
+    def set_curvature(self, blocks: Optional[np.ndarray], linear: Optional[np.ndarray], lin: Linearized) -> None:
+        """The second-order term 1/2 dz' Q_k dz + b_k' dz of every interval, dz = (x_k, x_{k+1}, u_k) less
+        the reference ``lin``'s (transcription/lagrangian_hessian.py), or none (``blocks`` None): a
+        quadratic cost per interval, made at the first call and updated in place after."""
+        K, N = self.K, self.N
+        if blocks is None:
+            n = 2 * N + self.m
+            for cost in self.curvature_costs:
+                cost.evaluator().UpdateCoefficients(np.zeros((n, n)), np.zeros(n), 0.0, True)
+            return
+        Zr = np.concatenate([lin.X[:-1], lin.X[1:], lin.U], axis=1)  # (K-1, 2N + m)
+        b = linear - np.einsum("kij,kj->ki", blocks, Zr)
+        c = 0.5 * np.einsum("ki,kij,kj->k", Zr, blocks, Zr) - np.einsum("ki,ki->k", linear, Zr)
+        if not self.curvature_costs:
+            self.curvature_costs = [
+                self.prog.AddQuadraticCost(
+                    blocks[k], b[k], c[k], np.concatenate([self.X[k], self.X[k + 1], self.U[k]]), is_convex=True
+                )
+                for k in range(K - 1)
+            ]
+            return
+        for k, cost in enumerate(self.curvature_costs):
+            cost.evaluator().UpdateCoefficients(blocks[k], b[k], c[k], True)
 
     def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
         N = self.N
