@@ -595,10 +595,11 @@ def _bench_arguments(args: argparse.Namespace, methods: list) -> str:
             return "--scene: MBM problems bring their own scenes"
         if args.methods not in (None, "all") and set(methods) - {"escp"}:
             return f"--methods: MBM problems are solved by escp only, not {sorted(set(methods) - {'escp'})}"
-        from .benchmark.mbm import default_source
+        from .benchmark.mbm import check_problems, default_source
 
         try:
             args.mbm = default_source(args.problems, args.model, args.srdf)
+            check_problems(args.mbm, args.trials)
         except ValueError as exc:
             return str(exc)
     elif args.problems is not None or args.model is not None or args.srdf is not None:

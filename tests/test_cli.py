@@ -101,3 +101,14 @@ def test_bench_ray_address_errors_come_before_any_output(tmp_path, capsys):
         assert not out.exists()
     assert main(["bench", "spacecraft", "--trials", "1", "--ray", " ", "--out", str(out)]) == 2
     assert "--ray needs an address" in capsys.readouterr().err
+
+
+def test_plan_with_an_absurd_gravity_is_an_error_not_drakes_assertion(capsys):
+    """A gravity that overflows the stage points: the stage error, by name (never Drake's
+    SetPositions assertion, which reached the user as a SystemExit)."""
+    from escp_drake.robots.plant_system import drake_model
+
+    model = drake_model("drake/examples/acrobot/Acrobot.urdf")
+    args = ["plan", model, "--mode", "torque", "--gravity", "1e300,0,0", "--goal-q", "1,1", "--bounds", "5"]
+    assert main(args) == 2
+    assert "stage points are not finite" in capsys.readouterr().err

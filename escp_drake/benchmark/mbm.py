@@ -176,6 +176,34 @@ def problem_margin(model, q0: np.ndarray, qf: np.ndarray) -> float:
     return max(MBM_MARGIN_MIN, min(MBM_MARGIN, 0.5 * clearance))
 
 
+def check_problems(source: MbmSource, trials: int) -> list[MbmProblem]:
+    """The run's problems, each of their files read and checked before any trial: the SRDF, every
+    scene and request (robots/moveit.py names the file, the field and the value), and every joint
+    a request names, against the model. ValueError at the first fault: an input error is the
+    user's, and a run of trials that each fail on it would say nothing else."""
+    from ..robots.collision_filters import srdf_pairs
+    from ..robots.moveit import load_moveit_request, load_moveit_scene
+    from ..robots.plant_system import load_plant
+
+    if source.srdf is not None:
+        srdf_pairs(source.srdf)
+    problems = list_problems(source.problems, trials)
+    folder = Path(source.model).parent
+    packages = {"meshes": str(folder / "meshes")} if (folder / "meshes").is_dir() else {}
+    plant = load_plant(_welded_model(source.model, {}), packages, weld_base="panda_link0").plant
+    for problem in problems:
+        load_moveit_scene(problem.scene_file)
+        request = load_moveit_request(problem.request_file)
+        missing = [j for j in MBM_GROUP_JOINTS if j not in request.goal or j not in request.start]
+        if missing:
+            raise ValueError(f"{problem.request_file}: no start or goal for {missing}")
+        for which, values in (("start_state", request.start), ("goal_constraints", request.goal)):
+            unknown = sorted(j for j in values if not plant.HasJointNamed(j))
+            if unknown:
+                raise ValueError(f"{problem.request_file}: {which} names joints the model lacks: {unknown}")
+    return problems
+
+
 def mbm_instance(source: MbmSource, problem: MbmProblem):
     """The benchmark Instance of one MBM problem (the module's docstring)."""
     from ..model.instance import InstanceDescription

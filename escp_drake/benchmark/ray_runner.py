@@ -40,16 +40,39 @@ def _ray():
 CONNECT_TIMEOUT = 10.0  # s: a head that does not answer a TCP connection within this is not there
 
 
+# HTTP/2's client connection preface and an empty SETTINGS frame: a gRPC server (Ray's GCS) answers
+# with a SETTINGS frame of its own (frame type 4, the fourth byte of its header)
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+
+
 def check_reachable(address: str) -> None:
-    """ValueError unless a HOST:PORT address accepts a TCP connection within CONNECT_TIMEOUT:
-    Ray's own client retries an address that does not answer for minutes."""
+    """ValueError unless a HOST:PORT address accepts a TCP connection and answers HTTP/2 as a gRPC
+    server (Ray's GCS) does, each within CONNECT_TIMEOUT: Ray's own client retries an address that
+    does not answer, or a port that is not Ray's, for minutes."""
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"--ray {address!r}: give HOST:PORT of a Ray head (e.g. 10.0.0.5:6379), 'auto' or 'local'")
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT).close()
+        conn = socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT)
     except OSError as exc:
         raise ValueError(f"--ray {address!r}: no Ray head answers there ({exc.strerror or exc})") from None
+    try:
+        conn.sendall(_H2_PREFACE)
+        header = b""
+        while len(header) < 9:
+            chunk = conn.recv(9 - len(header))
+            if not chunk:
+                break
+            header += chunk
+    except OSError as exc:  # socket.timeout among them
+        header = b""
+        why = f"no answer within {CONNECT_TIMEOUT:g} s" if isinstance(exc, socket.timeout) else str(exc)
+    else:
+        why = "it closed the connection" if len(header) < 9 else "its answer is not HTTP/2"
+    finally:
+        conn.close()
+    if len(header) < 9 or header[3] != 4:
+        raise ValueError(f"--ray {address!r}: the port is open but is not a Ray head's ({why})")
 
 
 def _trial_on_worker(args: tuple, scene_file: Optional[tuple[str, str]]) -> dict:

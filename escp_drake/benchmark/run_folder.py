@@ -48,13 +48,28 @@ class RunFolderLock:
             self._fd = None
 
 
+def _number(value, optional: bool) -> bool:
+    return (value is None and optional) or (isinstance(value, (int, float)) and not isinstance(value, bool))
+
+
+# the fields the summary reads: required (name, type) and, when present, of the type below
+_REQUIRED = (("method", str), ("trial", int), ("success", bool), ("solve_time_s", float))
+_OPTIONAL_NUMBERS = ("cost", "iterations", "manifold_error", "build_time_s", "min_signed_distance")
+
+
 def _is_record(value) -> bool:
-    return (
-        isinstance(value, dict)
-        and isinstance(value.get("method"), str)
-        and isinstance(value.get("trial"), int)
-        and not isinstance(value.get("trial"), bool)
-    )
+    """A trial record as the harness writes it: every field the summary reads present and of its
+    type (a hand-edited or foreign line is not one, and its trial runs again)."""
+    if not isinstance(value, dict):
+        return False
+    for name, kind in _REQUIRED:
+        v = value.get(name)
+        if kind is float:
+            if not _number(v, optional=False):
+                return False
+        elif not isinstance(v, kind) or (kind is int and isinstance(v, bool)):
+            return False
+    return all(_number(value.get(name), optional=True) for name in _OPTIONAL_NUMBERS)
 
 
 def read_records(stream: Path, warn=None) -> list[dict]:
@@ -72,7 +87,10 @@ def read_records(stream: Path, warn=None) -> list[dict]:
         except json.JSONDecodeError:
             value = None
         if not _is_record(value):
-            warn(f"{stream} line {n} is not a trial record (cut short by a kill?): skipped, that trial runs again")
+            warn(
+                f"{stream} line {n} is not a whole trial record (cut short by a kill, or edited: a field missing "
+                "or of the wrong type): skipped, that trial runs again"
+            )
             dropped += 1
             continue
         key = (value["method"], value["trial"])

@@ -41,6 +41,8 @@ def srdf_pairs(path: os.PathLike) -> list[tuple[str, str]]:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise ValueError(f"srdf {str(path)!r} is not XML: {exc}") from None
+    if root.find("link") is not None or root.find("joint[@type]") is not None:
+        raise ValueError(f"srdf {str(path)!r} has <link> or typed <joint> elements: it is a URDF, not an SRDF")
     pairs = []
     for i, el in enumerate(root.iter("disable_collisions")):
         a, b = el.get("link1"), el.get("link2")

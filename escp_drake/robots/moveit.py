@@ -16,7 +16,7 @@ positions by name, and the first goal's joint constraints by name.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,7 +30,8 @@ def _yaml(path: os.PathLike, what: str) -> dict:
         raise ValueError(f"{what} {str(path)!r} is not a file")
     try:
         with open(path) as f:
-            data = yaml.safe_load(f)
+            # libyaml's loader where PyYAML has it: MBM's scenes are read by the hundred
+            data = yaml.load(f, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     except yaml.YAMLError as exc:
         raise ValueError(f"{what} {str(path)!r} is not YAML: {exc}") from None
     if not isinstance(data, dict):
@@ -125,10 +126,13 @@ class MoveItRequest:
     group: str
     start: dict
     goal: dict
+    notes: list = field(default_factory=list)  # what ``positions`` passed over (welded joints), once each
 
     def positions(self, plant, which: str) -> np.ndarray:
         """The plant's positions with the start's or the goal's joints set (``which``), the
-        plant's default positions elsewhere; a joint the plant lacks is an error naming it."""
+        plant's default positions elsewhere; a joint the plant lacks is an error naming it, and
+        one it has welded (no positions: the shipped Pandas' fingers) is skipped, with a note in
+        ``notes``."""
         q = plant.GetDefaultPositions().copy()
         values = dict(self.start)
         if which == "goal":
@@ -137,6 +141,11 @@ class MoveItRequest:
             if not plant.HasJointNamed(joint):
                 raise ValueError(f"MoveIt request: the plant has no joint {joint!r}")
             j = plant.GetJointByName(joint)
+            if j.num_positions() == 0:
+                note = f"joint {joint!r} is welded in the plant: its position {value} is not used"
+                if note not in self.notes:
+                    self.notes.append(note)
+                continue
             if j.num_positions() != 1:
                 raise ValueError(f"MoveIt request: joint {joint!r} has {j.num_positions()} positions, not 1")
             q[j.position_start()] = float(value)
@@ -155,5 +164,34 @@ def load_moveit_request(path: os.PathLike) -> MoveItRequest:
     goals = data.get("goal_constraints") or []
     if not goals or not goals[0].get("joint_constraints"):
         raise ValueError(f"MoveIt request {str(path)!r}: no joint constraints in goal_constraints[0]")
-    goal = {c["joint_name"]: float(c["position"]) for c in goals[0]["joint_constraints"]}
-    return MoveItRequest(str(data.get("group_name", "")), dict(zip(names, map(float, values))), goal)
+    where = f"MoveIt request {str(path)!r}"
+    start = _joint_values(names, values, f"{where}: start_state.joint_state")
+    constraints = goals[0]["joint_constraints"]
+    if not isinstance(constraints, list) or not all(isinstance(c, dict) for c in constraints):
+        raise ValueError(f"{where}: goal_constraints[0].joint_constraints must be a list of mappings")
+    for i, c in enumerate(constraints):
+        for key in ("joint_name", "position"):
+            if key not in c:
+                raise ValueError(f"{where}: goal_constraints[0].joint_constraints[{i}] has no {key!r}")
+    goal = _joint_values(
+        [c["joint_name"] for c in constraints],
+        [c["position"] for c in constraints],
+        f"{where}: goal_constraints[0].joint_constraints",
+    )
+    return MoveItRequest(str(data.get("group_name", "")), start, goal)
+
+
+def _joint_values(names: list, values: list, where: str) -> dict:
+    """{joint: position}, each position a finite number and each joint named once."""
+    out: dict = {}
+    for i, (name, value) in enumerate(zip(names, values)):
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}[{i}] ({name!r}): position {value!r} is not a number") from None
+        if not np.isfinite(v):
+            raise ValueError(f"{where}[{i}] ({name!r}): position {value!r} is not finite")
+        if name in out:
+            raise ValueError(f"{where}[{i}]: joint {name!r} is named twice")
+        out[str(name)] = v
+    return out

@@ -357,6 +357,8 @@ def gauss2_stages(
     inv, A_inv = None, None  # the last stage inverse and the dF/dx it was made from
     for it in range(max_iterations + 1):
         Z = X0[:, None, :] + hh * np.einsum("ij,kjn->kin", GAUSS2_A, Ks)
+        if not np.isfinite(Z).all():  # overflowed (a huge gravity, a candidate far off): F cannot be read there
+            raise StageEquationsDiverged("gauss2: the stage points are not finite")
         F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
         G = Ks - F.reshape(K1, 2, N)
         size = max(1.0, float(np.max(np.abs(Ks), initial=0.0)))

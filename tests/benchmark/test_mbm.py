@@ -72,3 +72,37 @@ def test_bench_mbm_solves_validates_and_names_each_problem(tmp_path: Path, capsy
     )
     assert "escp only" in capsys.readouterr().err
     assert main(["bench", "spacecraft", "--problems", str(PROBLEMS), "--out", str(tmp_path / "c")]) == 2
+
+
+@pytest.mark.parametrize(
+    "file, change, says",
+    [
+        ("box_panda/request0001.yaml", ("panda_joint3", "panda_joint9"), "no start or goal for \\['panda_joint3'\\]"),
+        ("box_panda/scene0001.yaml", (None, "world: [unclosed"), "is not YAML"),
+        ("box_panda/scene0001.yaml", (None, "- a\n- b\n"), "the top level must be a mapping"),
+        (
+            "table_pick_panda/request0001.yaml",
+            (
+                "      - joint_name: panda_joint7",
+                "      - joint_name: elbow\n        position: 0.1\n      - joint_name: panda_joint7",
+            ),
+            "lacks: \\['elbow'\\]",
+        ),
+        ("srdf", (None, "not: [xml"), "is not XML"),
+    ],
+)
+def test_bench_mbm_refuses_a_bad_input_file_before_any_trial(tmp_path: Path, capsys, file, change, says) -> None:
+    """An input error is the user's: the run stops at once (exit 2), naming the file, and writes nothing."""
+    import shutil
+
+    shutil.copytree(PROBLEMS, tmp_path / "problems")
+    srdf = tmp_path / "panda.srdf"
+    shutil.copy(DATA / "panda.srdf", srdf)
+    target = srdf if file == "srdf" else tmp_path / "problems" / file
+    old, new = change
+    target.write_text(new if old is None else target.read_text().replace(old, new))
+    args = ["bench", "mbm", "--problems", str(tmp_path / "problems"), "--model", str(DATA / "panda_spherized.urdf")]
+    args += ["--srdf", str(srdf), "--trials", "1", "--out", str(tmp_path / "out")]
+    assert main(args) == 2
+    assert len(__import__("re").findall(says, capsys.readouterr().err)) == 1
+    assert not (tmp_path / "out" / "results.jsonl").exists()

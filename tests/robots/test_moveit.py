@@ -96,3 +96,31 @@ def test_a_bad_primitive_is_named_by_its_object(tmp_path, change, says):
     (tmp_path / "s.yaml").write_text(SCENE.replace(change, says))
     with pytest.raises(ValueError, match=r"collision object 'can'"):
         load_moveit_scene(tmp_path / "s.yaml")
+
+
+def test_a_welded_joint_of_the_request_is_skipped_with_a_note(tmp_path):
+    """MBM's requests name the Panda's fingers, which the shipped models weld: skipped, noted."""
+    (tmp_path / "chain.urdf").write_text(chain(0.05))
+    text = REQUEST.replace("name: [j1, j2]", "name: [j1, j2, fix]").replace("[0.1, -0.2]", "[0.1, -0.2, 0.04]")
+    text = text.replace("position: -1.0", "position: -1.0\n      - joint_name: fix\n        position: 0.04")
+    (tmp_path / "r.yaml").write_text(text)
+    request = load_moveit_request(tmp_path / "r.yaml")
+    model = load_plant(str(tmp_path / "chain.urdf"))
+    np.testing.assert_allclose(request.positions(model.plant, "goal"), [1.0, -1.0])
+    assert request.notes == ["joint 'fix' is welded in the plant: its position 0.04 is not used"]
+
+
+@pytest.mark.parametrize(
+    "change, says",
+    [
+        (("position: 1.0", "position: .nan"), "joint_constraints\\[0\\] \\('j1'\\): position nan is not finite"),
+        (("position: 1.0", "position: abc"), "position 'abc' is not a number"),
+        (("        position: 1.0\n", ""), "joint_constraints\\[0\\] has no 'position'"),
+        (("joint_name: j2", "joint_name: j1"), "joint 'j1' is named twice"),
+        (("[0.1, -0.2]", "[0.1, .inf]"), "start_state.joint_state\\[1\\] \\('j2'\\): position inf is not finite"),
+    ],
+)
+def test_a_bad_request_is_refused_by_its_field(tmp_path, change, says):
+    (tmp_path / "r.yaml").write_text(REQUEST.replace(*change))
+    with pytest.raises(ValueError, match=says):
+        load_moveit_request(tmp_path / "r.yaml")

@@ -249,7 +249,7 @@ def test_more_jobs_than_cores_run_as_many_as_cores(tmp_path, capsys):
 
 
 def _record(method: str, trial: int) -> dict:
-    return {"method": method, "trial": trial, "status": "converged", "success": True}
+    return {"method": method, "trial": trial, "status": "converged", "success": True, "solve_time_s": 0.5}
 
 
 def test_a_live_run_locks_its_out_and_a_second_run_is_refused_naming_its_pid(tmp_path, capsys):
@@ -269,7 +269,21 @@ def test_a_live_run_locks_its_out_and_a_second_run_is_refused_naming_its_pid(tmp
     assert prepare_output(out, settings, resume=True)[2].release() is None  # free again once released
 
 
-@pytest.mark.parametrize("junk", ["42", "null", "[1,2]", '{"foo":1}', '{"method": "escp", "trial": "1"}', '{"meth'])
+@pytest.mark.parametrize(
+    "junk",
+    [
+        "42",
+        "null",
+        "[1,2]",
+        '{"foo":1}',
+        '{"method": "escp", "trial": "1"}',
+        '{"meth',
+        # hand-edited records: a field the summary reads missing, or of the wrong type
+        '{"method": "escp", "trial": 1}',
+        '{"method": "escp", "trial": 1, "success": true, "solve_time_s": 1.0, "cost": "abc"}',
+        '{"method": "escp", "trial": 1, "success": "no", "solve_time_s": 1.0}',
+    ],
+)
 def test_resume_skips_torn_and_foreign_lines_with_a_warning_and_drops_duplicates(tmp_path, capsys, junk):
     from escp_drake.benchmark.run_folder import prepare_output
 
