@@ -3,6 +3,8 @@
 - ``escp``: E-SCP as the project runs it (GuSTO, midpoint rule, the manifold never constrained,
   finished by Newton's method on the discrete KKT conditions, escp_drake/finish/newton/).
 - ``escp-plain``: GuSTO alone, to its step tolerance (no finish): what the Newton finish buys.
+- ``escp-second-order``: ``escp`` with the LEOCP's second-order term (SecondOrderParameters,
+  transcription/lagrangian_hessian.py), the ablation of the curvature.
 - ``escp-trapezoidal``: ``escp`` with the paper's trapezoidal rule.
 - ``escp-shooting``: GuSTO finished by the shooting method of Section IV instead of by Newton
   (escp_drake/finish/shooting.py, default ShootingParameters).
@@ -30,7 +32,7 @@ import numpy as np
 
 from ..scp.escp_solver import solve
 from ..model.manifolds import mrp_to_quat, quat_to_mrp, torus_angles, torus_embed
-from ..scp.parameters import EscpParameters
+from ..scp.parameters import EscpParameters, SecondOrderParameters
 from ..model.penalty import LinearPenalty
 from ..model.pointwise import euclidean_rows, linear_constraint
 from ..model.problem import Problem
@@ -67,6 +69,10 @@ def run_escp_shooting(instance, params: EscpParameters) -> MethodOutput:
 
 def run_escp_plain(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, dataclasses.replace(params, finishes=())))
+
+
+def run_escp_second_order(instance, params: EscpParameters) -> MethodOutput:
+    return _from_result(solve(instance.problem, dataclasses.replace(params, second_order=SecondOrderParameters())))
 
 
 def run_escp_trapezoidal(instance, params: EscpParameters) -> MethodOutput:
@@ -235,6 +241,7 @@ METHODS: dict[str, Callable] = {
     "escp-trapezoidal": run_escp_trapezoidal,
     "escp-shooting": run_escp_shooting,
     "escp-plain": run_escp_plain,
+    "escp-second-order": run_escp_second_order,
     "scp-penalty": run_scp_penalty,
     "scp-chart": run_scp_chart,
 }

@@ -119,8 +119,15 @@ def prepare_output(
     or ``overwrite`` (they are removed); one another run holds is refused either way."""
     if resume and overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
+    if not str(out).strip():
+        raise ValueError("give a folder for the results (an empty name would write into the current folder)")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)  # raises for a path through a file
+    if out.exists() and not out.is_dir():
+        raise ValueError("is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"the folder cannot be made ({exc.strerror or exc})") from None
     probe = out / ".escp_write_check"
     probe.write_text("")  # an unwritable folder fails here, before the first trial
     probe.unlink()
@@ -151,7 +158,12 @@ def _check(out: Path, settings: dict, resume: bool, overwrite: bool) -> tuple[Pa
             before = "unreadable"
         if before != settings:
             raise ValueError(f"--resume: the run there had the settings {before}, not {settings}")
-        if stream.exists():
-            done = read_records(stream)
+        if not stream.exists():
+            raise ValueError(
+                "--resume: the run there has its settings but no results.jsonl (deleted?): give --overwrite to run "
+                "every trial again"
+            )
+        done = read_records(stream)
     saved.write_text(json.dumps(settings))
+    stream.touch()  # from the start, so that a resume can tell a run without records from a deleted stream
     return stream, done

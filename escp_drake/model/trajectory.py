@@ -38,6 +38,12 @@ class Trajectory:
                 f"trajectory: {times.size} times need {times.size} states and {times.size - 1} controls "
                 f"({times.size} for a first-order hold), got {states.shape[0]} and {controls.shape[0]}"
             )
+        finite = np.isfinite(times)
+        if finite.all() and times.size > 1 and not np.all(np.diff(times) > 0):
+            k = int(np.flatnonzero(np.diff(times) <= 0)[0])
+            raise ValueError(
+                f"trajectory.times must increase: times[{k}] = {times[k]} and times[{k + 1}] = {times[k + 1]}"
+            )
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "states", states)
         object.__setattr__(self, "controls", controls)

@@ -129,11 +129,23 @@ def validate(
     """Replay the trajectory's controls from x0 in the Simulator diagram and check the figures
     above. ``trajectory``: a :class:`Trajectory`, or any answer with its fields (an ``ScpResult``)."""
     result = claimed(problem, trajectory)
+    check_shapes(problem, result)
     bad = non_finite_entry(result)
     if bad is not None:
         return refused(problem, result, bad)
     with DRAKE_LOCK:  # model/drake_lock.py
         return _validate(problem, result, robot, substeps, meshcat, record)
+
+
+def check_shapes(problem: Problem, trajectory: Trajectory) -> None:
+    """ValueError naming the field unless the trajectory has the problem's knots, state and control sizes."""
+    K, N, m = problem.num_knots, problem.system.state_dim, problem.system.control_dim
+    if trajectory.times.size != K:
+        raise ValueError(f"trajectory.times: {trajectory.times.size} knots, the problem has {K}")
+    if trajectory.states.shape[1] != N:
+        raise ValueError(f"trajectory.states: {trajectory.states.shape[1]} coordinates per state, the system has {N}")
+    if trajectory.controls.shape[1] != m:
+        raise ValueError(f"trajectory.controls: {trajectory.controls.shape[1]} per control, the system has {m}")
 
 
 def non_finite_entry(trajectory: Trajectory) -> Optional[str]:
@@ -179,6 +191,7 @@ def claimed(problem: Problem, trajectory) -> Trajectory:
     """``trajectory`` as a :class:`Trajectory` with its claimed cost: its own, or (none claimed)
     the problem's discrete cost at it."""
     traj = as_trajectory(trajectory)
+    check_shapes(problem, traj)
     if traj.cost is None:
         if traj.controls.shape[0] == traj.times.size:
             raise ValueError(

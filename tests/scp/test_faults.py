@@ -621,3 +621,25 @@ def test_a_result_gives_drake_trajectories_of_its_states_and_held_controls():
         np.testing.assert_allclose(u.value(t[k])[:, 0], result.controls[k], atol=1e-12)  # held from t_k on
     np.testing.assert_allclose(x.value(t[-1])[:, 0], result.states[-1], atol=1e-12)
     assert x.start_time() == t[0] and u.end_time() == t[-1]
+
+
+@pytest.mark.parametrize(
+    "out, says",
+    [("", "give a folder for the results"), ("FILE", "is a file, not a folder"), ("FILE/sub", "cannot be made")],
+)
+def test_bench_out_names_what_is_wrong_with_it(tmp_path, capsys, out, says):
+    (tmp_path / "FILE").write_text("x")
+    target = out if out == "" else str(tmp_path / out)
+    assert main(["bench", "spacecraft", "--trials", "1", "--methods", "escp", "--out", target]) == 2
+    assert says in capsys.readouterr().err
+
+
+def test_resume_of_a_run_whose_results_were_deleted_is_refused(tmp_path):
+    from escp_drake.benchmark.run_folder import prepare_output
+
+    out = tmp_path / "o"
+    settings = {"robot": "spacecraft"}
+    prepare_output(out, settings)[2].release()
+    (out / "results.jsonl").unlink()
+    with pytest.raises(ValueError, match="no results.jsonl"):
+        prepare_output(out, settings, resume=True)

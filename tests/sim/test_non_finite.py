@@ -73,3 +73,16 @@ def test_a_diverging_plant_replay_is_a_failed_report_naming_the_time():
     assert not report.passed
     diverged = [f for f in report.failures if "diverged" in f]
     assert diverged and "at t = " in diverged[0]
+
+
+def test_a_trajectory_of_the_wrong_shape_or_times_is_refused_by_name(torus_answer):
+    problem, result = torus_answer
+    t, X, U = result.times, result.states, result.controls
+    with pytest.raises(ValueError, match="trajectory.times must increase: times\\[2\\]"):
+        Trajectory(np.concatenate([t[:3], t[2:3], t[4:]]), X, U)
+    with pytest.raises(ValueError, match="trajectory.states: 3 coordinates per state, the system has 4"):
+        validate(problem, Trajectory(t, X[:, :3], U, result.cost))
+    with pytest.raises(ValueError, match="trajectory.controls: 1 per control, the system has 2"):
+        validate(problem, Trajectory(t, X, U[:, :1], result.cost))
+    with pytest.raises(ValueError, match="trajectory.times: 10 knots, the problem has 20"):
+        validate(problem, Trajectory(t[:10], X[:10], U[:9], result.cost))
