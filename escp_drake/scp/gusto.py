@@ -30,7 +30,8 @@ from ..model.penalty import as_penalty
 from ..transcription import discretization
 from ..transcription.between_knots import declared_samples
 from ..transcription.discrete_problem import DiscreteProblem, Linearized
-from ..transcription.lagrangian_hessian import BandedTest, Convexified, convexify, hard_rows_gram, point_rows
+from ..transcription.condensed_curvature import reduced_curvature
+from ..transcription.lagrangian_hessian import BandedTest, convexify, hard_rows_gram, point_rows
 from ..transcription.leocp import LeocpBuilder, LeocpSolution
 from ..transcription.penalty_rows import row_states
 from ..transcription.solvers import make_solver
@@ -165,7 +166,8 @@ class Workspace:
     finished_by: str = "scp"
     iterate: Optional[Iterate] = None  # the last accepted iterate as the finishes saw it
     callback: Optional[Callable[[IterationRecord], None]] = None  # called with each iteration's record
-    curvature: Optional[Convexified] = None  # the second-order term of the LEOCPs about X (None: first order)
+    # the second-order term of the LEOCPs about X (None: first order): a Convexified or a ReducedCurvature
+    curvature: Optional[object] = None
     curvature_for: Optional[np.ndarray] = None  # the iterate it was made at
     time_curvature: float = 0.0  # its making's wall time, charged to the iteration that made it
     nu: float = 0.0  # the l1 merit's weight on the rows' residuals (merit.py), never lowered in a run
@@ -384,13 +386,20 @@ class Gusto:
             p, lin = self.problem, ws.lin
             N, m = p.system.state_dim, p.system.control_dim
             H = self.discrete.dynamics_hessian(ws.X, ws.U, -np.asarray(duals.dynamics), so.fd_step)
-            cost, gram, gram_linear = hard_rows_gram(lin.dynamics, p.steps, p.cost_R, N, m)
-            rows = [(0, np.eye(N), ws.X[0] - p.x0)] + [
+            goal_rows = [
                 (k, J, g) for k, g, J in zip(p.constraint_knots, lin.constraint_values, lin.constraint_jacobians)
             ]
-            G, g = point_rows(p.num_knots, N, m, rows)
-            ws.curvature = convexify(H, cost, gram + G, gram_linear + g, self._banded, N)
-        if ws.curvature is None:
+            if so.form == "reduced":
+                cost_u = np.kron(np.diag(2.0 * p.steps), p.cost_R)
+                ws.curvature = reduced_curvature(H, lin.dynamics, p.x0 - ws.X[0], cost_u, goal_rows)
+            else:
+                cost, gram, gram_linear = hard_rows_gram(lin.dynamics, p.steps, p.cost_R, N, m)
+                G, g = point_rows(p.num_knots, N, m, [(0, np.eye(N), ws.X[0] - p.x0)] + goal_rows)
+                ws.curvature = convexify(H, cost, gram + G, gram_linear + g, self._banded, N)
+        if so.form == "reduced":
+            c = ws.curvature
+            self.builder.set_control_curvature(None if c is None else c.Q, None if c is None else c.b, ws.lin)
+        elif ws.curvature is None:
             self.builder.set_curvature(None, None, ws.lin)
         else:
             self.builder.set_curvature(ws.curvature.blocks, ws.curvature.linear, ws.lin)
@@ -446,38 +455,41 @@ class Gusto:
         )
 
     def _merit(self, ws: Workspace, solved: _Solved, cand: Linearized) -> float:
-        """The second-order step's ratio of actual to predicted decrease of the l1 merit (merit.py),
-        nu raised to 2x the largest multiplier of the iterate's and the candidate's LEOCPs."""
+        """The second-order step's ratio of actual to predicted decrease of the merit (merit.py):
+        l1 with a Lagrangian term, y the candidate LEOCP's multipliers, nu raised to 2x the largest
+        multiplier of the iterate's and the candidate's LEOCPs."""
         sol, lin, d, omega = solved.sol, ws.lin, self.discrete, solved.omega
-        ws.nu = max(ws.nu, 2.0 * merit.multiplier_bound(ws.duals.get(), Duals(*solved.duals())), 1.0)
-        before = merit.l1_merit(
-            d.cost(ws.X, ws.U),
-            omega,
-            d.linearized_penalty_total(lin),
-            merit.infeasibility(lin.dynamics.residual, lin.constraint_values),
-            ws.nu,
-        )
-        after_cost = d.cost(sol.X, sol.U)
-        after = merit.l1_merit(
-            after_cost,
-            omega,
-            d.linearized_penalty_total(cand),
-            merit.infeasibility(cand.dynamics.residual, cand.constraint_values),
-            ws.nu,
-        )
+        new_duals = Duals(*solved.duals())
+        ws.nu = max(ws.nu, 2.0 * merit.multiplier_bound(ws.duals.get(), new_duals), 1.0)
+        y_dyn, y_con = -np.asarray(new_duals.dynamics), [-np.asarray(c) for c in new_duals.constraints]
+
+        def phi(X, U, at: Linearized) -> float:
+            return merit.l1_merit(
+                d.cost(X, U),
+                omega,
+                d.linearized_penalty_total(at),
+                merit.infeasibility(at.dynamics.residual, at.constraint_values),
+                ws.nu,
+            ) + merit.lagrangian_term(y_dyn, y_con, at.dynamics.residual, at.constraint_values)
+
+        before, after = phi(ws.X, ws.U, lin), phi(sol.X, sol.U, cand)
         dX, dU = sol.X - ws.X, sol.U - ws.U
         pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
         int_lin = None
         if lin.interval_values is not None:
             int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
-        slack = 0.0
-        if sol.dynamics_slack is not None:
-            slack = float(np.abs(sol.dynamics_slack).sum() + sum(float(np.abs(v).sum()) for v in sol.constraint_slack))
+        # the linearised rows at the answer: r + J d = -v (v the virtual controls, 0 when hard)
+        v_dyn = np.zeros_like(y_dyn) if sol.dynamics_slack is None else -sol.dynamics_slack
+        v_con = [np.zeros_like(y) for y in y_con]
+        if sol.constraint_slack is not None:
+            v_con = [-v for v in sol.constraint_slack]
         model = (
-            after_cost
+            d.cost(sol.X, sol.U)
             + merit.curvature_value(ws.curvature.hessian, merit.interval_steps(dX, dU))
+            + merit.raise_value(getattr(ws.curvature, "raise_matrix", None), dU)
             + omega * d.penalty_total(pen_lin, int_lin)
-            + ws.nu * slack
+            + ws.nu * merit.infeasibility(v_dyn, v_con)
+            + merit.lagrangian_term(y_dyn, y_con, v_dyn, v_con)
         )
         return merit.merit_ratio(before - after, before - model, before)
 
@@ -497,10 +509,10 @@ class Gusto:
             return True, note
         rho = c.rho
         if not np.isnan(c.merit):
-            # the second-order step is judged on the merit too: below ACCEPT rejected, above GROW the
-            # region may grow (as GuSTO's rho above rho1, below rho0 and in between)
-            # the step must also pass GuSTO's own test, that the linearisation still holds there
-            rho = np.inf if c.merit < merit.ACCEPT else (c.rho if c.merit >= merit.GROW else max(c.rho, g.rho0))
+            # the merit rejects; GuSTO's own test, that the linearisation still holds there, rejects too
+            # and decides the region's growth (the merit's ratio stays below 1 near a solution, where
+            # the new residual of a step weighs nu, which the model does not see)
+            rho = np.inf if c.merit < merit.ACCEPT else c.rho
         # with the step held back by the trust region, omega is not what keeps the rows violated
         accepted, note = state.decide(
             g, rho, c.tr_violated, c.linear_rows_violated and not c.tr_binding, c.cycling, c.step_sq

@@ -5,16 +5,20 @@ answer is an SQP step, which far from a solution can overshoot: the nonlinear dy
 the candidate is no longer small beside the step. The step is judged as trust-region SQP judges
 it (Nocedal and Wright, 18.5), on
 
-    phi(z) = J(z) + omega G_b(z) + nu (sum_k |r_k(z)|_1 + sum_i |G^i(z)|_1),
+    phi(z) = J(z) + omega G_b(z) + y' c(z) + nu |c(z)|_1,    c = (r_k, G^i),
 
 J the true cost, G_b the penalties' integral, r and G^i the dynamics' and the pointwise rows'
-residuals; nu >= the largest multiplier of those rows makes phi exact (its minimisers are the
-problem's). The LEOCP's model of phi at its answer d is
+residuals, y the candidate LEOCP's multipliers (the Lagrangian's sign, as for the curvature);
+nu >= the largest multiplier makes it exact (its minimisers are the problem's). The LEOCP's model
+of phi at its answer d is
 
-    q(d) = J(z + d) + 1/2 sum_k dz_k' H_k dz_k + omega G_b,lin(z + d) + nu |v|_1,
+    q(d) = J(z + d) + 1/2 sum_k dz_k' H_k dz_k + omega G_b,lin(z + d) + y' (-v) + nu |v|_1,
 
 with H_k the curvature the LEOCP had and v its virtual controls (0 when its rows are hard). The
-ratio (phi(z) - phi(z + d)) / (phi(z) - q(d)) near 1 says the model predicted the truth.
+ratio (phi(z) - phi(z + d)) / (phi(z) - q(d)) near 1 says the model predicted the truth. Why the
+term y' c: the new residual c(z + d) ~ 1/2 d' (d^2 c) d that the constraints' curvature leaves is
+what the model's H accounts for; weighed by nu alone, it rejects full SQP steps near a solution
+(the Maratos effect), weighed by y it cancels against the model's curvature.
 """
 
 from __future__ import annotations
@@ -32,6 +36,11 @@ def infeasibility(residual: np.ndarray, constraint_values: list) -> float:
     return float(np.abs(residual).sum() + sum(float(np.abs(g).sum()) for g in constraint_values))
 
 
+def lagrangian_term(y_dyn: np.ndarray, y_con: list, residual: np.ndarray, constraint_values: list) -> float:
+    """y' r + sum_i y_i' G^i: the Lagrangian's share of the merit, with the candidate's multipliers."""
+    return float(np.sum(y_dyn * residual) + sum(float(np.dot(y, g)) for y, g in zip(y_con, constraint_values)))
+
+
 def l1_merit(cost: float, omega: float, penalty: float, infeasible: float, nu: float) -> float:
     """phi = J + omega G_b + nu * infeasibility."""
     return cost + omega * penalty + nu * infeasible
@@ -40,6 +49,14 @@ def l1_merit(cost: float, omega: float, penalty: float, infeasible: float, nu: f
 def curvature_value(blocks: np.ndarray, dz: np.ndarray) -> float:
     """1/2 sum_k dz_k' H_k dz_k, dz (K-1, 2N + m) in the order (x_k, x_{k+1}, u_k)."""
     return 0.5 * float(np.einsum("ki,kij,kj->", dz, blocks, dz))
+
+
+def raise_value(raised: Optional[np.ndarray], dU: np.ndarray) -> float:
+    """1/2 du' E du of what the reduced curvature's projection added (0 where nothing was)."""
+    if raised is None:
+        return 0.0
+    du = dU.reshape(-1)
+    return 0.5 * float(du @ raised @ du)
 
 
 def interval_steps(dX: np.ndarray, dU: np.ndarray) -> np.ndarray:

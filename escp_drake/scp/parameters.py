@@ -59,6 +59,7 @@ from ..model.checks import finite_positive, integer_at_least
 from .coarse_start import CoarseStartParameters
 
 TRUST_REGIONS = ("penalty", "hard", "quadratic")
+SECOND_ORDER_FORMS = ("reduced", "finsler")
 
 
 def _numbers(prefix: str, obj, names: tuple, optional: tuple = ()) -> None:
@@ -183,13 +184,19 @@ class SecondOrderParameters:
     (transcription/lagrangian_hessian.py): an SQP step inside GuSTO's trust region.
 
     ``fd_step``: the step of the central differences of the Jacobians that give the dynamics'
-    second derivatives where the system has no closed form of them."""
+    second derivatives where the system has no closed form of them. ``form``: "reduced", the
+    curvature on the controls alone, reduced by the hard dynamics rows
+    (transcription/condensed_curvature.py), or "finsler", on every interval with a weight on the
+    hard rows (transcription/lagrangian_hessian.py)."""
 
     fd_step: float = 1e-6
+    form: str = "reduced"
 
     def __post_init__(self) -> None:
         _numbers("parameters.second_order", self, ("fd_step",))
         finite_positive("parameters.second_order.fd_step", self.fd_step)
+        if self.form not in SECOND_ORDER_FORMS:
+            raise ValueError(f"parameters.second_order.form must be one of {SECOND_ORDER_FORMS}, got {self.form!r}")
 
 
 @dataclass

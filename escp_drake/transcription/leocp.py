@@ -220,6 +220,7 @@ class LeocpBuilder:
         self.screen_controls = screen_controls  # False keeps every bound and ball of U in
         self._add_costs()
         self.curvature_costs: list = []  # the second-order term's, one per interval (set_curvature)
+        self.control_curvature = None  # or its reduced form's, on U (set_control_curvature)
         self._add_penalty_rows()
         self._add_trust_region(screen_trust_region)
 
@@ -446,6 +447,22 @@ class LeocpBuilder:
             return
         for k, cost in enumerate(self.curvature_costs):
             cost.evaluator().UpdateCoefficients(blocks[k], b[k], c[k], True)
+
+    def set_control_curvature(self, Q: Optional[np.ndarray], b: Optional[np.ndarray], lin: Linearized) -> None:
+        """The reduced second-order term 1/2 du' Q du + b' du over du = vec(U) less the reference
+        ``lin``'s (transcription/condensed_curvature.py), or none (``Q`` None): one quadratic cost
+        on every control, made at the first call and updated in place after."""
+        n = (self.K - 1) * self.m
+        if Q is None:
+            if self.control_curvature is not None:
+                self.control_curvature.evaluator().UpdateCoefficients(np.zeros((n, n)), np.zeros(n), 0.0, True)
+            return
+        ur = lin.U.reshape(-1)
+        args = (Q, b - Q @ ur, 0.5 * float(ur @ Q @ ur) - float(b @ ur))
+        if self.control_curvature is None:
+            self.control_curvature = self.prog.AddQuadraticCost(*args, self.U.reshape(-1), is_convex=True)
+        else:
+            self.control_curvature.evaluator().UpdateCoefficients(*args, True)
 
     def _update_trust_region(self, Xr: np.ndarray, delta: float) -> None:
         N = self.N

@@ -132,3 +132,53 @@ def test_second_order_step_has_a_newton_tail_with_nothing_shifted(make):
     assert r.manifold_error <= 1e-12
     first_order = ed.solve(make(), ed.EscpParameters(coarse_start=None, finishes=()))
     assert abs(r.cost - first_order.cost) <= 1e-6 * max(1.0, abs(first_order.cost))
+
+
+def test_the_reduced_curvature_is_the_blocks_curvature_on_the_linearised_dynamics():
+    """dz = Z du + z_p on the hard rows: 1/2 dz' H dz - 1/2 z_p' H z_p = 1/2 du' Q du + b' du there."""
+    from escp_drake.transcription.condensed_curvature import reduced_curvature, state_sensitivities
+
+    problem, _ = example_problem("pendulum", seed=3, num_knots=8)
+    rng = np.random.default_rng(4)
+    X = problem.initial_guess[0] + 0.1 * rng.standard_normal(problem.initial_guess[0].shape)
+    U = rng.uniform(-1, 1, problem.initial_guess[1].shape)
+    d = DiscreteProblem(problem)
+    lin = d.linearize_dynamics(X, U)
+    H = d.dynamics_hessian(X, U, rng.standard_normal((7, X.shape[1])))
+    e0 = 0.01 * rng.standard_normal(X.shape[1])
+    K1, m = U.shape
+    cost_u = 100.0 * np.eye(K1 * m)  # definite enough that nothing is raised
+    red = reduced_curvature(H, lin, e0, cost_u, [])
+    assert red.delta == 0.0 and red.rho == 0.0 and red.raise_matrix is None
+    S, p = state_sensitivities(lin, e0, m)
+
+    def blocks_value(du):
+        dX = np.einsum("kni,i->kn", S, du) + p
+        dz = np.concatenate([dX[:-1], dX[1:], du.reshape(K1, m)], axis=1)
+        return 0.5 * float(np.einsum("ki,kij,kj->", dz, H, dz))
+
+    for _ in range(3):
+        du = rng.standard_normal(K1 * m)
+        want = blocks_value(du) - blocks_value(np.zeros(K1 * m))
+        assert abs(0.5 * du @ red.Q @ du + red.b @ du - want) <= 1e-9 * max(1.0, abs(want))
+    # the linearised dynamics hold along dz: r + J dz = 0
+    du = rng.standard_normal(K1 * m)
+    dX = np.einsum("kni,i->kn", S, du) + p
+    rows = lin.residual + np.einsum("kij,kj->ki", lin.jac_x0, dX[:-1]) + np.einsum("kij,kj->ki", lin.jac_x1, dX[1:])
+    rows += np.einsum("kij,kj->ki", lin.jac_u, du.reshape(K1, m))
+    assert np.abs(rows).max() <= 1e-12
+    # an indefinite reduced curvature that no goal weight mends: raised, and then definite
+    red = reduced_curvature(-50.0 * np.abs(H).max() * np.eye(H.shape[1])[None].repeat(K1, 0), lin, e0, cost_u, [])
+    assert red.delta > 0.0 and np.linalg.eigvalsh(cost_u + red.Q).min() > 0.0
+
+
+def test_both_forms_land_on_the_same_answer():
+    make = lambda: torus_arm(seed=2, n=3, num_knots=30, horizon=10.0)  # noqa: E731
+    answers = []
+    for form in ("reduced", "finsler"):
+        params = ed.EscpParameters(coarse_start=None, finishes=(), second_order=SecondOrderParameters(form=form))
+        answers.append(ed.solve(make(), params))
+    assert all(r.converged for r in answers)
+    np.testing.assert_allclose(answers[0].states, answers[1].states, atol=1e-6)
+    with pytest.raises(ValueError, match="parameters.second_order.form"):
+        SecondOrderParameters(form="newton")
