@@ -221,9 +221,12 @@ def _floats(text: str | None, name: str):
     if text is None:
         return None
     try:
-        return np.array([float(v) for v in text.replace(",", " ").split()])
+        values = np.array([float(v) for v in text.replace(",", " ").split()])
     except ValueError:
         raise ValueError(f"{name} must be numbers separated by commas or spaces, got {text!r}") from None
+    if not np.isfinite(values).all():
+        raise ValueError(f"{name} must be finite numbers, got {text!r}")
+    return values
 
 
 def _floating_hint(model) -> str:
@@ -365,6 +368,10 @@ def _mpc(args: argparse.Namespace) -> int:
     floating body, pushed; the unicycle past a moving disc)."""
     if _seed_refused(args.seed):
         return 2
+    if args.disturbance is not None and args.robot != "spacecraft":
+        print(f"error: --disturbance pushes the flyer (mpc spacecraft) only, not the {args.robot}", file=sys.stderr)
+        return 2
+    args.disturbance = 1.0 if args.disturbance is None else args.disturbance
     if args.robot in ("manipulator", "unicycle") and (args.meshcat or args.html):
         print(f"error: --meshcat and --html: the {args.robot}'s loop has no display yet", file=sys.stderr)
         return 2
@@ -651,7 +658,8 @@ def _as_flags(message: str) -> str:
         lambda m: f"give --bounds B (|{'v' if m.group(1) == 'velocity' else 'effort'}| <= B)",
         message,
     )
-    return re.sub(r"\b(" + "|".join(FLAG_NAMES) + r")\b(?!-)", lambda m: FLAG_NAMES[m.group(1)], message)
+    # a name already written as its flag (--gravity) is left as it is
+    return re.sub(r"(?<![-\w])(" + "|".join(FLAG_NAMES) + r")\b(?!-)", lambda m: FLAG_NAMES[m.group(1)], message)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -733,7 +741,10 @@ def main(argv: list[str] | None = None) -> int:
     mpc.add_argument("robot", choices=["spacecraft", "manipulator", "unicycle"])
     mpc.add_argument("--seed", type=int, default=1)
     mpc.add_argument(
-        "--disturbance", type=float, default=1.0, help="push size: 1 is 5 %% of the control bounds (at most 20)"
+        "--disturbance",
+        type=float,
+        default=None,
+        help="the flyer's push: 1 (the default) is 5 %% of its control bounds (at most 20)",
     )
     mpc.add_argument("--meshcat", action="store_true")
     mpc.add_argument("--html", metavar="PATH")
@@ -792,7 +803,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "plan":
         return _plan(args)
     if args.command == "mpc":
-        return _mpc(args)
+        try:
+            return _mpc(args)
+        except KeyboardInterrupt:
+            print("interrupted: the closed loop was stopped before its end", file=sys.stderr)
+            return 130
     return 2
 
 

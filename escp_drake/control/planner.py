@@ -118,6 +118,20 @@ class EscpPlanner(LeafSystem):
         for name, value in (("period", period), ("budget", budget), ("first_budget", first_budget)):
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        for name, value in (("end_time", end_time), ("min_horizon", min_horizon)):
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0 (or None), got {value!r}")
+        if isinstance(state_size, bool) or not isinstance(state_size, (int, np.integer)) or state_size < 1:
+            raise ValueError(f"state_size must be a whole number >= 1, got {state_size!r}")
+        try:
+            mapped = np.asarray(state_map(np.zeros(int(state_size))), dtype=float)
+        except Exception as exc:  # a user's map: whatever it raises on a state of this size is the same mistake
+            raise ValueError(f"state_map fails on a state of state_size = {state_size}: {exc}") from None
+        if mapped.shape != (problem.system.state_dim,):
+            raise ValueError(
+                f"state_map maps a state of state_size = {state_size} to shape {mapped.shape}, not the problem's "
+                f"embedded state ({problem.system.state_dim},)"
+            )
         self.problem = problem
         self.state_map = state_map
         self.period = float(period)

@@ -133,7 +133,8 @@ def load_plant(
             for a flyer in orbit; every copy of the model (validation, display) has the same.
     """
     if gravity is not None and (np.shape(gravity) != (3,) or not np.all(np.isfinite(gravity))):
-        raise ValueError(f"gravity must be 3 finite numbers (m/s^2), got {gravity!r}")
+        shown = np.asarray(gravity).tolist() if isinstance(gravity, np.ndarray) else gravity
+        raise ValueError(f"gravity must be 3 finite numbers (m/s^2), got {shown!r}")
     from pydrake.multibody.parsing import LoadModelDirectives, Parser, ProcessModelDirectives
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
     from pydrake.systems.framework import DiagramBuilder

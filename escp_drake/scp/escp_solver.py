@@ -97,7 +97,11 @@ class EscpSolver:
         put in the program (a term, any variables Drake made for it) is not counted again as a
         direct addition to ``prog``."""
         before = self._term_count()
-        binding = add(*args, **kwargs)
+        try:
+            binding = add(*args, **kwargs)
+        except SystemExit as exc:  # pydrake's failed DRAKE_DEMAND (a mis-shaped term) is a SystemExit
+            name = getattr(add, "__name__", "the term")
+            raise ValueError(f"{name}: Drake refused the term: {exc}") from None
         self._own_terms += self._term_count() - before
         self._user_bindings.append(binding)
         return binding
@@ -131,11 +135,13 @@ class EscpSolver:
         params, added = self.params, self.user_terms()
         if added and (params.coarse_start is not None or params.finishes):
             # the phases built from the Problem alone would drop the user's terms: off for this solve
-            self.params = replace(params, coarse_start=None, finishes=())
-            result = self._run(self.loop, self.params, self._warm_start, callback)
+            # (its own parameters only: self.params stays the user's)
+            result = self._run(self.loop, replace(params, coarse_start=None, finishes=()), self._warm_start, callback)
+            self.loop.params = params
             result.message += (
-                f"; the program has {added} terms added by the user, which the coarse start and the "
-                f"finishes cannot see: they were off"
+                f"; the program has {added} terms added by the user, which the coarse start, the finishes and the "
+                f"refinement of an UNSAFE answer cannot see: they were off (result.cost is the problem's cost, "
+                f"without the user's costs)"
             )
             return result
         result = self._run(self.loop, params, self._warm_start, callback)

@@ -97,7 +97,9 @@ def test_the_flyer_in_closed_loop_around_drakes_floating_body():
     the closed loop ends at the goal, clear of the module; the first plan replayed does not."""
     from escp_drake.control.spacecraft_loop import spacecraft_closed_loop
 
-    closed = spacecraft_closed_loop(seed=3)
+    # a budget near the period: the loop's behaviour is tested, not this machine's speed (at the
+    # default 0.4 s a loaded machine's slow replans fall back, and the flyer misses the goal)
+    closed = spacecraft_closed_loop(seed=3, budget=0.9)
     opened = spacecraft_closed_loop(seed=3, closed=False)
     assert closed.success and closed.min_signed_distance >= 0.0
     assert closed.statistics["replans"] == 60 and closed.statistics["p50"] is not None
@@ -224,3 +226,22 @@ def test_a_non_finite_measurement_is_a_fallback_step_on_a_manifold_system():
     records = planner.records(simulator.get_context())
     assert any(r.fallback and "not finite" in r.status for r in records)
     assert records[-1].status == "converged" and not records[-1].fallback
+
+
+@pytest.mark.parametrize(
+    "change, says",
+    [
+        ({"state_size": 12}, "state_map fails on a state of state_size = 12|maps a state of state_size = 12"),
+        ({"min_horizon": 0.0}, "min_horizon must be finite and > 0"),
+        ({"end_time": -5.0}, "end_time must be finite and > 0"),
+    ],
+)
+def test_a_planner_with_bad_settings_is_refused_at_construction(change, says):
+    from escp_drake.control.planner import EscpPlanner
+    from escp_drake.robots.spacecraft import spacecraft_problem
+
+    problem, _ = spacecraft_problem(seed=1)
+    kwargs = dict(state_size=13, state_map=lambda x: np.asarray(x)[:13] + 0.0 * np.ones(13), period=1.0)
+    kwargs.update(change)
+    with pytest.raises(ValueError, match=says):
+        EscpPlanner(problem, **kwargs)

@@ -224,7 +224,14 @@ def test_terms_added_to_the_program_hold_and_the_phases_that_cannot_see_them_are
     assert result.converged, result.message
     assert result.states[k, 2] <= bound + 1e-7
     assert result.finished_by == "scp" and result.coarse is None
-    assert "terms added by the user" in result.message
+    assert "terms added by the user" in result.message and "without the user's costs" in result.message
+    # the solve's own choice of phases leaves the user's parameters as they were
+    assert solver.params.coarse_start is not None and solver.params.finishes
+    # a mis-shaped term is Drake's refusal as a ValueError, never its SystemExit
+    from pydrake.solvers import LinearConstraint
+
+    with pytest.raises(ValueError, match="AddConstraint: Drake refused the term"):
+        solver.AddConstraint(LinearConstraint(np.ones((2, 3)), np.zeros(2), np.ones(2)), solver.builder.X[k, :4])
 
 
 def test_the_models_ship_inside_the_package():
