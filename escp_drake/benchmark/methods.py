@@ -5,6 +5,8 @@
 - ``escp-plain``: GuSTO alone, to its step tolerance (no finish): what the Newton finish buys.
 - ``escp-second-order``: ``escp`` with the LEOCP's second-order term (SecondOrderParameters,
   transcription/lagrangian_hessian.py), the ablation of the curvature.
+- ``escp-rollout``: ``escp`` with each LEOCP answer rolled out through the nonlinear dynamics under
+  its linear model's feedback (scp/rollout.py), the ablation of the rollouts.
 - ``escp-trapezoidal``: ``escp`` with the paper's trapezoidal rule.
 - ``escp-shooting``: GuSTO finished by the shooting method of Section IV instead of by Newton
   (escp_drake/finish/shooting.py, default ShootingParameters).
@@ -73,6 +75,10 @@ def run_escp_plain(instance, params: EscpParameters) -> MethodOutput:
 
 def run_escp_second_order(instance, params: EscpParameters) -> MethodOutput:
     return _from_result(solve(instance.problem, dataclasses.replace(params, second_order=SecondOrderParameters())))
+
+
+def run_escp_rollout(instance, params: EscpParameters) -> MethodOutput:
+    return _from_result(solve(instance.problem, dataclasses.replace(params, rollout=True)))
 
 
 def run_escp_trapezoidal(instance, params: EscpParameters) -> MethodOutput:
@@ -242,6 +248,7 @@ METHODS: dict[str, Callable] = {
     "escp-shooting": run_escp_shooting,
     "escp-plain": run_escp_plain,
     "escp-second-order": run_escp_second_order,
+    "escp-rollout": run_escp_rollout,
     "scp-penalty": run_scp_penalty,
     "scp-chart": run_scp_chart,
 }

@@ -93,6 +93,17 @@ class ControlSet:
     def needs_conic_solver(self) -> bool:
         return bool(self.balls)
 
+    def project(self, U: np.ndarray) -> np.ndarray:
+        """Each row of U clipped into the box, then each ball's inputs scaled onto the ball where
+        they leave it (into U itself when 0 lies in the box, as for every built-in set)."""
+        out = np.clip(np.atleast_2d(np.asarray(U, dtype=float)), self.lower, self.upper)
+        for ball in self.balls:
+            idx = list(ball.indices)
+            norm = np.linalg.norm(out[:, idx], axis=1)
+            scale = np.where(norm > ball.radius, ball.radius / np.maximum(norm, 1e-300), 1.0)
+            out[:, idx] *= scale[:, None]
+        return out
+
     def violation(self, U: np.ndarray) -> float:
         """Largest violation of U over the rows of U (0 when every control is in the set)."""
         U = np.atleast_2d(U)

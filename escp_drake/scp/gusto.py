@@ -36,6 +36,7 @@ from ..transcription.leocp import LeocpBuilder, LeocpSolution
 from ..transcription.penalty_rows import row_states
 from ..transcription.solvers import make_solver
 from . import merit
+from . import rollout as rollout_module
 from .parameters import EscpParameters
 from .result import Duals, FinishAttempt, IterationRecord, ScpResult, Status
 from .trust_region import TrustRegionState, acceptance_ratio
@@ -171,6 +172,8 @@ class Workspace:
     curvature_for: Optional[np.ndarray] = None  # the iterate it was made at
     time_curvature: float = 0.0  # its making's wall time, charged to the iteration that made it
     nu: float = 0.0  # the l1 merit's weight on the rows' residuals (merit.py), never lowered in a run
+    gains: Optional[np.ndarray] = None  # the rollout's feedback about X (scp/rollout.py)
+    gains_for: Optional[np.ndarray] = None
 
 
 @dataclasses.dataclass
@@ -316,11 +319,12 @@ class Gusto:
             solved = self._iterate(ws, it)
             if solved is None:
                 break
+            rolled = self._rollout(ws, solved) if self.params.rollout else ""
             c = self._assess(ws, solved.sol)
             if ws.curvature is not None and c.finite:
                 c.merit = self._merit(ws, solved, c.lin)
             accepted, note = self._decide(ws, solved.sol, c)
-            if self._advance(ws, it, solved, c, accepted, note):
+            if self._advance(ws, it, solved, c, accepted, note + rolled):
                 break
             ws.last_iteration = time.perf_counter() - began
         return self._result(ws)
@@ -370,6 +374,40 @@ class Gusto:
             return None
         # the duals' bindings are this solve's: read before any change of mode rebinds the rows
         return _Solved(sol, builder.deferred_duals(sol.result), state.delta, state.omega, t1 - t0, t2 - t1)
+
+    def _rollout(self, ws: Workspace, solved: _Solved) -> str:
+        """The LEOCP's answer rolled out through the nonlinear dynamics under the feedback of its
+        linear model (scp/rollout.py); the rollout replaces it where its l1 merit is lower. Returns
+        what the record's note says of it. Not in elastic mode, whose answer is not a step of the
+        hard rows."""
+        sol, p, d = solved.sol, self.problem, self.discrete
+        if self.builder.elastic:
+            return ""
+        if ws.gains_for is not ws.X:
+            rows = [(k, J) for k, J in zip(p.constraint_knots, ws.lin.constraint_jacobians)]
+            ws.gains, ws.gains_for = rollout_module.feedback_gains(ws.lin.dynamics, p, rows), ws.X
+        rolled = rollout_module.rollout(p, sol.X, sol.U, ws.gains)
+        if rolled is None:
+            return "; rollout failed (a transition did not solve)"
+        nu = max(1.0, 2.0 * merit.multiplier_bound(Duals(*solved.duals())))
+
+        def phi(X, U):
+            return merit.l1_merit(
+                d.cost(X, U),
+                solved.omega,
+                d.penalty_integral(X),
+                merit.infeasibility(d.residual(X, U), d.constraint_values(X)),
+                nu,
+            )
+
+        try:
+            planned, through = phi(sol.X, sol.U), phi(*rolled)
+        except discretization.StageEquationsDiverged:
+            return "; the plan's own dynamics diverge: kept"
+        if not through < planned:
+            return f"; rollout not kept (merit {through:.4g} >= the plan's {planned:.4g})"
+        sol.X, sol.U = rolled
+        return f"; rolled out (merit {through:.4g} < the plan's {planned:.4g})"
 
     def _curvature(self, ws: Workspace) -> None:
         """The LEOCP's second-order term about the iterate (transcription/lagrangian_hessian.py), made

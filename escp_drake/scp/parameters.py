@@ -216,6 +216,8 @@ class EscpParameters:
         verbose: print a line per iteration.
         second_order: the LEOCP's second-order term (:class:`SecondOrderParameters`), or None for
             the paper's first-order LEOCP.
+        rollout: each LEOCP answer also rolled out through the nonlinear dynamics under its linear
+            model's feedback, the rollout kept where its merit is lower (scp/rollout.py).
     """
 
     gusto: GustoParameters = field(default_factory=GustoParameters)
@@ -225,8 +227,11 @@ class EscpParameters:
     time_limit: Optional[float] = None
     verbose: bool = False
     second_order: Optional[SecondOrderParameters] = None
+    rollout: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.rollout, bool):
+            raise ValueError(f"parameters.rollout must be True or False, got {self.rollout!r}")
         if self.second_order is not None and not isinstance(self.second_order, SecondOrderParameters):
             raise ValueError(
                 f"parameters.second_order must be SecondOrderParameters or None, got {type(self.second_order).__name__}"
