@@ -359,13 +359,7 @@ def gauss2_stages(
         Z = X0[:, None, :] + hh * np.einsum("ij,kjn->kin", GAUSS2_A, Ks)
         if not np.isfinite(Z).all():  # overflowed (a huge gravity, a candidate far off): F cannot be read there
             raise StageEquationsDiverged("gauss2: the stage points are not finite")
-        # without Jacobians asked for, a simplified Newton: the stage matrix of the first point kept
-        # while each step at least halves the last (F alone costs a fraction of F and dF/dx)
-        frozen = not jacobians and inv is not None and step <= 0.5 * previous
-        if frozen:
-            F = system.f(Z.reshape(-1, N), Uu)
-        else:
-            F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
+        F, A, B = system.f_and_jacobians(Z.reshape(-1, N), Uu)
         G = Ks - F.reshape(K1, 2, N)
         size = max(1.0, float(np.max(np.abs(Ks), initial=0.0)))
         # converged: the equations hold to rounding (for F linear in x, after one step), or the
@@ -382,9 +376,8 @@ def gauss2_stages(
             raise StageEquationsDiverged(
                 f"gauss2: the stage equations did not converge in {max_iterations} Newton iterations"
             )
-        if not frozen:
-            A = A.reshape(K1, 2, N, N)
-            inv, A_inv = _stage_inverse(A, h), A
+        A = A.reshape(K1, 2, N, N)
+        inv, A_inv = _stage_inverse(A, h), A
         d = inv.solve(G.reshape(K1, 2 * N)[:, :, None])[:, :, 0]
         Ks = Ks - d.reshape(K1, 2, N)
         previous, step = step, float(np.max(np.abs(d), initial=0.0))
