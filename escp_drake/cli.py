@@ -225,7 +225,8 @@ def _floats(text: str | None, name: str):
     except ValueError:
         raise ValueError(f"{name} must be numbers separated by commas or spaces, got {text!r}") from None
     if not np.isfinite(values).all():
-        raise ValueError(f"{name} must be finite numbers, got {text!r}")
+        i = int(np.flatnonzero(~np.isfinite(values))[0])
+        raise ValueError(f"{name}[{i}] = {values[i]} is not finite (got {text!r})")
     return values
 
 

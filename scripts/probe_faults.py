@@ -306,6 +306,86 @@ def main() -> int:
             "ValueError: problem.penalties[0]" in r.stderr and "expected" in r.stderr,
         )
 
+    # issue 38's defects: nothing non-finite passes, inputs refused before work, no hang
+    base = (
+        "import numpy as np\n"
+        "from escp_drake import examples, solve, EscpParameters\n"
+        "from escp_drake.model.trajectory import Trajectory\n"
+        "from escp_drake.sim.validation import validate\n"
+        "p = examples.torus_arm(seed=3, n=2, num_knots=20, horizon=4.0)\n"
+        "r = solve(p, EscpParameters(coarse_start=None))\n"
+        "X, U = r.states.copy(), r.controls.copy()\n"
+    )
+    for what, spoil, expect in (
+        ("38.1 a NaN state", "X[10, 0] = np.nan\nt = Trajectory(r.times, X, U, r.cost)", "states[10, 0]"),
+        ("38.1 a NaN control", "U[3, 1] = np.nan\nt = Trajectory(r.times, X, U, r.cost)", "controls[3, 1]"),
+        ("38.2 a NaN claimed cost", "t = Trajectory(r.times, X, U, float('nan'))", "cost = nan"),
+        ("38.2 an infinite claimed cost", "t = Trajectory(r.times, X, U, float('inf'))", "cost = inf"),
+    ):
+        t0 = time.perf_counter()
+        r = api(base + spoil + "\nrep = validate(p, t)\nprint(rep.passed, rep.failures)")
+        probe(
+            f"{what} fails validation by name",
+            f"{last_line(r.stdout)} in {time.perf_counter() - t0:.1f} s",
+            r.stdout.startswith("False") and expect in r.stdout,
+        )
+    r = api(
+        "import numpy as np\n"
+        "from escp_drake.model.trajectory import Trajectory\n"
+        "from escp_drake.robots.drake_models import example_problem\n"
+        "from escp_drake.sim.plant_validation import validate_on_plant\n"
+        "p, m = example_problem('pendulum', seed=4, num_knots=20)\n"
+        "X, U = p.initial_guess\n"
+        "rep = validate_on_plant(p, Trajectory(p.times, X, np.full_like(U, 1e12), 0.0), m, 'torque')\n"
+        "print(rep.passed, rep.failures)"
+    )
+    probe(
+        "38.7 a diverging plant replay is a failed report naming the time",
+        last_line(r.stdout),
+        r.stdout.startswith("False") and "diverged" in r.stdout and "at t = " in r.stdout,
+    )
+    (tmp / "bad.srdf").write_text("not: [xml")
+    mbm = ROOT / "tests" / "data" / "mbm" / "problems"
+    t0 = time.perf_counter()
+    r = cli(
+        "bench",
+        "mbm",
+        "--problems",
+        str(mbm),
+        "--trials",
+        "1",
+        "--srdf",
+        str(tmp / "bad.srdf"),
+        "--out",
+        str(tmp / "m"),
+    )
+    probe(
+        "38.3 bench mbm with a bad SRDF stops before any trial",
+        f"exit {r.returncode} in {time.perf_counter() - t0:.1f} s: {last_line(r.stderr)}",
+        r.returncode == 2 and "srdf" in r.stderr and not (tmp / "m" / "results.jsonl").exists(),
+    )
+    acrobot = "drake/examples/acrobot/Acrobot.urdf"
+    r = api(f"from escp_drake.robots.plant_system import drake_model; print(drake_model({acrobot!r}))")
+    model = r.stdout.strip()
+    r = cli("plan", model, "--mode", "torque", "--gravity", "1e300,0,0", "--goal-q", "1,1", "--bounds", "5")
+    probe(
+        "38.5 plan with gravity 1e300",
+        f"exit {r.returncode}: {last_line(r.stderr)}",
+        r.returncode == 2 and "error:" in r.stderr and "AllFinite" not in r.stderr,
+    )
+    out = tmp / "resume"
+    r = cli("bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(out))
+    if r.returncode == 0:
+        text = (out / "results.jsonl").read_text().splitlines()
+        text[1] = '{"method": "escp", "trial": 1}'
+        (out / "results.jsonl").write_text("\n".join(text) + "\n")
+        r = cli("bench", "spacecraft", "--trials", "2", "--methods", "escp", "--out", str(out), "--resume")
+    probe(
+        "38.8 --resume after a hand-edited record",
+        f"exit {r.returncode}: {last_line(r.stderr) or last_line(r.stdout)}",
+        r.returncode == 0 and "not a whole trial record" in r.stderr and lines(out / "results.jsonl") == 2,
+    )
+
     if "--wheel" in sys.argv:
         wheels, venv = tmp / "wheels", tmp / "venv"
         subprocess.run(

@@ -474,7 +474,7 @@ LIMITED = """<?xml version="1.0"?>
         (["--goal-q", "-1,", "--margin", "nan"], "--margin must be finite and >= 0"),
         (["--goal-q", "2.5"], "--goal-q[0] = 2.5 is outside the limits [-2, 2] of joint 'elbow'"),
         (["--start-q", "-2.5", "--goal-q", "1"], "--start-q[0] = -2.5 is outside the limits [-2, 2] of joint 'elbow'"),
-        (["--goal-q", "nan"], "--goal-q must be finite numbers, got 'nan'"),
+        (["--goal-q", "nan"], "--goal-q[0] = nan is not finite"),
     ],
 )
 def test_plan_checks_its_flags_first_and_names_them(tmp_path, capsys, args, says):
