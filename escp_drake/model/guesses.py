@@ -106,14 +106,7 @@ def fit_controls(system: "EmbeddedSystem", X: np.ndarray, steps: np.ndarray) -> 
     bad = ~(np.isfinite(B).all(axis=(1, 2)) & np.isfinite(target).all(axis=1))
     B[bad], target[bad] = 0.0, 0.0  # no fit where F is not finite: the solver then names the guess
     U = np.einsum("kmn,kn->km", np.linalg.pinv(B), target)
-    cs = system.control_set
-    U = np.clip(U, cs.lower, cs.upper)
-    for ball in cs.balls:
-        idx = list(ball.indices)
-        n = np.linalg.norm(U[:, idx], axis=1)
-        scale = np.where(n > ball.radius, ball.radius / np.maximum(n, 1e-300), 1.0)
-        U[:, idx] *= scale[:, None]
-    return U
+    return system.control_set.project(U)
 
 
 def interpolated_guess(problem: "Problem") -> tuple[np.ndarray, np.ndarray]:

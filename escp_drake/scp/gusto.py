@@ -83,6 +83,28 @@ class Candidate:
     merit: float = np.nan  # the second-order step's actual / predicted decrease of the l1 merit (merit.py)
 
 
+def _linearized_rows(lin: Linearized, dX: np.ndarray) -> tuple[np.ndarray, Optional[np.ndarray]]:
+    """The penalty rows of the knots (K, P) and between them (K-1, Q; None without any), linearised
+    at ``lin`` and taken a step dX."""
+    knots = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
+    if lin.interval_values is None:
+        return knots, None
+    return knots, lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
+
+
+def _read_once(read: Callable) -> Callable:
+    """``read`` whose first answer is kept: the rollout, the merit and the next iterate's curvature
+    each ask for the same LEOCP's duals, and a read is a pass over the program's bindings."""
+    memo: list = []
+
+    def once():
+        if not memo:
+            memo.append(read())
+        return memo[0]
+
+    return once
+
+
 def _cycling(X_prev: Optional[np.ndarray], X: np.ndarray, X_new: np.ndarray) -> bool:
     """The candidate X_new returns next to the iterate before the current one, X_prev, with a step
     as long as the last: a cycle. GuSTO's rho alone accepted steps that went back and forth between
@@ -210,10 +232,7 @@ class Gusto:
             screen_trust_region=params.convex.screen_trust_region,
         )
         self._gradient_bound = 0.0  # the largest penalty-row gradient norm seen in this run
-        p = discrete.problem
-        self._banded = (
-            BandedTest(p.num_knots, p.system.state_dim, p.system.control_dim) if params.second_order else None
-        )
+        self._banded: Optional[BandedTest] = None  # the finsler form's test of definiteness, made at its first use
 
     @property
     def problem(self):
@@ -373,7 +392,7 @@ class Gusto:
             ws.status, ws.message = Status.SOLVER_FAILURE, f"iteration {it}: {sol.message}"
             return None
         # the duals' bindings are this solve's: read before any change of mode rebinds the rows
-        return _Solved(sol, builder.deferred_duals(sol.result), state.delta, state.omega, t1 - t0, t2 - t1)
+        return _Solved(sol, _read_once(builder.deferred_duals(sol.result)), state.delta, state.omega, t1 - t0, t2 - t1)
 
     def _rollout(self, ws: Workspace, solved: _Solved) -> str:
         """The LEOCP's answer rolled out through the nonlinear dynamics under the feedback of its
@@ -431,6 +450,8 @@ class Gusto:
                 cost_u = np.kron(np.diag(2.0 * p.steps), p.cost_R)
                 ws.curvature = reduced_curvature(H, lin.dynamics, p.x0 - ws.X[0], cost_u, goal_rows)
             else:
+                if self._banded is None:
+                    self._banded = BandedTest(p.num_knots, N, m)
                 cost, gram, gram_linear = hard_rows_gram(lin.dynamics, p.steps, p.cost_R, N, m)
                 G, g = point_rows(p.num_knots, N, m, [(0, np.eye(N), ws.X[0] - p.x0)] + goal_rows)
                 ws.curvature = convexify(H, cost, gram + G, gram_linear + g, self._banded, N)
@@ -459,10 +480,7 @@ class Gusto:
             # the discrete dynamics cannot be evaluated there: a candidate as bad as a non-finite one
             return _diverged(step, step_sq, tr_violated)
         finite = cand.finite()
-        pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
-        if lin.interval_values is not None:
-            int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
-            pen_lin = _with_intervals(pen_lin, int_lin)
+        pen_lin = _with_intervals(*_linearized_rows(lin, dX))
         pen_new = _with_intervals(cand.penalty_values, cand.interval_values)
         # the linearised residual is -v in elastic mode: the model's error is r + v
         dyn_model_error = (
@@ -512,10 +530,7 @@ class Gusto:
 
         before, after = phi(ws.X, ws.U, lin), phi(sol.X, sol.U, cand)
         dX, dU = sol.X - ws.X, sol.U - ws.U
-        pen_lin = lin.penalty_values + np.einsum("kpn,kn->kp", lin.penalty_jacobians, dX)
-        int_lin = None
-        if lin.interval_values is not None:
-            int_lin = lin.interval_values + np.einsum("kqn,kn->kq", lin.interval_jacobians, row_states(dX, True))
+        pen_lin, int_lin = _linearized_rows(lin, dX)
         # the linearised rows at the answer: r + J d = -v (v the virtual controls, 0 when hard)
         v_dyn = np.zeros_like(y_dyn) if sol.dynamics_slack is None else -sol.dynamics_slack
         v_con = [np.zeros_like(y) for y in y_con]

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..model.problem import Problem
 from ..transcription import discretization
+from ..transcription.condensed_curvature import transition_jacobians
 from ..transcription.discretization import Linearization
 
 GOAL_WEIGHT = 1e6  # the pointwise rows' weight in the sweep, relative to the largest 2 h R
@@ -35,8 +36,7 @@ NEWTON_TOLERANCE = 1e-13
 def feedback_gains(lin: Linearization, problem: Problem, rows: list) -> np.ndarray:
     """K (K-1, m, N) of the Riccati sweep (the module's docstring); ``rows``: (knot, G) of the
     pointwise rows."""
-    inv = np.linalg.inv(lin.jac_x1)
-    A, B = -inv @ lin.jac_x0, -inv @ lin.jac_u
+    A, B, _ = transition_jacobians(lin)
     K1, N, m = B.shape[0], B.shape[1], B.shape[2]
     R = 2.0 * problem.steps[:, None, None] * problem.cost_R[None]
     weight = GOAL_WEIGHT * max(1.0, float(np.max(np.abs(R))))

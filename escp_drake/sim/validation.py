@@ -45,6 +45,8 @@ from .simulation import SimulatedTrajectory, build_simulation_diagram, simulate
 
 
 CONTROL_TOLERANCE = 1e-6  # relative to max(1, the largest finite bound or radius of U)
+MANIFOLD_TOLERANCE = 1e-8  # the integrator runs at 1e-11
+COST_TOLERANCE = 1e-3  # relative
 
 
 def control_tolerance(problem: Problem) -> float:
@@ -129,7 +131,6 @@ def validate(
     """Replay the trajectory's controls from x0 in the Simulator diagram and check the figures
     above. ``trajectory``: a :class:`Trajectory`, or any answer with its fields (an ``ScpResult``)."""
     result = claimed(problem, trajectory)
-    check_shapes(problem, result)
     bad = non_finite_entry(result)
     if bad is not None:
         return refused(problem, result, bad)
@@ -177,8 +178,8 @@ def refused(problem: Problem, trajectory: Trajectory, entry: str) -> ValidationR
         sim_cost=nan,
         knot_tolerance=nan,
         goal_tolerance=nan,
-        manifold_tolerance=1e-8,
-        cost_tolerance=1e-3,
+        manifold_tolerance=MANIFOLD_TOLERANCE,
+        cost_tolerance=COST_TOLERANCE,
         wall_time=0.0,
         trajectory=traj,
         failures=[f"non-finite input, not replayed: {entry}"],
@@ -245,8 +246,8 @@ def check(
         sim_cost=sim_cost,
         knot_tolerance=tol,
         goal_tolerance=goal_tol,
-        manifold_tolerance=1e-8,
-        cost_tolerance=1e-3,
+        manifold_tolerance=MANIFOLD_TOLERANCE,
+        cost_tolerance=COST_TOLERANCE,
         wall_time=0.0,
         trajectory=traj,
         control_violation=problem.system.control_set.violation(result.controls),

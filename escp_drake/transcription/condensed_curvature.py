@@ -47,13 +47,17 @@ class ReducedCurvature:
     raise_matrix: Optional[np.ndarray] = None
 
 
+def transition_jacobians(lin: Linearization) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, c): the linearised dynamics r_k + Jx0 dx_k + Jx1 dx_{k+1} + Ju du_k = 0 solved for the
+    next state, dx_{k+1} = A_k dx_k + B_k du_k + c_k."""
+    inv = np.linalg.inv(lin.jac_x1)
+    return -inv @ lin.jac_x0, -inv @ lin.jac_u, -np.einsum("kij,kj->ki", inv, lin.residual)
+
+
 def state_sensitivities(lin: Linearization, e0: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     """(S (K, N, (K-1) m), p (K, N)): dx_k = S_k du + p_k on the linearised dynamics from dx_0 = e0."""
     K1, N, _ = lin.jac_x0.shape
-    inv = np.linalg.inv(lin.jac_x1)
-    A = -inv @ lin.jac_x0
-    B = -inv @ lin.jac_u
-    c = -np.einsum("kij,kj->ki", inv, lin.residual)
+    A, B, c = transition_jacobians(lin)
     S = np.zeros((K1 + 1, N, K1 * m))
     p = np.zeros((K1 + 1, N))
     p[0] = e0

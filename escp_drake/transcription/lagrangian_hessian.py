@@ -56,8 +56,6 @@ class Convexified:
     linear: np.ndarray
     rho: float
     delta: float
-    scale: float
-    factorizations: int
 
 
 def _block_indices(K: int, N: int, m: int) -> np.ndarray:
@@ -126,24 +124,20 @@ def convexify(
     if not np.isfinite(H).all():
         return None
     scale = max(1.0, float(np.max(np.abs(H), initial=0.0)))
-    factorizations = 1
     if test.positive_definite(cost + H):
-        return Convexified(H, H, np.zeros(H.shape[:2]), 0.0, 0.0, scale, factorizations)
+        return Convexified(H, H, np.zeros(H.shape[:2]), 0.0, 0.0)
     for rho in RHOS:
         r = rho * scale
-        factorizations += 1
         if test.positive_definite(cost + H + 2.0 * r * gram):
-            return Convexified(H, H + 2.0 * r * gram, 2.0 * r * gram_linear, r, 0.0, scale, factorizations)
+            return Convexified(H, H + 2.0 * r * gram, 2.0 * r * gram_linear, r, 0.0)
     r = RHOS[-1] * scale
     base = H + 2.0 * r * gram
     eye = _spread_identity(H.shape[0], N, H.shape[1] - 2 * N)
     delta = DELTA_FIRST * scale
     growth = DELTA_FIRST_GROWTH
     while delta <= DELTA_MAX * scale:
-        factorizations += 1
         if test.positive_definite(cost + base + delta * eye):
-            shifted = H + delta * eye
-            return Convexified(shifted, base + delta * eye, 2.0 * r * gram_linear, r, delta, scale, factorizations)
+            return Convexified(H + delta * eye, base + delta * eye, 2.0 * r * gram_linear, r, delta)
         delta *= growth
         growth = DELTA_GROWTH
     return None
